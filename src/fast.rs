@@ -3,7 +3,8 @@
 //! Each function has the name of its shader twin (`shaders/*.wgsl`) and reads like it, but works on
 //! [`LANES`] items at once (struct-of-arrays blocks, branch-free inside-tests, `exp` only when some
 //! lane is inside a parabola), so that the compiler vectorises the factor loops. The hot loops are
-//! compiled twice, for the baseline x86-64 and for AVX2 (chosen at run time).
+//! compiled twice, for the baseline x86-64 and for AVX2 + FMA (chosen at run time), and once per
+//! dimension (the 2D kernels carry no z terms).
 
 // Lane loops index several arrays at once, like the shader's per-invocation code; the polynomial
 // coefficients are written as published (Cephes); max/min keep NaN handling explicit.
@@ -49,6 +50,43 @@ pub fn exp_f32(x: f32) -> f32 {
     let y = p * r * r + r + 1.0;
     let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
     if under { 0.0 } else { y * scale }
+}
+
+/// [`exp_f32`] on every lane of a block, bit for bit (a unit test checks it). The same steps,
+/// written as one loop with a compare-and-select clamp and a bit mask: LLVM vectorises this form,
+/// but not a loop of [`exp_f32`] calls, nor [`exp_f32`] itself rewritten this way (measured:
+/// 155 ms vs 420 ms for ln Ψ of 10⁶ candidates; BENCHMARKS.md).
+#[inline(always)]
+pub fn exp_lanes(x: &F) -> F {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_375;
+    const C2: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0;
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        let xc = if x[l] < -87.0 {
+            -87.0
+        } else if x[l] > 88.0 {
+            88.0
+        } else {
+            x[l]
+        };
+        let t = xc * LOG2E + ROUND;
+        let n = t - ROUND;
+        let n_int = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+        let r = xc - n * C1 - n * C2;
+        let mut p = 1.987_569_1e-4;
+        p = p * r + 1.398_199_9e-3;
+        p = p * r + 8.333_452e-3;
+        p = p * r + 4.166_579_6e-2;
+        p = p * r + 1.666_666_5e-1;
+        p = p * r + 5.000_000_1e-1;
+        let y = p * r * r + r + 1.0;
+        let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
+        let v = y * scale;
+        out[l] = f32::from_bits(v.to_bits() & (((x[l] >= -87.0) as u32).wrapping_neg()));
+    }
+    out
 }
 
 /// `exp(x) - 1` without cancellation for small `|x|` (twin of `expm1_taylor` in common.wgsl below 0.5, of its `exp(x) - 1` branch above).
@@ -151,18 +189,21 @@ impl LogAcc {
 /// (exactly 1 outside; `exp` runs only when some lane is inside). The viewpoints are the
 /// double-`f32` `q + q_lo`.
 #[inline(always)]
-fn parabola_factor(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &mut LogAcc) {
+fn parabola_factor<const D3: bool>(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &mut LogAcc) {
     let mut arg = [0.0f32; LANES];
     let mut any = false;
     for l in 0..LANES {
         let dx = (q.x[l] - p.vertex[0]) + (q_lo.x[l] - p.vertex_lo[0]);
         let dy = (q.y[l] - p.vertex[1]) + (q_lo.y[l] - p.vertex_lo[1]);
-        let dz = (q.z[l] - p.vertex[2]) + (q_lo.z[l] - p.vertex_lo[2]);
-        let a = dx * p.axis[0] + dy * p.axis[1] + dz * p.axis[2];
-        let cx = dy * p.axis[2] - dz * p.axis[1];
-        let cy = dz * p.axis[0] - dx * p.axis[2];
         let cz = dx * p.axis[1] - dy * p.axis[0];
-        let c2 = cx * cx + cy * cy + cz * cz;
+        let (a, c2) = if D3 {
+            let dz = (q.z[l] - p.vertex[2]) + (q_lo.z[l] - p.vertex_lo[2]);
+            let cx = dy * p.axis[2] - dz * p.axis[1];
+            let cy = dz * p.axis[0] - dx * p.axis[2];
+            (dx * p.axis[0] + dy * p.axis[1] + dz * p.axis[2], cx * cx + cy * cy + cz * cz)
+        } else {
+            (dx * p.axis[0] + dy * p.axis[1], cz * cz)
+        };
         let inside = c2 * p.inv_w2 < a;
         any |= inside;
         arg[l] = if inside { c2 / a } else { 1000.0 };
@@ -174,8 +215,13 @@ fn parabola_factor(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &mut LogAcc) {
                 f[l] = if arg[l] < 1000.0 { 1.0 + p.scale * expm1_f32(p.w2 - arg[l]).max(0.0) } else { 1.0 };
             }
         } else {
+            let mut neg = [0.0f32; LANES];
             for l in 0..LANES {
-                f[l] = 1.0 + p.scale * exp_f32(-arg[l]);
+                neg[l] = -arg[l];
+            }
+            let e = exp_lanes(&neg);
+            for l in 0..LANES {
+                f[l] = 1.0 + p.scale * e[l];
             }
         }
         acc.mul(&f);
@@ -184,7 +230,7 @@ fn parabola_factor(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &mut LogAcc) {
 
 /// Twin of `redundancy_log_psi`: ln of the product of the redundancy factors at every lane.
 #[inline(always)]
-fn redundancy_log_psi(scene: &PackedScene, q: &Lanes) -> F {
+fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes) -> F {
     let params = &scene.params;
     let mut acc = LogAcc::new();
     for pose in &scene.poses {
@@ -193,7 +239,7 @@ fn redundancy_log_psi(scene: &PackedScene, q: &Lanes) -> F {
         for l in 0..LANES {
             let dx = q.x[l] - pose.position[0];
             let dy = q.y[l] - pose.position[1];
-            let dz = q.z[l] - pose.position[2];
+            let dz = if D3 { q.z[l] - pose.position[2] } else { 0.0 };
             e[l] = (dx * dx + dy * dy + dz * dz) * params.redundancy_inv_two_sigma2;
             any |= e[l] <= params.redundancy_cutoff;
         }
@@ -210,12 +256,12 @@ fn redundancy_log_psi(scene: &PackedScene, q: &Lanes) -> F {
 
 /// Twin of `target_log_psi`: ln Ψ_k at every lane, given the redundancy term.
 #[inline(always)]
-fn target_log_psi(scene: &PackedScene, q: &Lanes, q_lo: &Lanes, k: usize, redundancy_log: &F) -> F {
+fn target_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes, q_lo: &Lanes, k: usize, redundancy_log: &F) -> F {
     let t = &scene.targets[k];
     let first = t.first_parabola as usize;
     let mut acc = LogAcc::new();
     for p in &scene.parabolas[first..first + t.parabola_count as usize] {
-        parabola_factor(q, q_lo, p, &mut acc);
+        parabola_factor::<D3>(q, q_lo, p, &mut acc);
     }
     let mut out = acc.value();
     for l in 0..LANES {
@@ -226,14 +272,14 @@ fn target_log_psi(scene: &PackedScene, q: &Lanes, q_lo: &Lanes, k: usize, redund
 
 /// Twin of `reduced_log_psi` (psi_grid.wgsl).
 #[inline(always)]
-fn reduced_log_psi(scene: &PackedScene, params: &Params, q: &Lanes, q_lo: &Lanes, redundancy_log: &F) -> F {
+fn reduced_log_psi<const D3: bool>(scene: &PackedScene, params: &Params, q: &Lanes, q_lo: &Lanes, redundancy_log: &F) -> F {
     if params.selection != SELECT_REDUCE {
-        return target_log_psi(scene, q, q_lo, params.selection as usize, redundancy_log);
+        return target_log_psi::<D3>(scene, q, q_lo, params.selection as usize, redundancy_log);
     }
-    let mut best = target_log_psi(scene, q, q_lo, 0, redundancy_log);
+    let mut best = target_log_psi::<D3>(scene, q, q_lo, 0, redundancy_log);
     let mut sum = [1.0f32; LANES];
     for k in 1..scene.targets.len() {
-        let v = target_log_psi(scene, q, q_lo, k, redundancy_log);
+        let v = target_log_psi::<D3>(scene, q, q_lo, k, redundancy_log);
         for l in 0..LANES {
             match params.reduction {
                 REDUCE_MIN => best[l] = best[l].min(v[l]),
@@ -263,12 +309,12 @@ macro_rules! with_best_isa {
     ($body:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
-            #[target_feature(enable = "avx2")]
+            #[target_feature(enable = "avx2,fma")]
             unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
                 f()
             }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
                 unsafe {
                     avx2(
                         #[inline(always)]
@@ -286,18 +332,33 @@ macro_rules! with_best_isa {
     }};
 }
 
+/// Runs `body` with the const `$d3` set to whether the scene is 3D (the 2D kernels drop every z term).
+macro_rules! with_dims {
+    ($scene:expr, $d3:ident, $body:expr) => {{
+        if $scene.dims == 3 {
+            const $d3: bool = true;
+            $body
+        } else {
+            const $d3: bool = false;
+            $body
+        }
+    }};
+}
+
 /// Twin of the `psi_grid` kernel: ln Ψ at every cell of `grid` (x fastest) for `sel`.
 pub fn psi_grid(scene: &PackedScene, grid: &Grid, sel: TargetSelection) -> Vec<f32> {
     let params = scene.grid_params(grid, sel);
     let n = grid.cell_count();
     let mut out = vec![0.0f32; n];
     let task = LANES * BLOCKS_PER_TASK;
-    out.par_chunks_mut(task).enumerate().for_each(|(t, chunk)| with_best_isa!(psi_grid_chunk(scene, &params, t * task, chunk)));
+    out.par_chunks_mut(task)
+        .enumerate()
+        .for_each(|(t, chunk)| with_dims!(scene, D3, with_best_isa!(psi_grid_chunk::<D3>(scene, &params, t * task, chunk))));
     out
 }
 
 #[inline(always)]
-fn psi_grid_chunk(scene: &PackedScene, params: &Params, first: usize, out: &mut [f32]) {
+fn psi_grid_chunk<const D3: bool>(scene: &PackedScene, params: &Params, first: usize, out: &mut [f32]) {
     let (nx, ny) = (params.nx as usize, params.ny as usize);
     // Twin of `grid_points`: the shader's two-sum is an f64 sum here.
     let origin: [f64; 3] = std::array::from_fn(|i| params.grid_origin[i] as f64 + params.grid_origin_lo[i] as f64);
@@ -311,8 +372,8 @@ fn psi_grid_chunk(scene: &PackedScene, params: &Params, first: usize, out: &mut 
             (q.y[l], q_lo.y[l]) = split(origin[1] + iy as f64 * spacing[1]);
             (q.z[l], q_lo.z[l]) = split(origin[2] + iz as f64 * spacing[2]);
         }
-        let red = redundancy_log_psi(scene, &q);
-        let v = reduced_log_psi(scene, params, &q, &q_lo, &red);
+        let red = redundancy_log_psi::<D3>(scene, &q);
+        let v = reduced_log_psi::<D3>(scene, params, &q, &q_lo, &red);
         block.copy_from_slice(&v[..block.len()]);
     }
 }
@@ -342,18 +403,18 @@ pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
     let task = LANES * BLOCKS_PER_TASK;
     out.par_chunks_mut(task * nt)
         .zip(cands.par_chunks(task))
-        .for_each(|(out, cands)| with_best_isa!(psi_candidates_chunk(scene, cands, out)));
+        .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(psi_candidates_chunk::<D3>(scene, cands, out))));
     out
 }
 
 #[inline(always)]
-fn psi_candidates_chunk(scene: &PackedScene, cands: &[Viewpoint], out: &mut [f32]) {
+fn psi_candidates_chunk<const D3: bool>(scene: &PackedScene, cands: &[Viewpoint], out: &mut [f32]) {
     let nt = scene.targets.len();
     for (block, out) in cands.chunks(LANES).zip(out.chunks_mut(LANES * nt)) {
         let (q, q_lo) = candidate_lanes(scene, block);
-        let red = redundancy_log_psi(scene, &q);
+        let red = redundancy_log_psi::<D3>(scene, &q);
         for k in 0..nt {
-            let v = target_log_psi(scene, &q, &q_lo, k, &red);
+            let v = target_log_psi::<D3>(scene, &q, &q_lo, k, &red);
             for l in 0..block.len() {
                 out[l * nt + k] = v[l];
             }
@@ -551,7 +612,7 @@ pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32>
     let mut out = vec![0.0f32; cands.len()];
     out.par_chunks_mut(UTILITY_TASK)
         .zip(cands.par_chunks(UTILITY_TASK))
-        .for_each(|(out, cands)| with_best_isa!(utility_chunk(scene, &params, cands, out)));
+        .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &params, cands, out))));
     out
 }
 
@@ -559,7 +620,7 @@ pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32>
 /// invisible target per invocation, this gathers the visible (candidate, target) pairs of the
 /// chunk by target first, so that every lane of a block evaluates a visible pair.
 #[inline(always)]
-fn utility_chunk(scene: &PackedScene, params: &Params, cands: &[Viewpoint], out: &mut [f32]) {
+fn utility_chunk<const D3: bool>(scene: &PackedScene, params: &Params, cands: &[Viewpoint], out: &mut [f32]) {
     let n = cands.len();
     let nt = scene.targets.len();
     let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
@@ -609,7 +670,7 @@ fn utility_chunk(scene: &PackedScene, params: &Params, cands: &[Viewpoint], out:
                 q.y[l] = pos[1][i];
                 q.z[l] = pos[2][i];
             }
-            let red = redundancy_log_psi(scene, &q);
+            let red = redundancy_log_psi::<D3>(scene, &q);
             redundancy[base..base + len].copy_from_slice(&red[..len]);
         }
     }
@@ -631,7 +692,7 @@ fn utility_chunk(scene: &PackedScene, params: &Params, cands: &[Viewpoint], out:
                 q_lo.z[l] = pos_lo[2][i];
                 red[l] = redundancy[i];
             }
-            let log_psi = target_log_psi(scene, &q, &q_lo, k, &red);
+            let log_psi = target_log_psi::<D3>(scene, &q, &q_lo, k, &red);
             let mut inv_psi = [0.0f32; LANES];
             for l in 0..LANES {
                 inv_psi[l] = exp_f32(-log_psi[l]);
@@ -683,7 +744,7 @@ pub fn best(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Option<Best
         .filter_map(|(t, cands)| {
             let mut u = [0.0f32; UTILITY_TASK];
             let u = &mut u[..cands.len()];
-            with_best_isa!(utility_chunk(scene, &params, cands, u));
+            with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &params, cands, u)));
             argmax_reduce(u).map(|b| Best { index: b.index + t * task, ..b })
         })
         .reduce_with(|a, b| if argmax_better(b.utility as f32, b.index, a.utility as f32, a.index) { b } else { a })
@@ -721,6 +782,13 @@ mod tests {
         assert!(worst[2] < 5e-7, "sin/cos: worst absolute error {:e}", worst[2]);
         assert!(worst[3] < 1e-6, "expm1: worst relative error {:e}", worst[3]);
         assert!(worst[4] < 1e-6, "log1p: worst relative error {:e}", worst[4]);
+        for i in 0..20_000 {
+            let x: F = std::array::from_fn(|l| -100.0 + 190.0 * (i * LANES + l) as f32 / (20_000 * LANES) as f32);
+            let lanes = exp_lanes(&x);
+            for l in 0..LANES {
+                assert_eq!(lanes[l].to_bits(), exp_f32(x[l]).to_bits(), "exp_lanes({}) differs from exp_f32", x[l]);
+            }
+        }
         assert_eq!(exp_f32(-100.0), 0.0);
         assert_eq!(exp_f32(0.0), 1.0);
         assert_eq!(log1p_f32(1e-12), 1e-12);
