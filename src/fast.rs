@@ -18,6 +18,7 @@ use crate::packed::{
     FOLD_THRESHOLD, PackedScene, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, TASK_METRIC, Target,
     split, task_code,
 };
+use crate::reach::{Ball, Reach, Tiling, ball_around};
 use crate::scene::Viewpoint;
 
 /// Items (cells or candidates) per block: one SIMD register of `f32` on AVX2.
@@ -230,10 +231,11 @@ fn parabola_factor<const D3: bool>(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &
 
 /// Twin of `redundancy_log_psi`: ln of the product of the redundancy factors at every lane.
 #[inline(always)]
-fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes) -> F {
+fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, reach: &Reach, q: &Lanes) -> F {
     let params = &scene.params;
     let mut acc = LogAcc::new();
-    for pose in &scene.poses {
+    for &i in reach.poses() {
+        let pose = &scene.poses[i as usize];
         let mut e = [0.0f32; LANES];
         let mut any = false;
         for l in 0..LANES {
@@ -256,12 +258,17 @@ fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes) -> F {
 
 /// Twin of `target_log_psi`: ln Ψ_k at every lane, given the redundancy term.
 #[inline(always)]
-fn target_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes, q_lo: &Lanes, k: usize, redundancy_log: &F) -> F {
-    let t = &scene.targets[k];
-    let first = t.first_parabola as usize;
+fn target_log_psi<const D3: bool>(
+    scene: &PackedScene,
+    reach: &Reach,
+    q: &Lanes,
+    q_lo: &Lanes,
+    k: usize,
+    redundancy_log: &F,
+) -> F {
     let mut acc = LogAcc::new();
-    for p in &scene.parabolas[first..first + t.parabola_count as usize] {
-        parabola_factor::<D3>(q, q_lo, p, &mut acc);
+    for &i in reach.parabolas(k) {
+        parabola_factor::<D3>(q, q_lo, &scene.parabolas[i as usize], &mut acc);
     }
     let mut out = acc.value();
     for l in 0..LANES {
@@ -272,14 +279,21 @@ fn target_log_psi<const D3: bool>(scene: &PackedScene, q: &Lanes, q_lo: &Lanes, 
 
 /// Twin of `reduced_log_psi` (psi_grid.wgsl).
 #[inline(always)]
-fn reduced_log_psi<const D3: bool>(scene: &PackedScene, params: &Params, q: &Lanes, q_lo: &Lanes, redundancy_log: &F) -> F {
+fn reduced_log_psi<const D3: bool>(
+    scene: &PackedScene,
+    reach: &Reach,
+    params: &Params,
+    q: &Lanes,
+    q_lo: &Lanes,
+    redundancy_log: &F,
+) -> F {
     if params.selection != SELECT_REDUCE {
-        return target_log_psi::<D3>(scene, q, q_lo, params.selection as usize, redundancy_log);
+        return target_log_psi::<D3>(scene, reach, q, q_lo, params.selection as usize, redundancy_log);
     }
-    let mut best = target_log_psi::<D3>(scene, q, q_lo, 0, redundancy_log);
+    let mut best = target_log_psi::<D3>(scene, reach, q, q_lo, 0, redundancy_log);
     let mut sum = [1.0f32; LANES];
     for k in 1..scene.targets.len() {
-        let v = target_log_psi::<D3>(scene, q, q_lo, k, redundancy_log);
+        let v = target_log_psi::<D3>(scene, reach, q, q_lo, k, redundancy_log);
         for l in 0..LANES {
             match params.reduction {
                 REDUCE_MIN => best[l] = best[l].min(v[l]),
@@ -350,31 +364,59 @@ pub fn psi_grid(scene: &PackedScene, grid: &Grid, sel: TargetSelection) -> Vec<f
     let params = scene.grid_params(grid, sel);
     let n = grid.cell_count();
     let mut out = vec![0.0f32; n];
-    let task = LANES * BLOCKS_PER_TASK;
-    out.par_chunks_mut(task)
-        .enumerate()
-        .for_each(|(t, chunk)| with_dims!(scene, D3, with_best_isa!(psi_grid_chunk::<D3>(scene, &params, t * task, chunk))));
+    let (nx, rows) = (grid.nx, n / grid.nx.max(1));
+    let band = TILE_ROWS.min(rows.max(1)) * nx;
+    out.par_chunks_mut(band).enumerate().for_each_init(Reach::default, |reach, (t, band_out)| {
+        with_dims!(scene, D3, with_best_isa!(psi_grid_band::<D3>(scene, reach, &params, t * TILE_ROWS, band_out)))
+    });
     out
 }
 
+/// Rows (of x) and columns of the grid tiles that [`psi_grid`] culls the factors for.
+const TILE_ROWS: usize = 16;
+const TILE_COLUMNS: usize = 16;
+
+/// The grid rows `first_row..` held by `out` (whole rows of x; a row is a `(y, z)` pair), tile by
+/// tile of [`TILE_ROWS`] × [`TILE_COLUMNS`] cells, each with only the factors that reach it.
 #[inline(always)]
-fn psi_grid_chunk<const D3: bool>(scene: &PackedScene, params: &Params, first: usize, out: &mut [f32]) {
+fn psi_grid_band<const D3: bool>(scene: &PackedScene, reach: &mut Reach, params: &Params, first_row: usize, out: &mut [f32]) {
     let (nx, ny) = (params.nx as usize, params.ny as usize);
     // Twin of `grid_points`: the shader's two-sum is an f64 sum here.
     let origin: [f64; 3] = std::array::from_fn(|i| params.grid_origin[i] as f64 + params.grid_origin_lo[i] as f64);
     let spacing: [f64; 3] = std::array::from_fn(|i| params.grid_spacing[i] as f64 + params.grid_spacing_lo[i] as f64);
-    for (b, block) in out.chunks_mut(LANES).enumerate() {
-        let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
-        for l in 0..LANES {
-            let cell = first + b * LANES + l.min(block.len() - 1);
-            let (ix, iy, iz) = (cell % nx, (cell / nx) % ny, cell / (nx * ny));
-            (q.x[l], q_lo.x[l]) = split(origin[0] + ix as f64 * spacing[0]);
-            (q.y[l], q_lo.y[l]) = split(origin[1] + iy as f64 * spacing[1]);
-            (q.z[l], q_lo.z[l]) = split(origin[2] + iz as f64 * spacing[2]);
+    let position = |ix: usize, row: usize| -> [f64; 3] {
+        let c = [ix, row % ny, row / ny];
+        std::array::from_fn(|j| origin[j] + c[j] as f64 * spacing[j])
+    };
+    let rows = out.len() / nx;
+    // The band's rows may cross a z-slice: the tiles' y and z ranges are those of all its rows.
+    let (mut lo_yz, mut hi_yz) = ([usize::MAX; 2], [0usize; 2]);
+    for row in first_row..first_row + rows {
+        let yz = [row % ny, row / ny];
+        for j in 0..2 {
+            lo_yz[j] = lo_yz[j].min(yz[j]);
+            hi_yz[j] = hi_yz[j].max(yz[j]);
         }
-        let red = redundancy_log_psi::<D3>(scene, &q);
-        let v = reduced_log_psi::<D3>(scene, params, &q, &q_lo, &red);
-        block.copy_from_slice(&v[..block.len()]);
+    }
+    let corner = |ix: usize, yz: [usize; 2]| position(ix, yz[1] * ny + yz[0]);
+    for x0 in (0..nx).step_by(TILE_COLUMNS) {
+        let x1 = (x0 + TILE_COLUMNS).min(nx);
+        reach.fill(scene, &Ball::around_box(corner(x0, lo_yz), corner(x1 - 1, hi_yz)));
+        for r in 0..rows {
+            let row_out = &mut out[r * nx + x0..r * nx + x1];
+            for (b, block) in row_out.chunks_mut(LANES).enumerate() {
+                let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
+                for l in 0..LANES {
+                    let p = position(x0 + b * LANES + l.min(block.len() - 1), first_row + r);
+                    (q.x[l], q_lo.x[l]) = split(p[0]);
+                    (q.y[l], q_lo.y[l]) = split(p[1]);
+                    (q.z[l], q_lo.z[l]) = split(p[2]);
+                }
+                let red = redundancy_log_psi::<D3>(scene, reach, &q);
+                let v = reduced_log_psi::<D3>(scene, reach, params, &q, &q_lo, &red);
+                block.copy_from_slice(&v[..block.len()]);
+            }
+        }
     }
 }
 
@@ -393,32 +435,83 @@ fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
     (q, q_lo)
 }
 
-/// Twin of the `psi_candidates` kernel: ln Ψ_k(q) for every pair, candidate-major.
+/// Twin of the `psi_candidates` kernel: ln Ψ_k(q) for every pair, candidate-major. The
+/// candidates are evaluated tile by tile ([`Tiling`]), each tile with only the factors that reach
+/// it ([`Reach`]); the results land in the request's order.
 pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
     let nt = scene.targets.len();
     let mut out = vec![0.0f32; cands.len() * nt];
     if out.is_empty() {
         return out;
     }
-    let task = LANES * BLOCKS_PER_TASK;
-    out.par_chunks_mut(task * nt)
-        .zip(cands.par_chunks(task))
-        .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(psi_candidates_chunk::<D3>(scene, cands, out))));
+    let o = &scene.origin;
+    let points: Vec<[f64; 3]> = cands.par_iter().map(|c| [c.position.x - o.x, c.position.y - o.y, c.position.z - o.z]).collect();
+    let tiling = Tiling::new(&points);
+    let tiles: Vec<&[u32]> = tiling.tiles().collect();
+    let rows = ScatteredRows::new(&mut out, nt);
+    tiles.par_iter().for_each_init(Reach::default, |reach, tile| {
+        reach.fill(scene, &ball_around(&points, tile));
+        with_dims!(scene, D3, with_best_isa!(psi_candidates_tile::<D3>(scene, reach, &points, tile, &rows)))
+    });
     out
 }
 
+/// The candidates `tile` (indices into `points`), with the factors of `reach`.
 #[inline(always)]
-fn psi_candidates_chunk<const D3: bool>(scene: &PackedScene, cands: &[Viewpoint], out: &mut [f32]) {
+fn psi_candidates_tile<const D3: bool>(
+    scene: &PackedScene,
+    reach: &Reach,
+    points: &[[f64; 3]],
+    tile: &[u32],
+    rows: &ScatteredRows,
+) {
     let nt = scene.targets.len();
-    for (block, out) in cands.chunks(LANES).zip(out.chunks_mut(LANES * nt)) {
-        let (q, q_lo) = candidate_lanes(scene, block);
-        let red = redundancy_log_psi::<D3>(scene, &q);
+    for block in tile.chunks(LANES) {
+        let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
+        for l in 0..LANES {
+            let p = &points[block[l.min(block.len() - 1)] as usize];
+            (q.x[l], q_lo.x[l]) = split(p[0]);
+            (q.y[l], q_lo.y[l]) = split(p[1]);
+            (q.z[l], q_lo.z[l]) = split(p[2]);
+        }
+        let red = redundancy_log_psi::<D3>(scene, reach, &q);
         for k in 0..nt {
-            let v = target_log_psi::<D3>(scene, &q, &q_lo, k, &red);
-            for l in 0..block.len() {
-                out[l * nt + k] = v[l];
+            let v = target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
+            for (l, &i) in block.iter().enumerate() {
+                // SAFETY: the tiles are disjoint parts of one permutation of the candidates, so
+                // each (candidate, target) slot is written by exactly one task, once.
+                unsafe { rows.write(i as usize, k, v[l]) };
             }
         }
+    }
+}
+
+/// A candidate-major output (`columns` values a row) that parallel tasks fill by row, each task
+/// its own rows, in no particular order.
+struct ScatteredRows<'a> {
+    ptr: *mut f32,
+    rows: usize,
+    columns: usize,
+    _out: std::marker::PhantomData<&'a mut [f32]>,
+}
+
+// SAFETY: tasks write disjoint slots (see `write`), and the output stays borrowed while shared.
+unsafe impl Sync for ScatteredRows<'_> {}
+
+impl<'a> ScatteredRows<'a> {
+    fn new(out: &'a mut [f32], columns: usize) -> ScatteredRows<'a> {
+        ScatteredRows { ptr: out.as_mut_ptr(), rows: out.len() / columns, columns, _out: std::marker::PhantomData }
+    }
+
+    /// Writes `value` at (`row`, `column`).
+    ///
+    /// # Safety
+    /// No other task may read or write that slot while the output is shared.
+    #[inline(always)]
+    unsafe fn write(&self, row: usize, column: usize, value: f32) {
+        assert!(row < self.rows && column < self.columns);
+        // SAFETY: in bounds (asserted); exclusive by the caller's promise.
+        unsafe { *self.ptr.add(row * self.columns + column) = value };
     }
 }
 
@@ -609,10 +702,11 @@ const UTILITY_TASK: usize = LANES * BLOCKS_PER_TASK;
 /// Twin of the `utility` kernel: `U(q)` of every candidate.
 pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32> {
     let params = Params { task: task_code(task), ..scene.params };
+    let reach = Reach::all(scene);
     let mut out = vec![0.0f32; cands.len()];
     out.par_chunks_mut(UTILITY_TASK)
         .zip(cands.par_chunks(UTILITY_TASK))
-        .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &params, cands, out))));
+        .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &reach, &params, cands, out))));
     out
 }
 
@@ -620,7 +714,7 @@ pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32>
 /// invisible target per invocation, this gathers the visible (candidate, target) pairs of the
 /// chunk by target first, so that every lane of a block evaluates a visible pair.
 #[inline(always)]
-fn utility_chunk<const D3: bool>(scene: &PackedScene, params: &Params, cands: &[Viewpoint], out: &mut [f32]) {
+fn utility_chunk<const D3: bool>(scene: &PackedScene, reach: &Reach, params: &Params, cands: &[Viewpoint], out: &mut [f32]) {
     let n = cands.len();
     let nt = scene.targets.len();
     let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
@@ -670,7 +764,7 @@ fn utility_chunk<const D3: bool>(scene: &PackedScene, params: &Params, cands: &[
                 q.y[l] = pos[1][i];
                 q.z[l] = pos[2][i];
             }
-            let red = redundancy_log_psi::<D3>(scene, &q);
+            let red = redundancy_log_psi::<D3>(scene, reach, &q);
             redundancy[base..base + len].copy_from_slice(&red[..len]);
         }
     }
@@ -692,7 +786,7 @@ fn utility_chunk<const D3: bool>(scene: &PackedScene, params: &Params, cands: &[
                 q_lo.z[l] = pos_lo[2][i];
                 red[l] = redundancy[i];
             }
-            let log_psi = target_log_psi::<D3>(scene, &q, &q_lo, k, &red);
+            let log_psi = target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
             let mut inv_psi = [0.0f32; LANES];
             for l in 0..LANES {
                 inv_psi[l] = exp_f32(-log_psi[l]);
@@ -737,6 +831,7 @@ pub fn argmax_reduce(utilities: &[f32]) -> Option<Best> {
 /// The best candidate without keeping every utility: per-task argmax, then a reduction.
 pub fn best(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Option<Best> {
     let params = Params { task: task_code(task), ..scene.params };
+    let reach = Reach::all(scene);
     let task = UTILITY_TASK;
     cands
         .par_chunks(task)
@@ -744,7 +839,7 @@ pub fn best(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Option<Best
         .filter_map(|(t, cands)| {
             let mut u = [0.0f32; UTILITY_TASK];
             let u = &mut u[..cands.len()];
-            with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &params, cands, u)));
+            with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &reach, &params, cands, u)));
             argmax_reduce(u).map(|b| Best { index: b.index + t * task, ..b })
         })
         .reduce_with(|a, b| if argmax_better(b.utility as f32, b.index, a.utility as f32, a.index) { b } else { a })

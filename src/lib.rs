@@ -20,6 +20,7 @@ pub mod nbv;
 pub mod packed;
 #[cfg(feature = "cli")]
 pub mod plot_style;
+pub mod reach;
 pub mod reference;
 pub mod scene;
 pub mod sensor;

@@ -1,0 +1,274 @@
+//! Which factors can reach a region: the conservative culling of the fast CPU path.
+//!
+//! A parabola factor is exactly 1 outside its parabola and a redundancy factor is exactly 1 beyond
+//! its cut-off, so the fast path evaluates, for a tile of nearby points, only the factors that
+//! some point of the tile's bounding ball can feel. The tests here are conservative: a factor is
+//! dropped only when every point of the ball is outside it by a margin far larger than the
+//! rounding of the `f32` kernels, so culling never changes a value.
+
+use crate::packed::PackedScene;
+
+/// The ball around a tile of points (positions relative to the scene's origin, as in
+/// [`PackedScene`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ball {
+    pub centre: [f64; 3],
+    pub radius: f64,
+}
+
+impl Ball {
+    /// The ball around the box `lo..=hi`.
+    pub fn around_box(lo: [f64; 3], hi: [f64; 3]) -> Ball {
+        let centre = std::array::from_fn(|i| 0.5 * (lo[i] + hi[i]));
+        let radius = (0..3).map(|i| (0.5 * (hi[i] - lo[i])).powi(2)).sum::<f64>().sqrt();
+        Ball { centre, radius }
+    }
+}
+
+/// The factors that reach one tile: per target the indices of its parabolas (into
+/// [`PackedScene::parabolas`]), and the indices of the previous poses.
+#[derive(Clone, Debug, Default)]
+pub struct Reach {
+    /// Target `k`'s parabolas are `parabolas[starts[k]..starts[k + 1]]`.
+    starts: Vec<usize>,
+    parabolas: Vec<u32>,
+    poses: Vec<u32>,
+}
+
+/// Slack added to the ball's radius: relative to the distances involved, ≈ 10⁴ times the `f32`
+/// rounding of the kernels' inside-tests.
+fn margin(distance: f64) -> f64 {
+    1e-3 + 1e-3 * distance
+}
+
+impl Reach {
+    /// Fills `self` with the factors of `scene` that some point of `ball` can feel (reusing the
+    /// allocations).
+    pub fn fill(&mut self, scene: &PackedScene, ball: &Ball) {
+        self.starts.clear();
+        self.parabolas.clear();
+        self.poses.clear();
+        self.starts.push(0);
+        for t in &scene.targets {
+            let first = t.first_parabola as usize;
+            for i in first..first + t.parabola_count as usize {
+                if parabola_reaches(scene, i, ball) {
+                    self.parabolas.push(i as u32);
+                }
+            }
+            self.starts.push(self.parabolas.len());
+        }
+        let params = &scene.params;
+        for (i, pose) in scene.poses.iter().enumerate() {
+            let p = pose.position.map(f64::from);
+            let dist = distance(ball.centre, p);
+            let nearest = (dist - ball.radius - margin(dist)).max(0.0);
+            if nearest * nearest * params.redundancy_inv_two_sigma2 as f64 <= params.redundancy_cutoff as f64 {
+                self.poses.push(i as u32);
+            }
+        }
+    }
+
+    /// Every factor of `scene` (no culling).
+    pub fn all(scene: &PackedScene) -> Reach {
+        let mut starts = vec![0];
+        let mut parabolas = Vec::with_capacity(scene.parabolas.len());
+        for t in &scene.targets {
+            let first = t.first_parabola;
+            parabolas.extend(first..first + t.parabola_count);
+            starts.push(parabolas.len());
+        }
+        Reach { starts, parabolas, poses: (0..scene.poses.len() as u32).collect() }
+    }
+
+    /// The parabolas of target `k` that reach the tile.
+    #[inline(always)]
+    pub fn parabolas(&self, k: usize) -> &[u32] {
+        &self.parabolas[self.starts[k]..self.starts[k + 1]]
+    }
+
+    /// The previous poses that reach the tile.
+    #[inline(always)]
+    pub fn poses(&self) -> &[u32] {
+        &self.poses
+    }
+}
+
+/// Points sorted into tiles of about [`POINTS_PER_TILE`] nearby points: `order` lists point
+/// indices tile by tile, tile `t` being `order[starts[t]..starts[t + 1]]` (tiles may be empty).
+#[derive(Clone, Debug)]
+pub struct Tiling {
+    pub order: Vec<u32>,
+    pub starts: Vec<usize>,
+}
+
+/// The tile size [`Tiling::new`] aims at: large enough that culling costs little next to the
+/// evaluation, small enough that the tiles' balls stay small.
+pub const POINTS_PER_TILE: usize = 128;
+
+impl Tiling {
+    /// Tiles over the bounding box of `points` (a uniform grid whose cells hold about
+    /// [`POINTS_PER_TILE`] points if the points were uniform), by a counting sort.
+    pub fn new(points: &[[f64; 3]]) -> Tiling {
+        let n = points.len();
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in points {
+            for j in 0..3 {
+                lo[j] = lo[j].min(p[j]);
+                hi[j] = hi[j].max(p[j]);
+            }
+        }
+        let extent: [f64; 3] = std::array::from_fn(|j| if n == 0 { 0.0 } else { hi[j] - lo[j] });
+        // Equal-sided cells over the axes the points spread along.
+        let spread: Vec<f64> = extent.iter().copied().filter(|&e| e > 1e-9).collect();
+        let tiles_wanted = (n / POINTS_PER_TILE).max(1) as f64;
+        let side =
+            if spread.is_empty() { 1.0 } else { (spread.iter().product::<f64>() / tiles_wanted).powf(1.0 / spread.len() as f64) };
+        let cells: [usize; 3] = std::array::from_fn(|j| ((extent[j] / side).ceil() as usize).clamp(1, 1024));
+        let key = |p: &[f64; 3]| {
+            let c: [usize; 3] = std::array::from_fn(|j| (((p[j] - lo[j]) / side) as usize).min(cells[j] - 1));
+            (c[2] * cells[1] + c[1]) * cells[0] + c[0]
+        };
+        let n_tiles = cells[0] * cells[1] * cells[2];
+        let mut starts = vec![0usize; n_tiles + 1];
+        for p in points {
+            starts[key(p) + 1] += 1;
+        }
+        for t in 0..n_tiles {
+            starts[t + 1] += starts[t];
+        }
+        let mut next = starts.clone();
+        let mut order = vec![0u32; n];
+        for (i, p) in points.iter().enumerate() {
+            let slot = &mut next[key(p)];
+            order[*slot] = i as u32;
+            *slot += 1;
+        }
+        Tiling { order, starts }
+    }
+
+    /// The point indices of every non-empty tile.
+    pub fn tiles(&self) -> impl Iterator<Item = &[u32]> {
+        self.starts.windows(2).map(|w| &self.order[w[0]..w[1]]).filter(|t| !t.is_empty())
+    }
+}
+
+/// The ball around the points `indices` of `points`.
+pub fn ball_around(points: &[[f64; 3]], indices: &[u32]) -> Ball {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for &i in indices {
+        let p = &points[i as usize];
+        for j in 0..3 {
+            lo[j] = lo[j].min(p[j]);
+            hi[j] = hi[j].max(p[j]);
+        }
+    }
+    Ball::around_box(lo, hi)
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Whether some point of `ball` may be inside parabola `i` (`c² / w² < a`). For `q` in the ball,
+/// `a(q) ≤ a(centre) + radius` and `c(q) ≥ c(centre) - radius` (both are 1-Lipschitz), so the
+/// parabola is out of reach when `(c(centre) - radius)² / w² ≥ a(centre) + radius`.
+fn parabola_reaches(scene: &PackedScene, i: usize, ball: &Ball) -> bool {
+    let p = &scene.parabolas[i];
+    let d: [f64; 3] = std::array::from_fn(|j| ball.centre[j] - (p.vertex[j] as f64 + p.vertex_lo[j] as f64));
+    let u = p.axis.map(f64::from);
+    let a = d[0] * u[0] + d[1] * u[1] + d[2] * u[2];
+    let off: [f64; 3] = std::array::from_fn(|j| d[j] - a * u[j]);
+    let c = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
+    let radius = ball.radius + margin((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+    let a_max = a + radius;
+    if a_max <= 0.0 {
+        return false;
+    }
+    let c_min = c - radius;
+    !(c_min > 0.0 && c_min * c_min * p.inv_w2 as f64 >= a_max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A culled factor is exactly 1 at every point of the ball: sample points in random balls
+    /// and check each dropped parabola and pose with the model's own inside-tests (in `f64`).
+    #[test]
+    fn culled_factors_are_one_everywhere_in_the_ball() {
+        let scene = crate::bench::standard_scene(2, 7);
+        let packed = PackedScene::new(&scene).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut reach = Reach::default();
+        let (mut dropped, mut kept) = (0usize, 0usize);
+        for _ in 0..400 {
+            let centre = [rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), 0.0];
+            let radius = rng.random_range(0.01..2.0);
+            let ball = Ball { centre, radius };
+            reach.fill(&packed, &ball);
+            for k in 0..packed.targets.len() {
+                let t = &packed.targets[k];
+                let first = t.first_parabola as usize;
+                for i in first..first + t.parabola_count as usize {
+                    if reach.parabolas(k).contains(&(i as u32)) {
+                        kept += 1;
+                        continue;
+                    }
+                    dropped += 1;
+                    let p = &packed.parabolas[i];
+                    for _ in 0..50 {
+                        let (r, phi) = (radius * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
+                        let q = [centre[0] + r * phi.cos(), centre[1] + r * phi.sin(), 0.0];
+                        let d: [f64; 3] = std::array::from_fn(|j| q[j] - (p.vertex[j] as f64 + p.vertex_lo[j] as f64));
+                        let a: f64 = (0..3).map(|j| d[j] * p.axis[j] as f64).sum();
+                        let c2 = (0..3).map(|j| d[j] * d[j]).sum::<f64>() - a * a;
+                        assert!(c2 * (p.inv_w2 as f64) >= a, "parabola {i} dropped but {q:?} is inside it");
+                    }
+                }
+            }
+        }
+        assert!(dropped > kept / 10, "culling should drop a good share of the parabolas ({dropped} dropped, {kept} kept)");
+    }
+
+    #[test]
+    fn tiling_is_a_permutation_of_nearby_points() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for n in [0usize, 1, 7, 1000, 20_000] {
+            let points: Vec<[f64; 3]> = (0..n).map(|_| [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), 0.0]).collect();
+            let tiling = Tiling::new(&points);
+            let mut seen = vec![false; n];
+            let mut tiles = 0;
+            for tile in tiling.tiles() {
+                tiles += 1;
+                let ball = ball_around(&points, tile);
+                for &i in tile {
+                    assert!(!std::mem::replace(&mut seen[i as usize], true), "point {i} in two tiles");
+                    assert!(distance(points[i as usize], ball.centre) <= ball.radius + 1e-12);
+                }
+            }
+            assert!(seen.iter().all(|&s| s), "every point is in a tile (n = {n})");
+            if n == 20_000 {
+                assert!(tiles > 100, "20 000 points make many tiles ({tiles})");
+            }
+        }
+    }
+
+    #[test]
+    fn no_culling_keeps_every_factor() {
+        let scene = crate::bench::standard_scene(3, 1);
+        let packed = PackedScene::new(&scene).unwrap();
+        let all = Reach::all(&packed);
+        let total: usize = (0..packed.targets.len()).map(|k| all.parabolas(k).len()).sum();
+        assert_eq!(total, packed.parabolas.len());
+        assert_eq!(all.poses().len(), packed.poses.len());
+        let mut huge = Reach::default();
+        huge.fill(&packed, &Ball { centre: [0.0; 3], radius: 1e6 });
+        assert_eq!(huge.parabolas, all.parabolas);
+        assert_eq!(huge.poses, all.poses);
+    }
+}

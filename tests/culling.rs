@@ -1,0 +1,56 @@
+//! The fast CPU path culls factors per tile of candidates or grid cells (`permap::reach`): on the
+//! dense standard scene, with candidates clustered, spread and far outside the room, and on grids
+//! whose sizes are not multiples of the tile, it still matches the `f64` reference.
+
+mod common;
+
+use permap::scene::Viewpoint;
+use permap::{Grid, Reduction, TargetSelection, bench, verify};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Candidates in tight clusters (tiles much smaller than a factor), spread over the room, and a
+/// few far outside it (tiles that stretch across everything).
+fn mixed_candidates(dims: usize, n: usize, seed: u64) -> Vec<Viewpoint> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let z = |rng: &mut ChaCha8Rng, spread: f64| if dims == 3 { rng.random_range(0.0..spread) } else { 0.0 };
+    (0..n)
+        .map(|i| {
+            let (x, y, zz) = match i % 10 {
+                0 => (rng.random_range(-40.0..40.0), rng.random_range(-40.0..40.0), z(&mut rng, 20.0)),
+                1..=4 => {
+                    let c = (i % 7) as f64;
+                    (1.0 + c + rng.random_range(-0.05..0.05), 2.0 + 0.5 * c + rng.random_range(-0.05..0.05), z(&mut rng, 0.1))
+                }
+                _ => (rng.random_range(0.0..10.0), rng.random_range(0.0..10.0), z(&mut rng, 3.0)),
+            };
+            let mut v = Viewpoint::planar(x, y, rng.random_range(0.0..std::f64::consts::TAU));
+            v.position.z = zz;
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn culled_candidate_sets_match_the_reference() {
+    let mut cpu = common::gpu::cpu_evaluator();
+    for dims in [2, 3] {
+        let scene = bench::standard_scene(dims, 2024);
+        let cands = mixed_candidates(dims, 12_000, dims as u64);
+        let c = verify::check_candidates(&mut cpu, &scene, &cands).unwrap();
+        assert!(c.passed(), "{dims}D: {}", c.summary());
+    }
+}
+
+#[test]
+fn culled_grids_of_awkward_sizes_match_the_reference() {
+    let mut cpu = common::gpu::cpu_evaluator();
+    for (dims, nx, ny, nz) in [(2, 37, 53, 1), (2, 200, 3, 1), (3, 21, 19, 7), (3, 5, 3, 40)] {
+        let scene = bench::standard_scene(dims, 2024);
+        let grid = Grid::new(dims, scene.bounds, nx, ny, nz).unwrap();
+        for sel in [TargetSelection::Target(3), TargetSelection::Reduce(Reduction::Mean)] {
+            let c = verify::check_grid(&mut cpu, &scene, &grid, sel).unwrap();
+            assert!(c.passed(), "{dims}D {nx}x{ny}x{nz} {sel:?}: {}", c.summary());
+        }
+    }
+}
