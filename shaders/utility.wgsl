@@ -204,26 +204,44 @@ fn group_gains(t: Target, s: Sight, inv_psi: vec4<f32>) -> vec4<f32> {
     return select(vec4<f32>(0.0), gains, s.visible);
 }
 
-// U(q) of the eight candidates of groups ga and gb.
+// Whether some candidate of `g` sees the target at `target_position`.
+fn group_sees(g: Group, target_position: vec3<f32>) -> bool {
+    return any(group_sight(g, target_position).visible);
+}
+
+// U(q) of the eight candidates of groups ga and gb. First the targets some of them see (a bit
+// set per 32 targets), then ln Psi and the gains of those targets only. The second part is a loop
+// over the set bits, not an `if` per target: lavapipe runs the body of an `if` even when no lane
+// takes it, but leaves a loop as soon as no lane has an iteration left, so a target that none of
+// a SIMD batch's candidates sees costs only its visibility test.
 fn candidate_utilities(ga: Group, gb: Group) -> Halves {
     var redundancy_log = Halves(vec4<f32>(0.0), vec4<f32>(0.0));
     var have_redundancy = false;
     var ua = vec4<f32>(0.0);
     var ub = vec4<f32>(0.0);
-    for (var k = 0u; k < params.n_targets; k = k + 1u) {
-        // Only the position for the visibility test (on lavapipe every loaded member is a gather).
-        let target_position = targets[k].position;
-        let sa = group_sight(ga, target_position);
-        let sb = group_sight(gb, target_position);
-        // An `if` on the invocation's candidates, never a `continue`: k stays uniform. With the
-        // candidates in a coherent order, it is uniform across a SIMD batch (warp) and skips the
-        // targets none of them sees.
-        if (any(sa.visible) || any(sb.visible)) {
-            if (!have_redundancy) {
-                redundancy_log = redundancy_log_psi8(ga.q, gb.q);
-                have_redundancy = true;
+    for (var base = 0u; base < params.n_targets; base = base + 32u) {
+        let end = min(base + 32u, params.n_targets);
+        var seen = 0u;
+        for (var k = base; k < end; k = k + 1u) {
+            // Only the position (on lavapipe every loaded member is a gather).
+            let target_position = targets[k].position;
+            let sees = group_sees(ga, target_position) || group_sees(gb, target_position);
+            seen = seen | select(0u, 1u << (k - base), sees);
+        }
+        if (seen != 0u && !have_redundancy) {
+            redundancy_log = redundancy_log_psi8(ga.q, gb.q);
+            have_redundancy = true;
+        }
+        // Ascending k, as the CPU twin sums them.
+        loop {
+            if (seen == 0u) {
+                break;
             }
+            let k = base + firstTrailingBit(seen);
+            seen = seen & (seen - 1u);
             let t = targets[k];
+            let sa = group_sight(ga, t.position);
+            let sb = group_sight(gb, t.position);
             let l = target_log_psi8(ga.q, gb.q, k, redundancy_log);
             ua = ua + group_gains(t, sa, exp(-l.a));
             ub = ub + group_gains(t, sb, exp(-l.b));

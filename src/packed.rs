@@ -136,7 +136,7 @@ pub struct Candidate {
     pub yaw: f32,
     pub position_lo: [f32; 3],
     /// The candidate's index in the request (the argmax reports it; the utility kernel sees the
-    /// candidates in [`PackedScene::coherent_order`]).
+    /// candidates in [`PackedScene::candidates_coherent`]).
     pub index: u32,
 }
 const _: () = assert!(size_of::<Candidate>() == 32);
@@ -209,7 +209,7 @@ pub struct PackedScene {
     pub dims: usize,
     /// The origin (bounds centre) every position is relative to, in `f64`.
     pub origin: Vec3,
-    /// The scene's bounds (for [`PackedScene::coherent_order`]).
+    /// The scene's bounds (for [`PackedScene::candidates_coherent`]).
     pub bounds_min: Vec3,
     pub bounds_max: Vec3,
     pub targets: Vec<Target>,
@@ -424,74 +424,84 @@ impl PackedScene {
         p
     }
 
-    /// The candidates relative to the origin, and their pitches (empty in 2D).
+    /// The candidates relative to the origin in request order, each with its index, and their pitches (empty in 2D).
     pub fn candidates(&self, cands: &[Viewpoint]) -> (Vec<Candidate>, Vec<f32>) {
-        self.candidates_in_order(cands, None)
-    }
-
-    /// The candidates `order[0], order[1], ...` (all of them, in order, for `None`), each with its
-    /// index in `cands`, and their pitches (empty in 2D).
-    pub fn candidates_in_order(&self, cands: &[Viewpoint], order: Option<&[u32]>) -> (Vec<Candidate>, Vec<f32>) {
         use rayon::prelude::*;
-        let o = self.origin;
-        let n = order.map_or(cands.len(), |v| v.len());
-        let at = |j: usize| order.map_or(j, |v| v[j] as usize);
-        let packed = (0..n)
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|j| {
-                let i = at(j);
-                let c = &cands[i];
-                let (position, position_lo) = rel_split(&c.position, &o);
-                Candidate { position, yaw: crate::fast::wrap_yaw(c.yaw) as f32, position_lo, index: i as u32 }
-            })
-            .collect();
-        let pitches = if self.dims == 3 {
-            (0..n).into_par_iter().with_min_len(4096).map(|j| cands[at(j)].pitch as f32).collect()
-        } else {
-            Vec::new()
-        };
+        let packed = cands.par_iter().enumerate().with_min_len(4096).map(|(i, c)| self.candidate(i, c)).collect();
+        let pitches =
+            if self.dims == 3 { cands.par_iter().with_min_len(4096).map(|c| c.pitch as f32).collect() } else { Vec::new() };
         (packed, pitches)
     }
 
-    /// A permutation of `cands` that puts candidates with similar views next to each other: a
-    /// counting sort by (cell of a 32 x 32 (x 8) grid over the scene's bounds, heading in 32 bins
-    /// (x pitch in 4)). Neighbouring candidates then see the same targets, so the utility kernel's
-    /// per-target branch (`any(visible)`) is uniform across a SIMD batch or warp and skips the
-    /// targets none of them sees. Every candidate is still evaluated; only the order changes.
-    pub fn coherent_order(&self, cands: &[Viewpoint]) -> Vec<u32> {
-        use std::f64::consts::TAU;
+    /// Candidate `i` of a request, packed.
+    fn candidate(&self, i: usize, c: &Viewpoint) -> Candidate {
+        let (position, position_lo) = rel_split(&c.position, &self.origin);
+        Candidate { position, yaw: crate::fast::wrap_yaw(c.yaw) as f32, position_lo, index: i as u32 }
+    }
+
+    /// Packs the candidates into `scratch` in a coherent order that puts similar views next to
+    /// each other (`scratch.packed`, and `scratch.pitches`, empty in 2D): a counting sort by (cell
+    /// of a 32 x 32 (x 8) grid over the scene's bounds, heading in 32 bins (x pitch in 4)).
+    /// Neighbouring candidates then see the same targets, so the utility kernel's per-target work
+    /// is uniform across a SIMD batch or warp and skips the targets none of them sees. Every
+    /// candidate is still evaluated and keeps its request index ([`Candidate::index`]); only the
+    /// order changes. The keys and the packing run in parallel, reading the request in order; the
+    /// scratch keeps its memory, so repeated calls at one size allocate nothing.
+    pub fn candidates_coherent(&self, cands: &[Viewpoint], scratch: &mut CoherentScratch) {
+        use rayon::prelude::*;
+        use std::f64::consts::{FRAC_PI_2, PI, TAU};
         const CELLS: usize = 32;
         const HEADINGS: usize = 32;
-        let (nz, pitches) = if self.dims == 3 { (8, 4) } else { (1, 1) };
+        let (nz, pitch_bins) = if self.dims == 3 { (8, 4) } else { (1, 1) };
         let extent = (self.bounds_max - self.bounds_min).map(|e| e.max(1e-12));
         let bin = |v: f64, lo: f64, e: f64, n: usize| (((v - lo) / e * n as f64) as isize).clamp(0, n as isize - 1) as usize;
-        let key = |c: &Viewpoint| {
+        let CoherentScratch { keyed, start, packed, pitches } = scratch;
+        keyed.clear();
+        keyed.par_extend(cands.par_iter().enumerate().with_min_len(4096).map(|(i, c)| {
+            let packed = self.candidate(i, c);
             let p = &c.position;
             let ix = bin(p.x, self.bounds_min.x, extent.x, CELLS);
             let iy = bin(p.y, self.bounds_min.y, extent.y, CELLS);
             let iz = bin(p.z, self.bounds_min.z, extent.z, nz);
-            let ih = bin(crate::fast::wrap_yaw(c.yaw).rem_euclid(TAU), 0.0, TAU, HEADINGS);
-            let ip = bin(c.pitch, -std::f64::consts::FRAC_PI_2, std::f64::consts::PI, pitches);
-            (((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitches + ip
-        };
-        let n_keys = CELLS * CELLS * nz * HEADINGS * pitches;
-        let keys: Vec<u32> = cands.iter().map(|c| key(c) as u32).collect();
-        let mut start = vec![0u32; n_keys + 1];
-        for &k in &keys {
-            start[k as usize + 1] += 1;
+            let ih = bin(packed.yaw as f64, 0.0, TAU, HEADINGS);
+            let ip = bin(c.pitch, -FRAC_PI_2, PI, pitch_bins);
+            ((((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32), packed)
+        }));
+        let n_keys = CELLS * CELLS * nz * HEADINGS * pitch_bins;
+        start.clear();
+        start.resize(n_keys + 1, 0);
+        for (k, _) in keyed.iter() {
+            start[*k as usize + 1] += 1;
         }
         for i in 0..n_keys {
             start[i + 1] += start[i];
         }
-        let mut order = vec![0u32; cands.len()];
-        for (i, &k) in keys.iter().enumerate() {
-            let slot = &mut start[k as usize];
-            order[*slot as usize] = i as u32;
+        packed.clear();
+        packed.reserve(cands.len());
+        let slots = packed.spare_capacity_mut();
+        for (k, c) in keyed.iter() {
+            let slot = &mut start[*k as usize];
+            slots[*slot as usize].write(*c);
             *slot += 1;
         }
-        order
+        // SAFETY: the counting sort's slots are a permutation of 0..n, so all n were written.
+        unsafe { packed.set_len(cands.len()) };
+        pitches.clear();
+        if self.dims == 3 {
+            pitches.par_extend(packed.par_iter().with_min_len(4096).map(|c| cands[c.index as usize].pitch as f32));
+        }
     }
+}
+
+/// The host memory of [`PackedScene::candidates_coherent`], kept between calls.
+#[derive(Debug, Default)]
+pub struct CoherentScratch {
+    keyed: Vec<(u32, Candidate)>,
+    start: Vec<u32>,
+    /// The packed candidates, in the coherent order.
+    pub packed: Vec<Candidate>,
+    /// Their pitches (3D; empty in 2D).
+    pub pitches: Vec<f32>,
 }
 
 /// The exponent beyond which a redundancy factor of strength `delta` is exactly 1 in `f32`.

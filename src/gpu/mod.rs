@@ -15,8 +15,8 @@ use crate::error::{PermapError, Result};
 use crate::fast;
 use crate::grid::{Grid, TargetSelection};
 use crate::packed::{
-    ArgmaxPartial, Candidate, MAX_WORKGROUPS_PER_DIM, PSI_POINTS_PER_INVOCATION, PackedScene, Params, REDUCE_SIZE, SELECT_REDUCE,
-    UTILITY_ITEMS_PER_WORKGROUP, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE, task_code,
+    ArgmaxPartial, Candidate, CoherentScratch, MAX_WORKGROUPS_PER_DIM, PSI_POINTS_PER_INVOCATION, PackedScene, Params,
+    REDUCE_SIZE, SELECT_REDUCE, UTILITY_ITEMS_PER_WORKGROUP, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE, task_code,
 };
 use crate::scene::Viewpoint;
 use shaders::{Module, SceneArrays};
@@ -196,6 +196,8 @@ pub struct GpuContext {
     max_binding: u64,
     max_buffer: u64,
     max_groups: u32,
+    /// Host memory of the utility's candidate packing, kept between calls.
+    scratch: CoherentScratch,
 }
 
 impl GpuContext {
@@ -281,6 +283,7 @@ impl GpuContext {
             max_binding,
             max_buffer: limits.max_buffer_size,
             max_groups,
+            scratch: CoherentScratch::default(),
         })
     }
 
@@ -681,14 +684,15 @@ impl GpuContext {
         self.ensure(Slot::Readback, rb_bytes)?;
         // A coherent order (similar views side by side): the kernel's per-target branch then skips
         // the targets no candidate of a SIMD batch (warp) sees. The kernel reports request indices.
-        let order = scene.coherent_order(cands);
-        let (packed, pitches) = scene.candidates_in_order(cands, Some(&order));
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scene.candidates_coherent(cands, &mut scratch);
+        let (packed, pitches) = (&scratch.packed, &scratch.pitches);
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
         let mut start = 0;
         let mut chunk_index = 0;
         while start < total {
             let n = chunk.min(total - start);
-            self.upload_candidates(&packed, &pitches, start, n);
+            self.upload_candidates(packed, pitches, start, n);
             let params =
                 Params { n_items: n as u32, item_offset: start as u32, partial_offset: (groups + chunk_index) as u32, ..base };
             let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
@@ -715,7 +719,7 @@ impl GpuContext {
         // The utilities come back in the coherent order: put each at its request index.
         let mut utilities = vec![0.0f32; if write_all { total as usize } else { 0 }];
         for (j, &w) in words[..utilities.len()].iter().enumerate() {
-            utilities[order[j] as usize] = f32::from_bits(w);
+            utilities[packed[j].index as usize] = f32::from_bits(w);
         }
         let results: &[ArgmaxPartial] = bytemuck::cast_slice(&words[results_at as usize / 4..]);
         let mut best: Option<Best> = None;
@@ -727,6 +731,7 @@ impl GpuContext {
                 best = Some(Best { index: r.index as usize, utility: v });
             }
         }
+        self.scratch = scratch;
         Ok((utilities, best))
     }
 }
