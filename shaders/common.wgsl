@@ -77,7 +77,7 @@ struct Params {
     grid_spacing: vec3<f32>,
     ny: u32,
     grid_origin_lo: vec3<f32>,
-    _pad1: u32,
+    redundancy_reach: f32,
     grid_spacing_lo: vec3<f32>,
     _pad2: u32,
     nz: u32,
@@ -210,18 +210,46 @@ fn pose_factor(x: vec4<f32>, y: vec4<f32>, z: vec4<f32>, pose: vec3<f32>) -> vec
 }
 
 // The redundancy term of four points.
+// The first previous pose (they are sorted by x) with x >= `x`: a binary search.
+fn first_pose_from(x: f32) -> u32 {
+    var lo = 0u;
+    var hi = params.n_poses;
+    loop {
+        if (lo >= hi) {
+            break;
+        }
+        let mid = (lo + hi) / 2u;
+        let below = poses[mid].position.x < x;
+        lo = select(lo, mid + 1u, below);
+        hi = select(mid, hi, below);
+    }
+    return lo;
+}
+
+fn min4(v: vec4<f32>) -> f32 {
+    return min(min(v.x, v.y), min(v.z, v.w));
+}
+
+fn max4(v: vec4<f32>) -> f32 {
+    return max(max(v.x, v.y), max(v.z, v.w));
+}
+
 fn redundancy_log_psi(q: Points) -> vec4<f32> {
     let x = q.x + q.x_lo;
     let y = q.y + q.y_lo;
     let z = q.z + q.z_lo;
     var acc = log_acc_new();
-    for (var i = 0u; i < params.n_poses; i = i + 1u) {
-        log_acc_mul(&acc, pose_factor(x, y, z, poses[i].position));
+    let end_x = max4(x) + params.redundancy_reach;
+    for (var i = first_pose_from(min4(x) - params.redundancy_reach); i < params.n_poses; i = i + 1u) {
+        let pose = poses[i].position;
+        if (pose.x > end_x) {
+            break;
+        }
+        log_acc_mul(&acc, pose_factor(x, y, z, pose));
     }
     return log_acc_value(acc);
 }
 
-// The redundancy term of eight points (each pose loaded once).
 fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
     let xa = qa.x + qa.x_lo;
     let ya = qa.y + qa.y_lo;
@@ -231,15 +259,18 @@ fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
     let zb = qb.z + qb.z_lo;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
-    for (var i = 0u; i < params.n_poses; i = i + 1u) {
+    let end_x = max(max4(xa), max4(xb)) + params.redundancy_reach;
+    for (var i = first_pose_from(min(min4(xa), min4(xb)) - params.redundancy_reach); i < params.n_poses; i = i + 1u) {
         let pose = poses[i].position;
+        if (pose.x > end_x) {
+            break;
+        }
         log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
         log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
     }
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
 }
 
-// ln Psi_k at four points: the parabolas of target k, plus the (precomputed) redundancy term.
 fn target_log_psi(q: Points, k: u32, redundancy_log: vec4<f32>) -> vec4<f32> {
     let first = targets[k].first_parabola;
     let end = first + targets[k].parabola_count;

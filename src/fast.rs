@@ -19,6 +19,7 @@ use crate::packed::{
     split, task_code,
 };
 use crate::reach::{Ball, Reach, Tiling, ball_around};
+use crate::scatter::DisjointSlots;
 use crate::scene::Viewpoint;
 
 /// Items (cells or candidates) per block: one SIMD register of `f32` on AVX2.
@@ -448,7 +449,7 @@ pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
     let points: Vec<[f64; 3]> = cands.par_iter().map(|c| [c.position.x - o.x, c.position.y - o.y, c.position.z - o.z]).collect();
     let tiling = Tiling::new(&points);
     let tiles: Vec<&[u32]> = tiling.tiles().collect();
-    let rows = ScatteredRows::new(&mut out, nt);
+    let rows = DisjointSlots::new(&mut out);
     tiles.par_iter().for_each_init(Reach::default, |reach, tile| {
         reach.fill(scene, &ball_around(&points, tile));
         with_dims!(scene, D3, with_best_isa!(psi_candidates_tile::<D3>(scene, reach, &points, tile, &rows)))
@@ -463,7 +464,7 @@ fn psi_candidates_tile<const D3: bool>(
     reach: &Reach,
     points: &[[f64; 3]],
     tile: &[u32],
-    rows: &ScatteredRows,
+    rows: &DisjointSlots<f32>,
 ) {
     let nt = scene.targets.len();
     for block in tile.chunks(LANES) {
@@ -480,38 +481,9 @@ fn psi_candidates_tile<const D3: bool>(
             for (l, &i) in block.iter().enumerate() {
                 // SAFETY: the tiles are disjoint parts of one permutation of the candidates, so
                 // each (candidate, target) slot is written by exactly one task, once.
-                unsafe { rows.write(i as usize, k, v[l]) };
+                unsafe { rows.write(i as usize * nt + k, v[l]) };
             }
         }
-    }
-}
-
-/// A candidate-major output (`columns` values a row) that parallel tasks fill by row, each task
-/// its own rows, in no particular order.
-struct ScatteredRows<'a> {
-    ptr: *mut f32,
-    rows: usize,
-    columns: usize,
-    _out: std::marker::PhantomData<&'a mut [f32]>,
-}
-
-// SAFETY: tasks write disjoint slots (see `write`), and the output stays borrowed while shared.
-unsafe impl Sync for ScatteredRows<'_> {}
-
-impl<'a> ScatteredRows<'a> {
-    fn new(out: &'a mut [f32], columns: usize) -> ScatteredRows<'a> {
-        ScatteredRows { ptr: out.as_mut_ptr(), rows: out.len() / columns, columns, _out: std::marker::PhantomData }
-    }
-
-    /// Writes `value` at (`row`, `column`).
-    ///
-    /// # Safety
-    /// No other task may read or write that slot while the output is shared.
-    #[inline(always)]
-    unsafe fn write(&self, row: usize, column: usize, value: f32) {
-        assert!(row < self.rows && column < self.columns);
-        // SAFETY: in bounds (asserted); exclusive by the caller's promise.
-        unsafe { *self.ptr.add(row * self.columns + column) = value };
     }
 }
 

@@ -22,6 +22,7 @@ pub mod packed;
 pub mod plot_style;
 pub mod reach;
 pub mod reference;
+pub mod scatter;
 pub mod scene;
 pub mod sensor;
 pub mod sim;

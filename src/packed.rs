@@ -10,6 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
+use crate::scatter::DisjointSlots;
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
 /// Invocations per workgroup of every kernel (injected into the WGSL as `WORKGROUP_SIZE`).
@@ -179,7 +180,10 @@ pub struct Params {
     pub grid_spacing: [f32; 3],
     pub ny: u32,
     pub grid_origin_lo: [f32; 3],
-    pub _pad1: u32,
+    /// The distance beyond which a previous pose's factor is exactly 1 in `f32`,
+    /// `√(redundancy_cutoff · 2σ²)` with 0.1% to spare: the kernels visit only the poses (sorted
+    /// by x) within it along x of their points.
+    pub redundancy_reach: f32,
     pub grid_spacing_lo: [f32; 3],
     pub _pad2: u32,
     pub nz: u32,
@@ -214,7 +218,7 @@ pub struct PackedScene {
     pub bounds_max: Vec3,
     pub targets: Vec<Target>,
     pub parabolas: Vec<Parabola>,
-    /// Empty when the redundancy family is off.
+    /// Sorted by x (the kernels search them by x); empty when the redundancy family is off.
     pub poses: Vec<Pose>,
     /// `n_classes` entries per target (empty without beliefs).
     pub classes: Vec<ClassBelief>,
@@ -339,11 +343,12 @@ impl PackedScene {
                 cov_b: [p[(1, 2)] as f32, p[(2, 2)] as f32, det as f32, entropy as f32],
             });
         }
-        let poses = if f.redundancy.enabled {
+        let mut poses: Vec<Pose> = if f.redundancy.enabled {
             scene.previous_poses.iter().map(|p| Pose { position: rel(&p.position, &origin), _pad: 0.0 }).collect()
         } else {
             Vec::new()
         };
+        poses.sort_by(|a, b| a.position[0].total_cmp(&b.position[0]));
         let s = &scene.sensor;
         let half_fov = (s.fov_deg / 2.0).to_radians();
         let half_vfov = (s.vfov_deg / 2.0).to_radians();
@@ -358,6 +363,7 @@ impl PackedScene {
             redundancy_scale: f.redundancy.delta as f32,
             redundancy_inv_two_sigma2: (1.0 / (2.0 * sigma * sigma)) as f32,
             redundancy_cutoff: redundancy_cutoff(f.redundancy.delta),
+            redundancy_reach: ((redundancy_cutoff(f.redundancy.delta) as f64 * 2.0 * sigma * sigma).sqrt() * 1.001 + 1e-6) as f32,
             n_classes: n_classes as u32,
             range: s.range as f32,
             cos_half_fov: if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() as f32 },
@@ -445,47 +451,65 @@ impl PackedScene {
     /// Neighbouring candidates then see the same targets, so the utility kernel's per-target work
     /// is uniform across a SIMD batch or warp and skips the targets none of them sees. Every
     /// candidate is still evaluated and keeps its request index ([`Candidate::index`]); only the
-    /// order changes. The keys and the packing run in parallel, reading the request in order; the
-    /// scratch keeps its memory, so repeated calls at one size allocate nothing.
+    /// order changes. Both passes of the sort run in parallel over parts of the request, read in
+    /// order; the scratch keeps its memory, so repeated calls at one size allocate nothing.
     pub fn candidates_coherent(&self, cands: &[Viewpoint], scratch: &mut CoherentScratch) {
         use rayon::prelude::*;
         use std::f64::consts::{FRAC_PI_2, PI, TAU};
         const CELLS: usize = 32;
         const HEADINGS: usize = 32;
         let (nz, pitch_bins) = if self.dims == 3 { (8, 4) } else { (1, 1) };
+        let n_keys = CELLS * CELLS * nz * HEADINGS * pitch_bins;
         let extent = (self.bounds_max - self.bounds_min).map(|e| e.max(1e-12));
         let bin = |v: f64, lo: f64, e: f64, n: usize| (((v - lo) / e * n as f64) as isize).clamp(0, n as isize - 1) as usize;
-        let CoherentScratch { keyed, start, packed, pitches } = scratch;
-        keyed.clear();
-        keyed.par_extend(cands.par_iter().enumerate().with_min_len(4096).map(|(i, c)| {
-            let packed = self.candidate(i, c);
+        let key = |c: &Viewpoint| {
             let p = &c.position;
             let ix = bin(p.x, self.bounds_min.x, extent.x, CELLS);
             let iy = bin(p.y, self.bounds_min.y, extent.y, CELLS);
             let iz = bin(p.z, self.bounds_min.z, extent.z, nz);
-            let ih = bin(packed.yaw as f64, 0.0, TAU, HEADINGS);
+            let ih = bin(crate::fast::wrap_yaw(c.yaw), 0.0, TAU, HEADINGS);
             let ip = bin(c.pitch, -FRAC_PI_2, PI, pitch_bins);
-            ((((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32), packed)
-        }));
-        let n_keys = CELLS * CELLS * nz * HEADINGS * pitch_bins;
-        start.clear();
-        start.resize(n_keys + 1, 0);
-        for (k, _) in keyed.iter() {
-            start[*k as usize + 1] += 1;
+            ((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32
+        };
+        let n = cands.len();
+        let part = n.div_ceil(rayon::current_num_threads()).max(4096);
+        let n_parts = n.div_ceil(part);
+        let CoherentScratch { keys, next, packed, pitches } = scratch;
+        // Pass 1: the keys, and a histogram per part.
+        keys.clear();
+        keys.par_extend(cands.par_iter().with_min_len(4096).map(key));
+        next.clear();
+        next.resize(n_parts * n_keys, 0);
+        next.par_chunks_mut(n_keys).zip(keys.par_chunks(part)).for_each(|(counts, keys)| {
+            for &k in keys {
+                counts[k as usize] += 1;
+            }
+        });
+        // Each part's first slot per key: keys in order, parts in order within a key.
+        let mut slot = 0;
+        for k in 0..n_keys {
+            for p in 0..n_parts {
+                let count = next[p * n_keys + k];
+                next[p * n_keys + k] = slot;
+                slot += count;
+            }
         }
-        for i in 0..n_keys {
-            start[i + 1] += start[i];
-        }
+        // Pass 2: every part packs its candidates into its own slots.
         packed.clear();
-        packed.reserve(cands.len());
-        let slots = packed.spare_capacity_mut();
-        for (k, c) in keyed.iter() {
-            let slot = &mut start[*k as usize];
-            slots[*slot as usize].write(*c);
-            *slot += 1;
-        }
-        // SAFETY: the counting sort's slots are a permutation of 0..n, so all n were written.
-        unsafe { packed.set_len(cands.len()) };
+        packed.reserve(n);
+        let slots = DisjointSlots::uninit(&mut packed.spare_capacity_mut()[..n]);
+        let keys = &keys[..];
+        next.par_chunks_mut(n_keys).zip(cands.par_chunks(part)).enumerate().for_each(|(p, (next, part_cands))| {
+            for (j, c) in part_cands.iter().enumerate() {
+                let i = p * part + j;
+                let slot = &mut next[keys[i] as usize];
+                // SAFETY: the parts' slot ranges per key are disjoint, and each slot is taken once.
+                unsafe { slots.write(*slot as usize, self.candidate(i, c)) };
+                *slot += 1;
+            }
+        });
+        // SAFETY: the slots of all parts and keys cover 0..n exactly once, so all n were written.
+        unsafe { packed.set_len(n) };
         pitches.clear();
         if self.dims == 3 {
             pitches.par_extend(packed.par_iter().with_min_len(4096).map(|c| cands[c.index as usize].pitch as f32));
@@ -496,8 +520,9 @@ impl PackedScene {
 /// The host memory of [`PackedScene::candidates_coherent`], kept between calls.
 #[derive(Debug, Default)]
 pub struct CoherentScratch {
-    keyed: Vec<(u32, Candidate)>,
-    start: Vec<u32>,
+    keys: Vec<u32>,
+    /// Per part and key: the next slot.
+    next: Vec<u32>,
     /// The packed candidates, in the coherent order.
     pub packed: Vec<Candidate>,
     /// Their pitches (3D; empty in 2D).

@@ -1,9 +1,12 @@
-//! The fast CPU path culls factors per tile of candidates or grid cells (`permap::reach`): on the
-//! dense standard scene, with candidates clustered, spread and far outside the room, and on grids
-//! whose sizes are not multiples of the tile, it still matches the `f64` reference.
+//! The fast paths skip factors that cannot reach their points: the CPU path culls per tile of
+//! candidates or grid cells (`permap::reach`), the GPU kernels visit only the previous poses
+//! within reach along x. On the dense standard scene, with candidates clustered, spread and far
+//! outside the room, and on grids whose sizes are not multiples of the tile, both still match the
+//! `f64` reference.
 
 mod common;
 
+use permap::backend::Evaluator;
 use permap::scene::Viewpoint;
 use permap::{Grid, Reduction, TargetSelection, bench, verify};
 use rand::{Rng, SeedableRng};
@@ -31,26 +34,45 @@ fn mixed_candidates(dims: usize, n: usize, seed: u64) -> Vec<Viewpoint> {
         .collect()
 }
 
-#[test]
-fn culled_candidate_sets_match_the_reference() {
-    let mut cpu = common::gpu::cpu_evaluator();
+fn candidate_sets_match(ev: &mut Evaluator, path: &str) {
     for dims in [2, 3] {
         let scene = bench::standard_scene(dims, 2024);
         let cands = mixed_candidates(dims, 12_000, dims as u64);
-        let c = verify::check_candidates(&mut cpu, &scene, &cands).unwrap();
-        assert!(c.passed(), "{dims}D: {}", c.summary());
+        let c = verify::check_candidates(ev, &scene, &cands).unwrap();
+        assert!(c.passed(), "{path} {dims}D: {}", c.summary());
+        for task in verify::tasks_of(&scene) {
+            let c = verify::check_utilities(ev, &scene, &cands[..2000], task, None).unwrap();
+            assert!(c.passed(), "{path} {dims}D {task:?} utilities: {}", c.summary());
+        }
     }
 }
 
-#[test]
-fn culled_grids_of_awkward_sizes_match_the_reference() {
-    let mut cpu = common::gpu::cpu_evaluator();
+fn grids_match(ev: &mut Evaluator, path: &str) {
     for (dims, nx, ny, nz) in [(2, 37, 53, 1), (2, 200, 3, 1), (3, 21, 19, 7), (3, 5, 3, 40)] {
         let scene = bench::standard_scene(dims, 2024);
         let grid = Grid::new(dims, scene.bounds, nx, ny, nz).unwrap();
         for sel in [TargetSelection::Target(3), TargetSelection::Reduce(Reduction::Mean)] {
-            let c = verify::check_grid(&mut cpu, &scene, &grid, sel).unwrap();
-            assert!(c.passed(), "{dims}D {nx}x{ny}x{nz} {sel:?}: {}", c.summary());
+            let c = verify::check_grid(ev, &scene, &grid, sel).unwrap();
+            assert!(c.passed(), "{path} {dims}D {nx}x{ny}x{nz} {sel:?}: {}", c.summary());
         }
     }
+}
+
+#[test]
+fn culled_candidate_sets_match_the_reference() {
+    candidate_sets_match(&mut common::gpu::cpu_evaluator(), "cpu");
+}
+
+#[test]
+fn culled_grids_of_awkward_sizes_match_the_reference() {
+    grids_match(&mut common::gpu::cpu_evaluator(), "cpu");
+}
+
+#[test]
+fn gpu_pose_windows_match_the_reference() {
+    let Some(mut gpu) = common::gpu::shared_gpu("gpu_pose_windows_match_the_reference") else {
+        return;
+    };
+    candidate_sets_match(&mut gpu, "gpu");
+    grids_match(&mut gpu, "gpu");
 }

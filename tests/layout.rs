@@ -53,6 +53,7 @@ fn shared_structs_match_naga_reflection() {
             grid_spacing,
             ny,
             grid_origin_lo,
+            redundancy_reach,
             grid_spacing_lo,
             nz,
             groups_x,
