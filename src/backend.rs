@@ -125,6 +125,11 @@ impl Evaluator {
         self.gpu.as_ref()
     }
 
+    /// The GPU context, mutably (e.g. to switch its phase timing on), if this evaluator has one.
+    pub fn gpu_mut(&mut self) -> Option<&mut GpuContext> {
+        self.gpu.as_mut()
+    }
+
     /// `ln Ψ` at every cell of `grid` (x fastest), for one target or reduced over targets.
     pub fn log_psi_grid(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection) -> Result<Vec<f32>> {
         let packed = PackedScene::new(scene)?;

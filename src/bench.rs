@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use crate::backend::{BackendChoice, Evaluator, Task};
 use crate::error::{PermapError, Result};
+use crate::gpu::Phases;
 use crate::grid::{Grid, TargetSelection};
 use crate::scene::{Bounds, FactorConfig, Light, Occluder, Scene, SensorConfig, Target, Vec3, Viewpoint, identity_block};
 
@@ -145,6 +146,11 @@ pub struct Row {
     pub factor_evals_per_s: f64,
     pub items_per_s: f64,
     pub repeats: usize,
+    /// GPU rows: the median of each phase over `repeats` further calls with phase timing on
+    /// (those calls wait for the device between phases, so the phases may sum to more than
+    /// `seconds`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phases: Option<Phases>,
 }
 
 /// The whole report, as written by `permap bench --json`.
@@ -208,6 +214,33 @@ fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f
     Ok(times[times.len() / 2])
 }
 
+/// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
+/// for an evaluator without a GPU.
+fn median_phases(ev: &mut Evaluator, repeats: usize, mut f: impl FnMut(&mut Evaluator) -> Result<()>) -> Result<Option<Phases>> {
+    if ev.gpu().is_none() {
+        return Ok(None);
+    }
+    let mut runs = Vec::with_capacity(repeats.max(1));
+    for _ in 0..repeats.max(1) {
+        ev.gpu_mut().expect("checked above").set_phase_timing(true);
+        let result = f(ev);
+        runs.push(ev.gpu().expect("checked above").phases());
+        ev.gpu_mut().expect("checked above").set_phase_timing(false);
+        result?;
+    }
+    let median = |get: fn(&Phases) -> f64| {
+        let mut v: Vec<f64> = runs.iter().map(get).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    Ok(Some(Phases {
+        pack: median(|p| p.pack),
+        upload: median(|p| p.upload),
+        kernels: median(|p| p.kernels),
+        readback: median(|p| p.readback),
+    }))
+}
+
 /// Runs the benchmark; `log` receives each row as it is measured. Paths that are not available
 /// (no GPU adapter) are skipped with a message to `log`.
 pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
@@ -231,7 +264,14 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     let per_pair = factors_per_pair(&scene2);
     let n_targets = scene2.targets.len();
 
-    let push = |rows: &mut Vec<Row>, log: &mut dyn FnMut(&str), path, workload, size: usize, seconds: f64, evals: f64| {
+    let push = |rows: &mut Vec<Row>,
+                log: &mut dyn FnMut(&str),
+                path,
+                workload,
+                size: usize,
+                seconds: f64,
+                evals: f64,
+                phases: Option<Phases>| {
         let row = Row {
             path,
             workload,
@@ -240,6 +280,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
             factor_evals_per_s: evals / seconds,
             items_per_s: size as f64 / seconds,
             repeats,
+            phases,
         };
         log(&format!(
             "{:<9} {:<8} {:>10} {:>10.3} ms {:>12.3e} items/s {:>12.3e} factor evals/s",
@@ -250,6 +291,15 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
             row.items_per_s,
             row.factor_evals_per_s
         ));
+        if let Some(p) = phases {
+            log(&format!(
+                "          phases: pack {:.3} ms, upload {:.3} ms, kernels {:.3} ms, readback {:.3} ms",
+                p.pack * 1e3,
+                p.upload * 1e3,
+                p.kernels * 1e3,
+                p.readback * 1e3
+            ));
+        }
         rows.push(row);
     };
 
@@ -277,7 +327,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                             std::hint::black_box(crate::reference::log_psi_candidates(&scene2, &cands));
                             Ok(())
                         })?;
-                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals);
+                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, None);
                     }
                     if want_utility {
                         let s = median_seconds(repeats, || {
@@ -285,23 +335,27 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                             std::hint::black_box(crate::gain::best(&u));
                             Ok(())
                         })?;
-                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals);
+                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, None);
                     }
                 }
                 Some(ev) => {
                     if want_psi {
-                        let s = median_seconds(repeats, || {
+                        let psi = |ev: &mut Evaluator| {
                             std::hint::black_box(ev.log_psi_candidates(&scene2, &cands)?);
                             Ok(())
-                        })?;
-                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals);
+                        };
+                        let s = median_seconds(repeats, || psi(ev))?;
+                        let phases = median_phases(ev, repeats, psi)?;
+                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, phases);
                     }
                     if want_utility {
-                        let s = median_seconds(repeats, || {
+                        let utility = |ev: &mut Evaluator| {
                             std::hint::black_box(ev.best(&scene2, &cands, Task::Metric)?);
                             Ok(())
-                        })?;
-                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals);
+                        };
+                        let s = median_seconds(repeats, || utility(ev))?;
+                        let phases = median_phases(ev, repeats, utility)?;
+                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, phases);
                     }
                 }
             }
@@ -321,29 +375,28 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         let evals = (cells * factors_per_pair(scene)) as f64;
         let sel = TargetSelection::Target(0);
         for &path in &config.paths {
-            let seconds = match path {
+            let grid_psi = |ev: &mut Evaluator| {
+                std::hint::black_box(ev.log_psi_grid(scene, &grid, sel)?);
+                Ok(())
+            };
+            let (seconds, phases) = match path {
                 Path::Reference => {
                     if cells > config.reference_limit {
                         continue;
                     }
-                    median_seconds(repeats, || {
+                    let s = median_seconds(repeats, || {
                         std::hint::black_box(crate::reference::log_psi_grid(scene, &grid, sel));
                         Ok(())
-                    })?
+                    })?;
+                    (s, None)
                 }
-                Path::Cpu => median_seconds(repeats, || {
-                    std::hint::black_box(cpu.log_psi_grid(scene, &grid, sel)?);
-                    Ok(())
-                })?,
+                Path::Cpu => (median_seconds(repeats, || grid_psi(&mut cpu))?, None),
                 Path::Gpu => match gpu.as_mut() {
                     None => continue,
-                    Some(g) => median_seconds(repeats, || {
-                        std::hint::black_box(g.log_psi_grid(scene, &grid, sel)?);
-                        Ok(())
-                    })?,
+                    Some(g) => (median_seconds(repeats, || grid_psi(g))?, median_phases(g, repeats, grid_psi)?),
                 },
             };
-            push(&mut rows, &mut log, path, workload, cells, seconds, evals);
+            push(&mut rows, &mut log, path, workload, cells, seconds, evals, phases);
         }
     }
 

@@ -198,6 +198,38 @@ pub struct GpuContext {
     max_groups: u32,
     /// Host memory of the utility's candidate packing, kept between calls.
     scratch: CoherentScratch,
+    /// Where the time of the calls went, while phase timing is on.
+    clock: Option<PhaseClock>,
+}
+
+/// Where the time of GPU calls went, summed over the calls since phase timing was switched on
+/// ([`GpuContext::set_phase_timing`]), in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Phases {
+    /// Packing the candidates on the host (the utility's coherent order included).
+    pub pack: f64,
+    /// Writing the scene and the candidates, until the device holds them.
+    pub upload: f64,
+    /// The kernels (and, for the utility, the argmax), with the device-side copy of their
+    /// outputs into the readback buffer, until the device is idle.
+    pub kernels: f64,
+    /// Mapping the readback buffer and reading the results out of it.
+    pub readback: f64,
+}
+
+/// Which part of a call a stretch of time belongs to.
+#[derive(Clone, Copy, Debug)]
+enum Phase {
+    Pack,
+    Upload,
+    Kernels,
+    Readback,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PhaseClock {
+    since: std::time::Instant,
+    phases: Phases,
 }
 
 impl GpuContext {
@@ -284,6 +316,7 @@ impl GpuContext {
             max_buffer: limits.max_buffer_size,
             max_groups,
             scratch: CoherentScratch::default(),
+            clock: None,
         })
     }
 
@@ -316,6 +349,49 @@ impl GpuContext {
     /// The device (for benchmarks).
     pub fn device(&self) -> &wgpu::Device {
         &self.device
+    }
+
+    /// Switches phase timing on (from zero) or off. While it is on, every call waits for the
+    /// device after its upload and after its kernels, so that [`GpuContext::phases`] can tell
+    /// them apart; the waits serialise what would otherwise overlap, so time whole calls with it
+    /// off.
+    pub fn set_phase_timing(&mut self, on: bool) {
+        self.clock = on.then(|| PhaseClock { since: std::time::Instant::now(), phases: Phases::default() });
+    }
+
+    /// The phases of the calls since phase timing was switched on (zero while it is off).
+    pub fn phases(&self) -> Phases {
+        self.clock.map(|c| c.phases).unwrap_or_default()
+    }
+
+    /// Starts timing a call (a no-op while phase timing is off).
+    fn clock_start(&mut self) {
+        if let Some(c) = &mut self.clock {
+            c.since = std::time::Instant::now();
+        }
+    }
+
+    /// Ends the stretch of `phase` once the device has done all that was queued (a no-op while
+    /// phase timing is off).
+    fn clock_mark(&mut self, phase: Phase) -> Result<()> {
+        if self.clock.is_none() {
+            return Ok(());
+        }
+        self.queue.submit([]);
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))?;
+        let c = self.clock.as_mut().expect("checked above");
+        let now = std::time::Instant::now();
+        let t = (now - c.since).as_secs_f64();
+        c.since = now;
+        match phase {
+            Phase::Pack => c.phases.pack += t,
+            Phase::Upload => c.phases.upload += t,
+            Phase::Kernels => c.phases.kernels += t,
+            Phase::Readback => c.phases.readback += t,
+        }
+        Ok(())
     }
 
     /// Makes the buffer of `slot` at least `bytes` long (growing it only when needed).
@@ -573,15 +649,18 @@ impl GpuContext {
                 }
                 let n = chunk.min(total - start);
                 let params = prepare(self, start, n);
+                self.clock_mark(Phase::Upload)?;
                 let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 self.dispatch(&mut encoder, which, params, n);
                 let bytes = n * out_per_item * 4;
                 encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), rb_used, bytes);
                 self.queue.submit([encoder.finish()]);
+                self.clock_mark(Phase::Kernels)?;
                 rb_used += bytes;
                 start += n;
             }
             self.read_back(rb_used, &mut out)?;
+            self.clock_mark(Phase::Readback)?;
         }
         Ok(out)
     }
@@ -593,6 +672,7 @@ impl GpuContext {
         if total > u32::MAX as u64 {
             return Err(PermapError::DoesNotFit(format!("a grid of {total} cells exceeds the 2^32 cells one request can index")));
         }
+        self.clock_start();
         self.upload_scene(scene)?;
         let chunk = self.chunk_items(&[(4, "one grid cell's value")])?;
         let base = scene.grid_params(grid, sel);
@@ -632,9 +712,12 @@ impl GpuContext {
         if total == 0 {
             return Ok(Vec::new());
         }
+        self.clock_start();
         self.upload_scene(scene)?;
         let chunk = self.candidate_chunk(scene, total, n_targets)?;
+        self.clock_mark(Phase::Upload)?;
         let (packed, pitches) = scene.candidates(cands);
+        self.clock_mark(Phase::Pack)?;
         let base = scene.params;
         self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, |ctx, start, n| {
             ctx.upload_candidates(&packed, &pitches, start, n);
@@ -667,6 +750,7 @@ impl GpuContext {
         if total == 0 {
             return Ok((Vec::new(), None));
         }
+        self.clock_start();
         self.upload_scene(scene)?;
         let chunk = self.candidate_chunk(scene, total, if write_all { 1 } else { 0 })?;
         // Partials: one per workgroup of a chunk, then one result slot per chunk.
@@ -686,6 +770,7 @@ impl GpuContext {
         // the targets no candidate of a SIMD batch (warp) sees. The kernel reports request indices.
         let mut scratch = std::mem::take(&mut self.scratch);
         scene.candidates_coherent(cands, &mut scratch);
+        self.clock_mark(Phase::Pack)?;
         let (packed, pitches) = (&scratch.packed, &scratch.pitches);
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
         let mut start = 0;
@@ -693,6 +778,7 @@ impl GpuContext {
         while start < total {
             let n = chunk.min(total - start);
             self.upload_candidates(packed, pitches, start, n);
+            self.clock_mark(Phase::Upload)?;
             let params =
                 Params { n_items: n as u32, item_offset: start as u32, partial_offset: (groups + chunk_index) as u32, ..base };
             let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
@@ -701,6 +787,7 @@ impl GpuContext {
                 encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), start * 4, n * 4);
             }
             self.queue.submit([encoder.finish()]);
+            self.clock_mark(Phase::Kernels)?;
             start += n;
             chunk_index += 1;
         }
@@ -716,6 +803,7 @@ impl GpuContext {
         self.queue.submit([encoder.finish()]);
         let mut words: Vec<u32> = Vec::new();
         self.read_back(rb_bytes, &mut words)?;
+        self.clock_mark(Phase::Readback)?;
         // The utilities come back in the coherent order: put each at its request index.
         let mut utilities = vec![0.0f32; if write_all { total as usize } else { 0 }];
         for (j, &w) in words[..utilities.len()].iter().enumerate() {
