@@ -184,3 +184,29 @@ fn a_scene_larger_than_the_uniform_arrays_takes_the_storage_kernels() {
         }
     }
 }
+
+#[test]
+fn phase_timing_splits_a_call_and_changes_no_result() {
+    let Some(mut gpu) =
+        common::gpu::gpu_evaluator_with("phase_timing_splits_a_call_and_changes_no_result", common::gpu::test_options())
+    else {
+        return;
+    };
+    let scene = permap::bench::standard_scene(2, 5);
+    let cands = permap::bench::standard_candidates(&scene, 50_000, 5);
+    let untimed = gpu.best(&scene, &cands, Task::Metric).unwrap();
+    assert_eq!(gpu.gpu().unwrap().phases(), permap::gpu::Phases::default(), "no phases while timing is off");
+    gpu.gpu_mut().unwrap().set_phase_timing(true);
+    let timed = gpu.best(&scene, &cands, Task::Metric).unwrap();
+    let p = gpu.gpu().unwrap().phases();
+    assert_eq!(timed, untimed, "timing must not change the answer");
+    assert!(p.pack > 0.0 && p.upload > 0.0 && p.kernels > 0.0 && p.readback > 0.0, "{p:?}");
+    let psi_untimed = {
+        gpu.gpu_mut().unwrap().set_phase_timing(false);
+        gpu.log_psi_candidates(&scene, &cands).unwrap()
+    };
+    gpu.gpu_mut().unwrap().set_phase_timing(true);
+    assert_eq!(gpu.log_psi_candidates(&scene, &cands).unwrap(), psi_untimed);
+    let q = gpu.gpu().unwrap().phases();
+    assert!(q.kernels > 0.0 && q.readback > 0.0, "{q:?}");
+}
