@@ -87,9 +87,9 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
 }
 
 #[test]
-fn a_planning_loop_creates_no_buffers_after_the_first_call() {
+fn a_planning_loop_creates_nothing_new_after_the_first_call() {
     let Some(mut gpu) =
-        common::gpu::gpu_evaluator_with("a_planning_loop_creates_no_buffers_after_the_first_call", common::gpu::test_options())
+        common::gpu::gpu_evaluator_with("a_planning_loop_creates_nothing_new_after_the_first_call", common::gpu::test_options())
     else {
         return;
     };
@@ -100,7 +100,9 @@ fn a_planning_loop_creates_no_buffers_after_the_first_call() {
     let _ = gpu.utilities(&scene, &sets[0], task).unwrap();
     let _ = gpu.log_psi_candidates(&scene, &sets[0]).unwrap();
     let created = gpu.gpu().unwrap().buffers_created();
-    assert!(created > 0);
+    let bind_groups = gpu.gpu().unwrap().bind_groups_created();
+    let pipelines = gpu.gpu().unwrap().pipeline_sets_built();
+    assert!(created > 0 && bind_groups > 0 && pipelines > 0);
     let mut last = first;
     for i in 0..2000 {
         last = gpu.best(&scene, &sets[i % sets.len()], task).unwrap();
@@ -110,6 +112,8 @@ fn a_planning_loop_creates_no_buffers_after_the_first_call() {
         }
     }
     assert_eq!(gpu.gpu().unwrap().buffers_created(), created, "the loop created new buffers");
+    assert_eq!(gpu.gpu().unwrap().bind_groups_created(), bind_groups, "the loop created new bind groups");
+    assert_eq!(gpu.gpu().unwrap().pipeline_sets_built(), pipelines, "the loop built new pipelines");
     // And the loop's answers are real: the same set gives the same best.
     assert_eq!(gpu.best(&scene, &sets[1999 % sets.len()], task).unwrap(), last);
     // A larger request grows the buffers (once), and the same size again creates nothing new.
@@ -117,6 +121,7 @@ fn a_planning_loop_creates_no_buffers_after_the_first_call() {
     let _ = gpu.best(&scene, &big, task).unwrap();
     let grown = gpu.gpu().unwrap().buffers_created();
     assert!(grown > created, "a larger request must grow the candidate buffer");
+    assert!(gpu.gpu().unwrap().bind_groups_created() > bind_groups, "a grown buffer needs a new bind group (the counter counts)");
     let _ = gpu.best(&scene, &big, task).unwrap();
     assert_eq!(gpu.gpu().unwrap().buffers_created(), grown);
 }

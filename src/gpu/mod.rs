@@ -193,6 +193,9 @@ pub struct GpuContext {
     checked: bool,
     buffers: [Option<wgpu::Buffer>; SLOT_COUNT],
     buffers_created: u64,
+    /// Bind groups and pipelines created so far (each once, unless a buffer grows).
+    bind_groups_created: u64,
+    pipeline_sets_built: u64,
     max_binding: u64,
     max_buffer: u64,
     max_groups: u32,
@@ -312,6 +315,8 @@ impl GpuContext {
             checked,
             buffers: Default::default(),
             buffers_created: 0,
+            bind_groups_created: 0,
+            pipeline_sets_built: 1,
             max_binding,
             max_buffer: limits.max_buffer_size,
             max_groups,
@@ -339,6 +344,18 @@ impl GpuContext {
     /// request is larger).
     pub fn buffers_created(&self) -> u64 {
         self.buffers_created
+    }
+
+    /// How many bind groups this context has created (one per scene-array variant, and again
+    /// only after a buffer grew).
+    pub fn bind_groups_created(&self) -> u64 {
+        self.bind_groups_created
+    }
+
+    /// How many sets of pipelines this context has built (the first at creation; a grid
+    /// reduction, a task and dimension of the utility, or the storage variant, each on first use).
+    pub fn pipeline_sets_built(&self) -> u64 {
+        self.pipeline_sets_built
     }
 
     /// The storage-buffer binding limit this context splits work by.
@@ -439,6 +456,7 @@ impl GpuContext {
         if self.pipelines[v].is_none() {
             let arrays = self.scene_arrays();
             self.pipelines[v] = Some(build_pipelines(&self.device, &self.pipeline_layouts[v], arrays, self.checked));
+            self.pipeline_sets_built += 1;
         }
         if self.bind_groups[v].is_none() {
             let slots = [
@@ -480,6 +498,7 @@ impl GpuContext {
                 entries: &entries,
             });
             self.bind_groups[v] = Some(bg);
+            self.bind_groups_created += 1;
         }
         self.bind_groups[v].as_ref().expect("just created")
     }
@@ -565,6 +584,7 @@ impl GpuContext {
                 params.reduction,
             );
             self.pipelines[v].as_mut().expect("built").psi_grid[grid_slot] = Some(built);
+            self.pipeline_sets_built += 1;
         }
         if which == Kernel::Utility && self.pipelines[v].as_ref().expect("built").utility[task][dims].is_none() {
             let arrays = self.scene_arrays();
@@ -577,6 +597,7 @@ impl GpuContext {
                 dims as u32 + 2,
             );
             self.pipelines[v].as_mut().expect("built").utility[task][dims] = Some(built);
+            self.pipeline_sets_built += 1;
         }
         let bg = self.bind_groups[v].as_ref().expect("bind group");
         let pipelines = self.pipelines[v].as_ref().expect("pipelines built with the bind group");
