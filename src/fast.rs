@@ -510,6 +510,9 @@ pub fn sin_cos_f32(x: f32) -> (f32, f32) {
 #[inline(always)]
 pub fn wrap_yaw(yaw: f64) -> f64 {
     use std::f64::consts::TAU;
+    if (0.0..TAU).contains(&yaw) {
+        return yaw;
+    }
     let w = yaw - TAU * (yaw / TAU).floor();
     if w >= TAU { 0.0 } else { w }
 }

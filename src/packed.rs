@@ -461,14 +461,16 @@ impl PackedScene {
         let (nz, pitch_bins) = if self.dims == 3 { (8, 4) } else { (1, 1) };
         let n_keys = CELLS * CELLS * nz * HEADINGS * pitch_bins;
         let extent = (self.bounds_max - self.bounds_min).map(|e| e.max(1e-12));
-        let bin = |v: f64, lo: f64, e: f64, n: usize| (((v - lo) / e * n as f64) as isize).clamp(0, n as isize - 1) as usize;
+        // Bin `v` of the range from `lo` over `e` into `n` bins (the division hoisted).
+        let bins = |lo: f64, e: f64, n: usize| (lo, n as f64 / e, n as isize - 1);
+        let bin = |v: f64, (lo, scale, last): (f64, f64, isize)| (((v - lo) * scale) as isize).clamp(0, last) as usize;
+        let (bx, by) = (bins(self.bounds_min.x, extent.x, CELLS), bins(self.bounds_min.y, extent.y, CELLS));
+        let (bz, bh, bp) = (bins(self.bounds_min.z, extent.z, nz), bins(0.0, TAU, HEADINGS), bins(-FRAC_PI_2, PI, pitch_bins));
         let key = |c: &Viewpoint| {
             let p = &c.position;
-            let ix = bin(p.x, self.bounds_min.x, extent.x, CELLS);
-            let iy = bin(p.y, self.bounds_min.y, extent.y, CELLS);
-            let iz = bin(p.z, self.bounds_min.z, extent.z, nz);
-            let ih = bin(crate::fast::wrap_yaw(c.yaw), 0.0, TAU, HEADINGS);
-            let ip = bin(c.pitch, -FRAC_PI_2, PI, pitch_bins);
+            let (ix, iy, iz) = (bin(p.x, bx), bin(p.y, by), bin(p.z, bz));
+            let ih = bin(crate::fast::wrap_yaw(c.yaw), bh);
+            let ip = bin(c.pitch, bp);
             ((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32
         };
         let n = cands.len();
