@@ -95,7 +95,7 @@ impl Evaluator {
         Ok(Evaluator { choice, gpu })
     }
 
-    /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path, 2 threads`.
+    /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path (avx2), 2 threads`.
     pub fn describe(&self) -> String {
         match &self.gpu {
             Some(g) => {
@@ -111,7 +111,7 @@ impl Evaluator {
                 }
                 s
             }
-            None => format!("cpu: fast path, {} threads", rayon::current_num_threads()),
+            None => format!("cpu: fast path ({}), {} threads", crate::fast::isa().name(), rayon::current_num_threads()),
         }
     }
 

@@ -3,8 +3,8 @@
 //! Each function has the name of its shader twin (`shaders/*.wgsl`) and reads like it, but works on
 //! [`LANES`] items at once (struct-of-arrays blocks, branch-free inside-tests, `exp` only when some
 //! lane is inside a parabola), so that the compiler vectorises the factor loops. The hot loops are
-//! compiled twice, for the baseline x86-64 and for AVX2 + FMA (chosen at run time), and once per
-//! dimension (the 2D kernels carry no z terms).
+//! compiled three times, for the baseline x86-64, AVX2 + FMA and AVX-512 (chosen at run time:
+//! [`isa`]), and once per dimension (the 2D kernels carry no z terms).
 
 // Lane loops index several arrays at once, like the shader's per-invocation code; the polynomial
 // coefficients are written as published (Cephes); max/min keep NaN handling explicit.
@@ -22,8 +22,9 @@ use crate::reach::{Ball, Reach, Tiling, ball_around};
 use crate::scatter::DisjointSlots;
 use crate::scene::Viewpoint;
 
-/// Items (cells or candidates) per block: one SIMD register of `f32` on AVX2.
-pub const LANES: usize = 8;
+/// Items (cells or candidates) per block: one AVX-512 register of `f32`, two of AVX2 (measured
+/// faster than one on AVX2 too: BENCHMARKS.md).
+pub const LANES: usize = 16;
 /// Blocks per parallel task.
 const BLOCKS_PER_TASK: usize = 64;
 
@@ -319,25 +320,93 @@ fn reduced_log_psi<const D3: bool>(
     best
 }
 
-/// Runs `body` compiled for AVX2 when the CPU has it, else for the baseline.
+/// The instruction sets the hot loops are compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Isa {
+    /// The target's baseline (SSE2 on x86-64).
+    Baseline,
+    /// AVX2 and FMA.
+    Avx2,
+    /// AVX-512 (F, VL, DQ, BW) with AVX2 and FMA.
+    Avx512,
+}
+
+impl Isa {
+    /// The name `PERMAP_CPU_ISA` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Baseline => "baseline",
+            Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
+        }
+    }
+}
+
+/// The best instruction set this CPU has.
+pub fn detected_isa() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        if avx2 && has!("avx512f") && has!("avx512vl") && has!("avx512dq") && has!("avx512bw") {
+            return Isa::Avx512;
+        }
+        if avx2 {
+            return Isa::Avx2;
+        }
+    }
+    Isa::Baseline
+}
+
+/// The instruction set the fast path runs: the detected one, capped by the environment variable
+/// `PERMAP_CPU_ISA` (`baseline`, `avx2` or `avx512`; the tests run every path this way). Decided
+/// once per process; a value it does not know is reported on stderr and ignored.
+pub fn isa() -> Isa {
+    static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ISA.get_or_init(|| {
+        let detected = detected_isa();
+        match std::env::var("PERMAP_CPU_ISA") {
+            Err(_) => detected,
+            Ok(v) => match [Isa::Baseline, Isa::Avx2, Isa::Avx512].into_iter().find(|i| i.name() == v) {
+                Some(cap) => cap.min(detected),
+                None => {
+                    eprintln!("permap: ignoring PERMAP_CPU_ISA={v:?}: expected baseline, avx2 or avx512");
+                    detected
+                }
+            },
+        }
+    })
+}
+
+/// Runs `body` compiled for [`isa`]: AVX-512, AVX2 + FMA, or the baseline.
 macro_rules! with_best_isa {
     ($body:expr) => {{
         #[cfg(target_arch = "x86_64")]
         {
+            #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+            unsafe fn avx512<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
             #[target_feature(enable = "avx2,fma")]
             unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
                 f()
             }
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe {
+            match isa() {
+                // SAFETY: `isa` is at most what the CPU supports (`detected_isa`).
+                Isa::Avx512 => unsafe {
+                    avx512(
+                        #[inline(always)]
+                        || $body,
+                    )
+                },
+                // SAFETY: as above.
+                Isa::Avx2 => unsafe {
                     avx2(
                         #[inline(always)]
                         || $body,
                     )
-                }
-            } else {
-                $body
+                },
+                Isa::Baseline => $body,
             }
         }
         #[cfg(not(target_arch = "x86_64"))]

@@ -617,3 +617,24 @@ fn gpu_without_an_adapter_is_an_error_and_auto_falls_back() {
     assert!(stdout.contains("cpu:") && !stdout.contains("gpu:"), "auto without an adapter uses the CPU path: {stdout}");
     assert!(png.exists());
 }
+
+#[test]
+fn every_cpu_instruction_set_passes_verify() {
+    use permap::fast::{Isa, detected_isa};
+    let detected = detected_isa();
+    for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
+        let args = ["verify", "--backend", "cpu", "--scenes", "32", "--seed", "5"];
+        let out = ok_with_env(&args, &[("PERMAP_CPU_ISA", isa.name())]);
+        let ran = isa.min(detected);
+        assert!(
+            out.contains(&format!("fast path ({})", ran.name())),
+            "PERMAP_CPU_ISA={} should run {}:\n{out}",
+            isa.name(),
+            ran.name()
+        );
+        assert!(out.contains("verify: PASS"), "{}:\n{out}", isa.name());
+        if ran != isa {
+            eprintln!("NOTE: this CPU has no {}; PERMAP_CPU_ISA={} ran the {} path", isa.name(), isa.name(), ran.name());
+        }
+    }
+}
