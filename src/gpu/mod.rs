@@ -114,9 +114,11 @@ enum Slot {
     Output,
     Partials,
     Readback,
+    /// The host-visible buffer that candidates are uploaded through.
+    Staging,
 }
 
-const SLOT_COUNT: usize = 10;
+const SLOT_COUNT: usize = 11;
 
 impl Slot {
     fn usage(self) -> wgpu::BufferUsages {
@@ -125,6 +127,7 @@ impl Slot {
             Slot::Params => U::UNIFORM | U::COPY_DST,
             Slot::Output | Slot::Partials => U::STORAGE | U::COPY_SRC,
             Slot::Readback => U::MAP_READ | U::COPY_DST,
+            Slot::Staging => U::MAP_WRITE | U::COPY_SRC,
             Slot::Targets | Slot::Parabolas | Slot::Poses => U::UNIFORM | U::STORAGE | U::COPY_DST,
             _ => U::STORAGE | U::COPY_DST,
         }
@@ -432,7 +435,7 @@ impl GpuContext {
             mapped_at_creation: false,
         }));
         self.buffers_created += 1;
-        if slot != Slot::Readback {
+        if slot != Slot::Readback && slot != Slot::Staging {
             self.bind_groups = [None, None];
         }
         Ok(())
@@ -650,7 +653,7 @@ impl GpuContext {
         total: u64,
         chunk: u64,
         out_per_item: u64,
-        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Params,
+        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<Params>,
     ) -> Result<Vec<f32>> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;
@@ -669,7 +672,7 @@ impl GpuContext {
                     break;
                 }
                 let n = chunk.min(total - start);
-                let params = prepare(self, start, n);
+                let params = prepare(self, start, n)?;
                 self.clock_mark(Phase::Upload)?;
                 let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 self.dispatch(&mut encoder, which, params, n);
@@ -697,20 +700,57 @@ impl GpuContext {
         self.upload_scene(scene)?;
         let chunk = self.chunk_items(&[(4, "one grid cell's value")])?;
         let base = scene.grid_params(grid, sel);
-        self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |_, start, n| Params {
-            n_items: n as u32,
-            item_offset: start as u32,
-            ..base
+        self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |_, start, n| {
+            Ok(Params { n_items: n as u32, item_offset: start as u32, ..base })
         })
     }
 
-    /// Uploads the candidates `range` of `packed`/`pitches` into the candidate buffers.
-    fn upload_candidates(&mut self, packed: &[Candidate], pitches: &[f32], start: u64, n: u64) {
+    /// Uploads the candidates `start..start + n` of `packed`/`pitches` into the candidate buffers,
+    /// through the staging buffer this context keeps: `Queue::write_buffer` allocates a new
+    /// staging buffer for every write, which cost 5 to 20 ms for 32 MB on lavapipe depending on
+    /// the allocator's history (BENCHMARKS.md).
+    fn upload_candidates(&mut self, packed: &[Candidate], pitches: &[f32], start: u64, n: u64) -> Result<()> {
         let (s, e) = (start as usize, (start + n) as usize);
-        self.queue.write_buffer(self.buffer(Slot::Candidates), 0, bytemuck::cast_slice(&packed[s..e]));
-        if !pitches.is_empty() {
-            self.queue.write_buffer(self.buffer(Slot::Pitches), 0, bytemuck::cast_slice(&pitches[s..e]));
+        let cands: &[u8] = bytemuck::cast_slice(&packed[s..e]);
+        let pitches: &[u8] = if pitches.is_empty() { &[] } else { bytemuck::cast_slice(&pitches[s..e]) };
+        let total = (cands.len() + pitches.len()) as u64;
+        self.ensure(Slot::Staging, total)?;
+        let staging = self.buffer(Slot::Staging);
+        let slice = staging.slice(0..total);
+        let (tx, rx) = mpsc::channel();
+        slice.map_async(wgpu::MapMode::Write, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait_idle()?;
+        rx.recv()
+            .map_err(|_| PermapError::Gpu("the staging map callback never ran".into()))?
+            .map_err(|e| PermapError::Gpu(format!("mapping the staging buffer: {e}")))?;
+        let (cand_bytes, pitch_bytes) = (cands.len() as u64, pitches.len() as u64);
+        for (range, bytes) in [(0..cand_bytes, cands), (cand_bytes..cand_bytes + pitch_bytes, pitches)] {
+            if !bytes.is_empty() {
+                let mut view = staging
+                    .slice(range)
+                    .get_mapped_range_mut()
+                    .map_err(|e| PermapError::Gpu(format!("writing the staging buffer: {e}")))?;
+                view.copy_from_slice(bytes);
+            }
         }
+        staging.unmap();
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cands.len() as u64);
+        if !pitches.is_empty() {
+            encoder.copy_buffer_to_buffer(staging, cands.len() as u64, self.buffer(Slot::Pitches), 0, pitches.len() as u64);
+        }
+        self.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Waits until the device has done everything queued.
+    fn wait_idle(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))
     }
 
     fn candidate_chunk(&mut self, scene: &PackedScene, n_cands: u64, outputs_per_candidate: u64) -> Result<u64> {
@@ -741,8 +781,8 @@ impl GpuContext {
         self.clock_mark(Phase::Pack)?;
         let base = scene.params;
         self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, |ctx, start, n| {
-            ctx.upload_candidates(&packed, &pitches, start, n);
-            Params { n_items: n as u32, item_offset: start as u32, ..base }
+            ctx.upload_candidates(&packed, &pitches, start, n)?;
+            Ok(Params { n_items: n as u32, item_offset: start as u32, ..base })
         })
     }
 
@@ -798,7 +838,7 @@ impl GpuContext {
         let mut chunk_index = 0;
         while start < total {
             let n = chunk.min(total - start);
-            self.upload_candidates(packed, pitches, start, n);
+            self.upload_candidates(packed, pitches, start, n)?;
             self.clock_mark(Phase::Upload)?;
             let params =
                 Params { n_items: n as u32, item_offset: start as u32, partial_offset: (groups + chunk_index) as u32, ..base };
