@@ -12,6 +12,7 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Matrix3;
@@ -432,10 +433,14 @@ pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 /// thread count).
 pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Result<ExperimentResults> {
     config.check()?;
-    if let Some(choice) = config.planner.backend(config.candidates) {
-        // Fail early and clearly (e.g. `gpu` without an adapter), before any run starts.
-        Evaluator::new(choice)?;
-    }
+    // One evaluator per worker thread, made before any run starts (so that e.g. `gpu` without an
+    // adapter fails at once): every run on a thread reuses its pipelines and buffers.
+    let evaluators: Vec<Mutex<Evaluator>> = match config.planner.backend(config.candidates) {
+        Some(choice) => {
+            (0..rayon::current_num_threads()).map(|_| Evaluator::new(choice).map(Mutex::new)).collect::<Result<_>>()?
+        }
+        None => Vec::new(),
+    };
     let worlds = World::generate_many(&config.world, config.seed, config.envs)?;
     let mut jobs = Vec::new();
     for task in config.task.tasks() {
@@ -453,7 +458,10 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
     let runs: Vec<(Vec<StepRecord>, RunTrace)> = jobs
         .par_iter()
         .map(|&(task, method, env)| {
-            let out = run_one(config, &worlds[env], task, method, env);
+            // Each worker thread locks only its own evaluator, so the lock is never contended.
+            let slot = rayon::current_thread_index().unwrap_or(0) % evaluators.len().max(1);
+            let mut evaluator = evaluators.get(slot).map(|m| m.lock().unwrap_or_else(|poisoned| poisoned.into_inner()));
+            let out = run_one(config, &worlds[env], task, method, env, evaluator.as_deref_mut());
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             if let Some(p) = progress {
                 p(n, total);
@@ -493,12 +501,11 @@ fn run_one(
     task: Task,
     method: Method,
     env: usize,
+    mut evaluator: Option<&mut Evaluator>,
 ) -> Result<(Vec<StepRecord>, RunTrace)> {
     let sensor = config.sensor;
     let factors = method.factors();
     let n = world.targets.len();
-    // One evaluator per run: its pipelines and buffers are reused by every step.
-    let mut evaluator = config.planner.backend(config.candidates).map(Evaluator::new).transpose()?;
     let s0 = config.prior_sigma;
     let prior_cov = Matrix3::from_fn(|i, j| if i == j && i < 2 { s0 * s0 } else { 0.0 });
     let mut estimators: Vec<Estimator> = (0..n)
