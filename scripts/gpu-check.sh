@@ -77,7 +77,7 @@ if command -v cargo >/dev/null; then
     timeout "$(left 240)" cargo build --release --bins || { echo "FAIL: release build"; exit 1; }
     BIN=target/release/permap
     TESTS=""
-    for t in gpu_equivalence splitting; do
+    for t in gpu_equivalence splitting culling; do
         exe=$(timeout "$(left 240)" cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
             | grep -o '"executable":"[^"]*"' | tail -1 | cut -d'"' -f4)
         TESTS="$TESTS $exe"
@@ -85,7 +85,7 @@ if command -v cargo >/dev/null; then
 else
     echo "no cargo: using the prebuilt release binaries in .gl/bin/"
     BIN=.gl/bin/permap
-    TESTS=$(ls .gl/bin/gpu_equivalence .gl/bin/splitting 2>/dev/null)
+    TESTS=$(ls .gl/bin/gpu_equivalence .gl/bin/splitting .gl/bin/culling 2>/dev/null)
 fi
 [ -x "$BIN" ] || { echo "FAIL: no permap binary at $BIN"; exit 1; }
 

@@ -11,7 +11,7 @@ apt-get $o update -qq
 (cd .gl && apt-get $o download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2)
 cargo build --release --bins
 cp target/release/permap .gl/bin/
-for t in gpu_equivalence splitting; do
+for t in gpu_equivalence splitting culling; do
     exe=$(cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
         | grep -o '"executable":"[^"]*"' | tail -1 | cut -d'"' -f4)
     cp "$exe" ".gl/bin/$t"
