@@ -90,7 +90,8 @@ fn phase_bench(
     packs: bool,
     call: &dyn Fn(&mut Evaluator),
 ) {
-    let phases: [(&str, fn(&Phases) -> f64); 4] =
+    type Phase = (&'static str, fn(&Phases) -> f64);
+    let phases: [Phase; 4] =
         [("pack", |p| p.pack), ("upload", |p| p.upload), ("kernels", |p| p.kernels), ("readback", |p| p.readback)];
     // A grid packs nothing on the host.
     for (name, get) in phases.into_iter().skip(if packs { 0 } else { 1 }) {

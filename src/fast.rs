@@ -18,7 +18,7 @@ use crate::packed::{
     FOLD_THRESHOLD, PackedScene, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, TASK_METRIC, Target,
     split, task_code,
 };
-use crate::reach::{Ball, Reach, Tiling, ball_around};
+use crate::reach::{Ball, Reach, TiledPoint, Tiling, ball_around};
 use crate::scatter::DisjointSlots;
 use crate::scene::Viewpoint;
 
@@ -515,31 +515,27 @@ pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
         return out;
     }
     let o = &scene.origin;
-    let points: Vec<[f64; 3]> = cands.par_iter().map(|c| [c.position.x - o.x, c.position.y - o.y, c.position.z - o.z]).collect();
-    let tiling = Tiling::new(&points);
-    let tiles: Vec<&[u32]> = tiling.tiles().collect();
+    let tiling = Tiling::new(cands.len(), |i| {
+        let p = &cands[i].position;
+        [p.x - o.x, p.y - o.y, p.z - o.z]
+    });
+    let tiles: Vec<&[TiledPoint]> = tiling.tiles().collect();
     let rows = DisjointSlots::new(&mut out);
     tiles.par_iter().for_each_init(Reach::default, |reach, tile| {
-        reach.fill(scene, &ball_around(&points, tile));
-        with_dims!(scene, D3, with_best_isa!(psi_candidates_tile::<D3>(scene, reach, &points, tile, &rows)))
+        reach.fill(scene, &ball_around(tile));
+        with_dims!(scene, D3, with_best_isa!(psi_candidates_tile::<D3>(scene, reach, tile, &rows)))
     });
     out
 }
 
-/// The candidates `tile` (indices into `points`), with the factors of `reach`.
+/// The candidates of one tile, with the factors of `reach`.
 #[inline(always)]
-fn psi_candidates_tile<const D3: bool>(
-    scene: &PackedScene,
-    reach: &Reach,
-    points: &[[f64; 3]],
-    tile: &[u32],
-    rows: &DisjointSlots<f32>,
-) {
+fn psi_candidates_tile<const D3: bool>(scene: &PackedScene, reach: &Reach, tile: &[TiledPoint], rows: &DisjointSlots<f32>) {
     let nt = scene.targets.len();
     for block in tile.chunks(LANES) {
         let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
         for l in 0..LANES {
-            let p = &points[block[l.min(block.len() - 1)] as usize];
+            let p = &block[l.min(block.len() - 1)].position;
             (q.x[l], q_lo.x[l]) = split(p[0]);
             (q.y[l], q_lo.y[l]) = split(p[1]);
             (q.z[l], q_lo.z[l]) = split(p[2]);
@@ -547,10 +543,10 @@ fn psi_candidates_tile<const D3: bool>(
         let red = redundancy_log_psi::<D3>(scene, reach, &q);
         for k in 0..nt {
             let v = target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
-            for (l, &i) in block.iter().enumerate() {
+            for (l, p) in block.iter().enumerate() {
                 // SAFETY: the tiles are disjoint parts of one permutation of the candidates, so
                 // each (candidate, target) slot is written by exactly one task, once.
-                unsafe { rows.write(i as usize * nt + k, v[l]) };
+                unsafe { rows.write(p.index as usize * nt + k, v[l]) };
             }
         }
     }

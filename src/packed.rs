@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
-use crate::scatter::DisjointSlots;
+use crate::scatter::{SortScratch, counting_sort};
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
 /// Invocations per workgroup of every kernel (injected into the WGSL as `WORKGROUP_SIZE`).
@@ -451,8 +451,8 @@ impl PackedScene {
     /// Neighbouring candidates then see the same targets, so the utility kernel's per-target work
     /// is uniform across a SIMD batch or warp and skips the targets none of them sees. Every
     /// candidate is still evaluated and keeps its request index ([`Candidate::index`]); only the
-    /// order changes. Both passes of the sort run in parallel over parts of the request, read in
-    /// order; the scratch keeps its memory, so repeated calls at one size allocate nothing.
+    /// order changes. The sort ([`counting_sort`]) runs in parallel, reading the request in order;
+    /// the scratch keeps its memory, so repeated calls at one size allocate nothing.
     pub fn candidates_coherent(&self, cands: &[Viewpoint], scratch: &mut CoherentScratch) {
         use rayon::prelude::*;
         use std::f64::consts::{FRAC_PI_2, PI, TAU};
@@ -473,45 +473,8 @@ impl PackedScene {
             let ip = bin(c.pitch, bp);
             ((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32
         };
-        let n = cands.len();
-        let part = n.div_ceil(rayon::current_num_threads()).max(4096);
-        let n_parts = n.div_ceil(part);
-        let CoherentScratch { keys, next, packed, pitches } = scratch;
-        // Pass 1: the keys, and a histogram per part.
-        keys.clear();
-        keys.par_extend(cands.par_iter().with_min_len(4096).map(key));
-        next.clear();
-        next.resize(n_parts * n_keys, 0);
-        next.par_chunks_mut(n_keys).zip(keys.par_chunks(part)).for_each(|(counts, keys)| {
-            for &k in keys {
-                counts[k as usize] += 1;
-            }
-        });
-        // Each part's first slot per key: keys in order, parts in order within a key.
-        let mut slot = 0;
-        for k in 0..n_keys {
-            for p in 0..n_parts {
-                let count = next[p * n_keys + k];
-                next[p * n_keys + k] = slot;
-                slot += count;
-            }
-        }
-        // Pass 2: every part packs its candidates into its own slots.
-        packed.clear();
-        packed.reserve(n);
-        let slots = DisjointSlots::uninit(&mut packed.spare_capacity_mut()[..n]);
-        let keys = &keys[..];
-        next.par_chunks_mut(n_keys).zip(cands.par_chunks(part)).enumerate().for_each(|(p, (next, part_cands))| {
-            for (j, c) in part_cands.iter().enumerate() {
-                let i = p * part + j;
-                let slot = &mut next[keys[i] as usize];
-                // SAFETY: the parts' slot ranges per key are disjoint, and each slot is taken once.
-                unsafe { slots.write(*slot as usize, self.candidate(i, c)) };
-                *slot += 1;
-            }
-        });
-        // SAFETY: the slots of all parts and keys cover 0..n exactly once, so all n were written.
-        unsafe { packed.set_len(n) };
+        let CoherentScratch { sort, starts, packed, pitches } = scratch;
+        counting_sort(cands.len(), n_keys, |i| key(&cands[i]), |i| self.candidate(i, &cands[i]), sort, packed, starts);
         pitches.clear();
         if self.dims == 3 {
             pitches.par_extend(packed.par_iter().with_min_len(4096).map(|c| cands[c.index as usize].pitch as f32));
@@ -522,9 +485,8 @@ impl PackedScene {
 /// The host memory of [`PackedScene::candidates_coherent`], kept between calls.
 #[derive(Debug, Default)]
 pub struct CoherentScratch {
-    keys: Vec<u32>,
-    /// Per part and key: the next slot.
-    next: Vec<u32>,
+    sort: SortScratch,
+    starts: Vec<u32>,
     /// The packed candidates, in the coherent order.
     pub packed: Vec<Candidate>,
     /// Their pitches (3D; empty in 2D).

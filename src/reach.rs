@@ -7,6 +7,7 @@
 //! rounding of the `f32` kernels, so culling never changes a value.
 
 use crate::packed::PackedScene;
+use crate::scatter::{SortScratch, counting_sort};
 
 /// The ball around a tile of points (positions relative to the scene's origin, as in
 /// [`PackedScene`]).
@@ -94,31 +95,36 @@ impl Reach {
     }
 }
 
-/// Points sorted into tiles of about [`POINTS_PER_TILE`] nearby points: `order` lists point
-/// indices tile by tile, tile `t` being `order[starts[t]..starts[t + 1]]` (tiles may be empty).
-#[derive(Clone, Debug)]
+/// Points sorted into tiles of about [`POINTS_PER_TILE`] nearby points: `points` holds them
+/// tile by tile, each with its index in the input, tile `t` being
+/// `points[starts[t]..starts[t + 1]]` (tiles may be empty).
+#[derive(Clone, Debug, Default)]
 pub struct Tiling {
-    pub order: Vec<u32>,
-    pub starts: Vec<usize>,
+    pub points: Vec<TiledPoint>,
+    pub starts: Vec<u32>,
+    sort: SortScratch,
+}
+
+/// A point of a [`Tiling`] and its index in the input.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TiledPoint {
+    pub position: [f64; 3],
+    pub index: u32,
 }
 
 /// The tile size [`Tiling::new`] aims at: large enough that culling costs little next to the
 /// evaluation, small enough that the tiles' balls stay small.
-pub const POINTS_PER_TILE: usize = 128;
+pub const POINTS_PER_TILE: usize = 256;
 
 impl Tiling {
-    /// Tiles over the bounding box of `points` (a uniform grid whose cells hold about
-    /// [`POINTS_PER_TILE`] points if the points were uniform), by a counting sort.
-    pub fn new(points: &[[f64; 3]]) -> Tiling {
-        let n = points.len();
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in points {
-            for j in 0..3 {
-                lo[j] = lo[j].min(p[j]);
-                hi[j] = hi[j].max(p[j]);
-            }
-        }
+    /// Tiles over the bounding box of the `n` points `point(i)` (a uniform grid whose cells hold
+    /// about [`POINTS_PER_TILE`] points if the points were uniform), by a parallel counting sort.
+    pub fn new(n: usize, point: impl Fn(usize) -> [f64; 3] + Sync) -> Tiling {
+        use rayon::prelude::*;
+        let (lo, hi) = (0..n).into_par_iter().with_min_len(4096).map(|i| (point(i), point(i))).reduce(
+            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+            |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))),
+        );
         let extent: [f64; 3] = std::array::from_fn(|j| if n == 0 { 0.0 } else { hi[j] - lo[j] });
         // Equal-sided cells over the axes the points spread along.
         let spread: Vec<f64> = extent.iter().copied().filter(|&e| e > 1e-9).collect();
@@ -126,43 +132,33 @@ impl Tiling {
         let side =
             if spread.is_empty() { 1.0 } else { (spread.iter().product::<f64>() / tiles_wanted).powf(1.0 / spread.len() as f64) };
         let cells: [usize; 3] = std::array::from_fn(|j| ((extent[j] / side).ceil() as usize).clamp(1, 1024));
-        let key = |p: &[f64; 3]| {
-            let c: [usize; 3] = std::array::from_fn(|j| (((p[j] - lo[j]) / side) as usize).min(cells[j] - 1));
-            (c[2] * cells[1] + c[1]) * cells[0] + c[0]
+        let inv_side = 1.0 / side;
+        let key = |i: usize| {
+            let p = point(i);
+            let c: [usize; 3] = std::array::from_fn(|j| (((p[j] - lo[j]) * inv_side) as usize).min(cells[j] - 1));
+            ((c[2] * cells[1] + c[1]) * cells[0] + c[0]) as u32
         };
+        let mut tiling = Tiling::default();
         let n_tiles = cells[0] * cells[1] * cells[2];
-        let mut starts = vec![0usize; n_tiles + 1];
-        for p in points {
-            starts[key(p) + 1] += 1;
-        }
-        for t in 0..n_tiles {
-            starts[t + 1] += starts[t];
-        }
-        let mut next = starts.clone();
-        let mut order = vec![0u32; n];
-        for (i, p) in points.iter().enumerate() {
-            let slot = &mut next[key(p)];
-            order[*slot] = i as u32;
-            *slot += 1;
-        }
-        Tiling { order, starts }
+        let item = |i: usize| TiledPoint { position: point(i), index: i as u32 };
+        counting_sort(n, n_tiles, key, item, &mut tiling.sort, &mut tiling.points, &mut tiling.starts);
+        tiling
     }
 
-    /// The point indices of every non-empty tile.
-    pub fn tiles(&self) -> impl Iterator<Item = &[u32]> {
-        self.starts.windows(2).map(|w| &self.order[w[0]..w[1]]).filter(|t| !t.is_empty())
+    /// The points of every non-empty tile.
+    pub fn tiles(&self) -> impl Iterator<Item = &[TiledPoint]> {
+        self.starts.windows(2).map(|w| &self.points[w[0] as usize..w[1] as usize]).filter(|t| !t.is_empty())
     }
 }
 
-/// The ball around the points `indices` of `points`.
-pub fn ball_around(points: &[[f64; 3]], indices: &[u32]) -> Ball {
+/// The ball around the points of a tile.
+pub fn ball_around(tile: &[TiledPoint]) -> Ball {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for &i in indices {
-        let p = &points[i as usize];
+    for p in tile {
         for j in 0..3 {
-            lo[j] = lo[j].min(p[j]);
-            hi[j] = hi[j].max(p[j]);
+            lo[j] = lo[j].min(p.position[j]);
+            hi[j] = hi[j].max(p.position[j]);
         }
     }
     Ball::around_box(lo, hi)
@@ -240,20 +236,22 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for n in [0usize, 1, 7, 1000, 20_000] {
             let points: Vec<[f64; 3]> = (0..n).map(|_| [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), 0.0]).collect();
-            let tiling = Tiling::new(&points);
+            let tiling = Tiling::new(n, |i| points[i]);
             let mut seen = vec![false; n];
             let mut tiles = 0;
             for tile in tiling.tiles() {
                 tiles += 1;
-                let ball = ball_around(&points, tile);
-                for &i in tile {
-                    assert!(!std::mem::replace(&mut seen[i as usize], true), "point {i} in two tiles");
-                    assert!(distance(points[i as usize], ball.centre) <= ball.radius + 1e-12);
+                let ball = ball_around(tile);
+                for p in tile {
+                    let i = p.index as usize;
+                    assert!(!std::mem::replace(&mut seen[i], true), "point {i} in two tiles");
+                    assert_eq!(p.position, points[i]);
+                    assert!(distance(points[i], ball.centre) <= ball.radius + 1e-12);
                 }
             }
             assert!(seen.iter().all(|&s| s), "every point is in a tile (n = {n})");
             if n == 20_000 {
-                assert!(tiles > 100, "20 000 points make many tiles ({tiles})");
+                assert!(tiles >= n / POINTS_PER_TILE / 2, "20 000 points make many tiles ({tiles})");
             }
         }
     }

@@ -37,3 +37,87 @@ impl<'a, T> DisjointSlots<'a, T> {
         unsafe { self.ptr.add(i).write(value) };
     }
 }
+
+/// The memory of [`counting_sort`], kept between calls.
+#[derive(Clone, Debug, Default)]
+pub struct SortScratch {
+    keys: Vec<u32>,
+    /// Per part and key: the next slot.
+    next: Vec<u32>,
+}
+
+/// Items `0..n` sorted stably by `key(i)` (below `n_keys`) into `out` as `item(i)`, in parallel:
+/// the keys and a histogram per part of `0..n`, then every part writes its items into its own
+/// slots, reading its part in order. `starts` receives, per key, the first slot of its items, and
+/// `n` at the end (`n_keys + 1` entries).
+pub fn counting_sort<T: Send>(
+    n: usize,
+    n_keys: usize,
+    key: impl Fn(usize) -> u32 + Sync,
+    item: impl Fn(usize) -> T + Sync,
+    scratch: &mut SortScratch,
+    out: &mut Vec<T>,
+    starts: &mut Vec<u32>,
+) {
+    use rayon::prelude::*;
+    assert!(n <= u32::MAX as usize, "a counting sort of {n} items exceeds u32 slots");
+    let part = n.div_ceil(rayon::current_num_threads()).max(4096);
+    let n_parts = n.div_ceil(part);
+    let SortScratch { keys, next } = scratch;
+    keys.clear();
+    keys.par_extend((0..n).into_par_iter().with_min_len(4096).map(&key));
+    next.clear();
+    next.resize(n_parts * n_keys, 0);
+    next.par_chunks_mut(n_keys).zip(keys.par_chunks(part)).for_each(|(counts, keys)| {
+        for &k in keys {
+            counts[k as usize] += 1;
+        }
+    });
+    // Each part's first slot per key: keys in order, parts in order within a key (stable).
+    starts.clear();
+    let mut slot = 0;
+    for k in 0..n_keys {
+        starts.push(slot);
+        for p in 0..n_parts {
+            let count = next[p * n_keys + k];
+            next[p * n_keys + k] = slot;
+            slot += count;
+        }
+    }
+    starts.push(slot);
+    out.clear();
+    out.reserve(n);
+    let slots = DisjointSlots::uninit(&mut out.spare_capacity_mut()[..n]);
+    let keys = &keys[..];
+    next.par_chunks_mut(n_keys).enumerate().for_each(|(p, next)| {
+        for i in p * part..((p + 1) * part).min(n) {
+            let slot = &mut next[keys[i] as usize];
+            // SAFETY: the parts' slot ranges per key are disjoint, and each slot is taken once.
+            unsafe { slots.write(*slot as usize, item(i)) };
+            *slot += 1;
+        }
+    });
+    // SAFETY: the slots of all parts and keys cover 0..n exactly once, so all n were written.
+    unsafe { out.set_len(n) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counting_sort_is_a_stable_sort() {
+        for n in [0usize, 1, 5, 4096, 4097, 50_000] {
+            let key = |i: usize| ((i * 7919) % 13) as u32;
+            let (mut scratch, mut out, mut starts) = (SortScratch::default(), Vec::new(), Vec::new());
+            counting_sort(n, 13, key, |i| i, &mut scratch, &mut out, &mut starts);
+            let mut expected: Vec<usize> = (0..n).collect();
+            expected.sort_by_key(|&i| key(i));
+            assert_eq!(out, expected, "n = {n}");
+            assert_eq!(starts.len(), 14);
+            for k in 0..13 {
+                assert!(out[starts[k] as usize..starts[k + 1] as usize].iter().all(|&i| key(i) == k as u32));
+            }
+        }
+    }
+}
