@@ -61,15 +61,16 @@ pub struct Best {
 /// Under [`BackendChoice::Auto`] with a real GPU, candidate sets smaller than this go to the fast
 /// CPU path for [`Evaluator::utilities`] and [`Evaluator::best`].
 ///
-/// Measured on the 2-core development machine (Xeon @ 2.6 GHz, AVX2, load ≈ 0.6, 2026-12-13) with
+/// Measured on the 2-core development machine (Xeon @ 2.6 GHz, AVX-512, 2026-12-14) with
 /// `permap bench --workloads utility --sizes 100,1000,10000,100000,1000000 --paths cpu,gpu
 /// --repeats 9` (`best`, metric task, the standard workload; medians, both paths in one run):
-/// fast CPU vs lavapipe 0.02 vs 0.24 ms (100 candidates), 0.18 vs 0.73 ms (10³), 1.9 vs 2.9 ms
-/// (10⁴), 9.5 vs 24 ms (10⁵), 94 vs 177 ms (10⁶). Lavapipe runs on the same two cores and never
+/// fast CPU vs lavapipe 0.012 vs 0.30 ms (100 candidates), 0.068 vs 0.59 ms (10³), 0.46 vs 3.2 ms
+/// (10⁴), 4.8 vs 10.9 ms (10⁵), 48 vs 84 ms (10⁶). Lavapipe runs on the same two cores and never
 /// overtakes the fast path on the utility, so a software adapter ([`GpuContext::is_software`])
 /// sends every candidate set to the CPU under `auto`. For a real GPU the crossover is where the
-/// fast path's ≈ 95 ns per candidate (2 cores) matches one submission and readback (≈ 0.2–0.4 ms):
-/// about 4 000 candidates (an estimate; no real GPU was available to measure it).
+/// fast path's ≈ 50–95 ns per candidate (2 cores, AVX-512 to AVX2) matches one submission and
+/// readback (≈ 0.2–0.4 ms): about 4 000 candidates (an estimate; no real GPU was available to
+/// measure it).
 pub const AUTO_GPU_MIN_CANDIDATES: usize = 4096;
 
 /// Runs the perceptual map and the utility on the GPU or on the fast CPU path.
