@@ -33,12 +33,18 @@ type F = [f32; LANES];
 /// `exp(x)` in `f32`, branch-free (vectorisable); about 2 ulp; 0 below -87.
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
+    let under = x < -87.0;
+    let y = exp_clamped(x.max(-87.0).min(88.0));
+    if under { 0.0 } else { y }
+}
+
+/// `exp(x)` for `x` in [-87, 88] (Cephes' reduction and polynomial).
+#[inline(always)]
+fn exp_clamped(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const C1: f32 = 0.693_359_375;
     const C2: f32 = -2.121_944_4e-4;
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let under = x < -87.0;
-    let x = x.max(-87.0).min(88.0);
     // t holds round(x·log2 e) in its low mantissa bits (no float-to-int cast: it vectorises).
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
@@ -51,20 +57,15 @@ pub fn exp_f32(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 5.000_000_1e-1;
     let y = p * r * r + r + 1.0;
-    let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
-    if under { 0.0 } else { y * scale }
+    y * f32::from_bits((n_int.wrapping_add(127) as u32) << 23)
 }
 
-/// [`exp_f32`] on every lane of a block, bit for bit (a unit test checks it). The same steps,
-/// written as one loop with a compare-and-select clamp and a bit mask: LLVM vectorises this form,
-/// but not a loop of [`exp_f32`] calls, nor [`exp_f32`] itself rewritten this way (measured:
-/// 155 ms vs 420 ms for ln Ψ of 10⁶ candidates; BENCHMARKS.md).
+/// [`exp_f32`] on every lane of a block, bit for bit (a unit test checks it), with a
+/// compare-and-select clamp and a bit mask: LLVM vectorises this loop, but not a loop of
+/// [`exp_f32`] calls, nor [`exp_f32`] itself written this way (measured: 155 ms vs 420 ms for
+/// ln Ψ of 10⁶ candidates; BENCHMARKS.md).
 #[inline(always)]
 pub fn exp_lanes(x: &F) -> F {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const C1: f32 = 0.693_359_375;
-    const C2: f32 = -2.121_944_4e-4;
-    const ROUND: f32 = 12_582_912.0;
     let mut out = [0.0f32; LANES];
     for l in 0..LANES {
         let xc = if x[l] < -87.0 {
@@ -74,19 +75,7 @@ pub fn exp_lanes(x: &F) -> F {
         } else {
             x[l]
         };
-        let t = xc * LOG2E + ROUND;
-        let n = t - ROUND;
-        let n_int = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
-        let r = xc - n * C1 - n * C2;
-        let mut p = 1.987_569_1e-4;
-        p = p * r + 1.398_199_9e-3;
-        p = p * r + 8.333_452e-3;
-        p = p * r + 4.166_579_6e-2;
-        p = p * r + 1.666_666_5e-1;
-        p = p * r + 5.000_000_1e-1;
-        let y = p * r * r + r + 1.0;
-        let scale = f32::from_bits((n_int.wrapping_add(127) as u32) << 23);
-        let v = y * scale;
+        let v = exp_clamped(xc);
         out[l] = f32::from_bits(v.to_bits() & (((x[l] >= -87.0) as u32).wrapping_neg()));
     }
     out
