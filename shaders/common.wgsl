@@ -209,7 +209,6 @@ fn pose_factor(x: vec4<f32>, y: vec4<f32>, z: vec4<f32>, pose: vec3<f32>) -> vec
     return select(vec4<f32>(1.0), 1.0 + params.redundancy_scale * exp(-e), keep);
 }
 
-// The redundancy term of four points.
 // The first previous pose (they are sorted by x) with x >= `x`: a binary search.
 fn first_pose_from(x: f32) -> u32 {
     var lo = 0u;
@@ -234,6 +233,8 @@ fn max4(v: vec4<f32>) -> f32 {
     return max(max(v.x, v.y), max(v.z, v.w));
 }
 
+// The redundancy term of four points: only the poses within redundancy_reach along x of them
+// (the others' factors are exactly 1).
 fn redundancy_log_psi(q: Points) -> vec4<f32> {
     let x = q.x + q.x_lo;
     let y = q.y + q.y_lo;
@@ -250,6 +251,7 @@ fn redundancy_log_psi(q: Points) -> vec4<f32> {
     return log_acc_value(acc);
 }
 
+// The redundancy term of eight points (each pose loaded once), as above.
 fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
     let xa = qa.x + qa.x_lo;
     let ya = qa.y + qa.y_lo;
@@ -271,6 +273,7 @@ fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
 }
 
+// ln Psi_k at four points: the parabolas of target k, plus the (precomputed) redundancy term.
 fn target_log_psi(q: Points, k: u32, redundancy_log: vec4<f32>) -> vec4<f32> {
     let first = targets[k].first_parabola;
     let end = first + targets[k].parabola_count;

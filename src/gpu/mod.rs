@@ -708,7 +708,10 @@ impl GpuContext {
     /// Uploads the candidates `start..start + n` of `packed`/`pitches` into the candidate buffers,
     /// through the staging buffer this context keeps: `Queue::write_buffer` allocates a new
     /// staging buffer for every write, which cost 5 to 20 ms for 32 MB on lavapipe depending on
-    /// the allocator's history (BENCHMARKS.md).
+    /// the allocator's history (BENCHMARKS.md). Mapping the kept buffer waits for the device, so
+    /// the chunks of a request too large for one dispatch no longer overlap their upload with the
+    /// previous chunk's kernels; a request of one chunk (up to 4 million candidates at the default
+    /// 128 MiB binding) is not affected.
     fn upload_candidates(&mut self, packed: &[Candidate], pitches: &[f32], start: u64, n: u64) -> Result<()> {
         let (s, e) = (start as usize, (start + n) as usize);
         let cands: &[u8] = bytemuck::cast_slice(&packed[s..e]);
