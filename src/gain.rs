@@ -2,7 +2,7 @@
 //! a candidate"), written the long way and independently of the shaders; the closed forms the fast
 //! paths use are here too, as separate functions, so that tests can show that both agree.
 //!
-//! Conventions: a target that is not visible ([`sensor::is_visible`]) adds exactly 0 and costs no
+//! Conventions: a target that is not visible ([`crate::sensor::is_visible`]) adds exactly 0 and costs no
 //! factor evaluation; in 3D a visible target with `ρ = |δ_xy| ≤ 1e-9` (straight above or below
 //! the sensor, azimuth undefined) adds 0 to the metric gain; a semantic gain of a target without
 //! `class_probs` is 0 (the planner refuses such a request before it gets here). Beliefs are

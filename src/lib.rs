@@ -4,7 +4,7 @@
 //! `f(p) ≥ 1` of a viewpoint; their product `Ψ(p)` inflates an EKF's measurement covariance
 //! (`R·Ψ`) or tempers a categorical fusion (`α = 1/Ψ`), and a next-best-view planner uses it.
 //! The maths is in `MODEL.md` of the design; this crate evaluates it three ways:
-//! [`reference`] (`f64`, the truth), [`fast`] (all CPU cores, `f32`) and [`gpu`] (WGSL compute).
+//! [`mod@reference`] (`f64`, the truth), [`fast`] (all CPU cores, `f32`) and [`gpu`] (WGSL compute).
 
 pub mod backend;
 pub mod bench;
