@@ -3,7 +3,9 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+use common::s;
 
 use permap::grid::{Grid, Reduction, TargetSelection};
 use permap::{Scene, reference};
@@ -13,7 +15,7 @@ fn examples(name: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_permap")).args(args).output().expect("the permap binary runs")
+    common::permap_with_env(args, &[])
 }
 
 /// Runs and requires success; returns stdout.
@@ -23,8 +25,7 @@ fn ok(args: &[&str]) -> String {
 
 /// Runs with extra environment variables and requires success; returns stdout.
 fn ok_with_env(args: &[&str], env: &[(&str, &str)]) -> String {
-    let out =
-        Command::new(env!("CARGO_BIN_EXE_permap")).args(args).envs(env.iter().copied()).output().expect("the permap binary runs");
+    let out = common::permap_with_env(args, env);
     assert!(
         out.status.success(),
         "permap {} failed:\nstdout: {}\nstderr: {}",
@@ -46,10 +47,6 @@ fn fails(args: &[&str], names: &[&str]) -> String {
         assert!(lines[0].contains(n), "the error {:?} does not name {n:?}", lines[0]);
     }
     err
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
@@ -603,11 +600,10 @@ fn gpu_without_an_adapter_is_an_error_and_auto_falls_back() {
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("o").join("m.png");
     let scene = examples("teaser.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_permap"))
-        .args(["map", "--scene", s(&scene), "--out", s(&png), "--resolution", "20", "--backend", "gpu"])
-        .env("WGPU_BACKEND", "metal")
-        .output()
-        .unwrap();
+    let out = common::permap_with_env(
+        &["map", "--scene", s(&scene), "--out", s(&png), "--resolution", "20", "--backend", "gpu"],
+        &[("WGPU_BACKEND", "metal")],
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.lines().any(|l| l.contains("--backend gpu") && l.contains("no GPU adapter")), "{err}");

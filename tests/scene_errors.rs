@@ -1,8 +1,11 @@
 //! Every bad-input case of SCENE.md, through the library and through the binary: one error line
 //! that names the file and the JSON path (or the CSV row and column), and no output created.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
+
+use common::s;
 
 use permap::Scene;
 
@@ -258,12 +261,8 @@ fn every_bad_scene_names_its_field_through_the_library() {
 
 /// Runs the binary; returns (success, stderr).
 fn permap(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_permap")).args(args).output().expect("the permap binary runs");
+    let out = common::permap_with_env(args, &[]);
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Checks a failed run: non-zero, one line on stderr naming `names`, and `forbidden` not created.
