@@ -193,8 +193,9 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// A culled factor is exactly 1 at every point of the ball: sample points in random balls
-    /// and check each dropped parabola and pose with the model's own inside-tests (in `f64`).
+    /// A culled parabola is exactly 1 at every point of the ball: sample points in random balls
+    /// and check each dropped parabola with the model's own inside-test (in `f64`). (The poses'
+    /// culling is checked end to end by tests/culling.rs.)
     #[test]
     fn culled_factors_are_one_everywhere_in_the_ball() {
         let scene = crate::bench::standard_scene(2, 7);
