@@ -5,6 +5,8 @@
 use std::path::Path;
 
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::backend::Task;
@@ -127,57 +129,44 @@ fn line_plot(
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
     let series = |m: Method| -> Vec<(f64, f64)> { means.iter().filter(|x| x.1 == m).map(|x| (x.2 as f64, x.3)).collect() };
     let font = |s: u32| (FONT_FAMILY, s).into_font();
+    let mut builder = ChartBuilder::on(&root);
+    builder.caption(title, font(24)).margin(12).x_label_area_size(45).y_label_area_size(70);
+    let lines = Lines { path, steps, interval, methods, series: &series };
     if log_y {
         let lo = (lo.max(1e-6) * 0.8).max(1e-6);
         let hi = hi * 1.25;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, font(24))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0f64..steps, (lo..hi).log_scale())
-            .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_mesh()
-            .x_desc("step")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_desc(format!("{y_desc} (log scale)"))
-            .label_style(font(15))
-            .axis_desc_style(font(17))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
-        if let Some((a, b)) = interval {
-            for v in [a, b] {
-                chart
-                    .draw_series(LineSeries::new(vec![(0.0, v), (steps, v)], BLACK.stroke_width(1)))
-                    .map_err(|e| plot_err(path, e))?;
-            }
-        }
-        for &m in methods {
-            let c = method_colour(m);
-            chart
-                .draw_series(LineSeries::new(series(m), c.stroke_width(2)))
-                .map_err(|e| plot_err(path, e))?
-                .label(m.name())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(font(15))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        let mut chart = builder.build_cartesian_2d(0f64..steps, (lo..hi).log_scale()).map_err(|e| plot_err(path, e))?;
+        lines.draw(&mut chart, &format!("{y_desc} (log scale)"), SeriesLabelPosition::UpperLeft)?;
     } else {
         let pad = ((hi - lo) * 0.08).max(1e-3);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, font(24))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0f64..steps, (lo - pad)..(hi + pad))
-            .map_err(|e| plot_err(path, e))?;
+        let mut chart = builder.build_cartesian_2d(0f64..steps, (lo - pad)..(hi + pad)).map_err(|e| plot_err(path, e))?;
+        lines.draw(&mut chart, y_desc, SeriesLabelPosition::LowerRight)?;
+    }
+    root.present().map_err(|e| plot_err(path, e))
+}
+
+/// What a line plot draws on its chart, whichever its y axis (linear or log).
+struct Lines<'a> {
+    path: &'a Path,
+    steps: f64,
+    /// Drawn as two black lines (the NEES interval).
+    interval: Option<(f64, f64)>,
+    methods: &'a [Method],
+    series: &'a dyn Fn(Method) -> Vec<(f64, f64)>,
+}
+
+impl Lines<'_> {
+    /// The mesh, the interval, one line per method and the legend.
+    fn draw<'b, Y>(
+        &self,
+        chart: &mut ChartContext<'b, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+        y_desc: &str,
+        legend: SeriesLabelPosition,
+    ) -> Result<()>
+    where
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (path, font) = (self.path, |s: u32| (FONT_FAMILY, s).into_font());
         chart
             .configure_mesh()
             .x_desc("step")
@@ -187,24 +176,31 @@ fn line_plot(
             .axis_desc_style(font(17))
             .draw()
             .map_err(|e| plot_err(path, e))?;
-        for &m in methods {
+        if let Some((a, b)) = self.interval {
+            for v in [a, b] {
+                chart
+                    .draw_series(LineSeries::new(vec![(0.0, v), (self.steps, v)], BLACK.stroke_width(1)))
+                    .map_err(|e| plot_err(path, e))?;
+            }
+        }
+        for &m in self.methods {
             let c = method_colour(m);
             chart
-                .draw_series(LineSeries::new(series(m), c.stroke_width(2)))
+                .draw_series(LineSeries::new((self.series)(m), c.stroke_width(2)))
                 .map_err(|e| plot_err(path, e))?
                 .label(m.name())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
+            .position(legend)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(font(15))
             .draw()
             .map_err(|e| plot_err(path, e))?;
+        Ok(())
     }
-    root.present().map_err(|e| plot_err(path, e))
 }
 
 fn hits_plot(path: &Path, results: &ExperimentResults, task: Task) -> Result<()> {
