@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
-use permap::sim::{ExperimentConfig, Method, Planner, Summary, TaskSelection};
+use permap::sim::{ExperimentConfig, Method, MethodSummary, Planner, Summary, TaskSelection};
 
 use crate::cli::output;
 
@@ -118,41 +118,33 @@ pub fn summary_table(summary: &Summary) -> String {
     let mut s = String::new();
     let f = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
     for t in &summary.tasks {
-        match t.task {
-            permap::backend::Task::Metric => {
-                let interval =
-                    t.nees_interval.map(|(lo, hi)| format!(" (95% NEES interval [{lo:.3}, {hi:.3}])")).unwrap_or_default();
-                s.push_str(&format!(
-                    "metric{interval}\n  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
-                    "method", "NEES", "RMSE", "occl.hits", "light hits"
-                ));
-                for m in &t.methods {
-                    s.push_str(&format!(
-                        "  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
-                        m.method.name(),
-                        f(m.final_nees),
-                        f(m.final_rmse),
-                        m.occlusion_hits,
-                        m.light_hits
-                    ));
-                }
-            }
+        // The heading, and the names and final values of the task's two metrics.
+        type Finals = fn(&MethodSummary) -> [Option<f64>; 2];
+        let (heading, names, finals): (String, [&str; 2], Finals) = match t.task {
+            permap::backend::Task::Metric => (
+                format!(
+                    "metric{}",
+                    t.nees_interval.map(|(lo, hi)| format!(" (95% NEES interval [{lo:.3}, {hi:.3}])")).unwrap_or_default()
+                ),
+                ["NEES", "RMSE"],
+                |m| [m.final_nees, m.final_rmse],
+            ),
             permap::backend::Task::Semantic => {
-                s.push_str(&format!(
-                    "semantic\n  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
-                    "method", "confidence", "accuracy", "occl.hits", "light hits"
-                ));
-                for m in &t.methods {
-                    s.push_str(&format!(
-                        "  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
-                        m.method.name(),
-                        f(m.final_confidence),
-                        f(m.final_accuracy),
-                        m.occlusion_hits,
-                        m.light_hits
-                    ));
-                }
+                ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy])
             }
+        };
+        let [a, b] = names;
+        s.push_str(&format!("{heading}\n  {:<14} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));
+        for m in &t.methods {
+            let [x, y] = finals(m);
+            s.push_str(&format!(
+                "  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
+                m.method.name(),
+                f(x),
+                f(y),
+                m.occlusion_hits,
+                m.light_hits
+            ));
         }
     }
     s
