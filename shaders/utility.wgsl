@@ -276,8 +276,25 @@ fn argmax_better(v1: f32, i1: u32, v2: f32, i2: u32) -> bool {
     return v1 > v2 || (v1 == v2 && i1 < i2);
 }
 
-var<workgroup> wg_value: array<f32, WORKGROUP_SIZE>;
-var<workgroup> wg_index: array<u32, WORKGROUP_SIZE>;
+// One (value, index) slot per invocation, for both reductions (REDUCE_SIZE >= WORKGROUP_SIZE).
+var<workgroup> wg_value: array<f32, REDUCE_SIZE>;
+var<workgroup> wg_index: array<u32, REDUCE_SIZE>;
+
+// The best (by argmax_better) of the `size` pairs the invocations of a workgroup hold, `local`
+// holding (value, index): a tree reduction in workgroup memory. Every invocation gets the winner.
+fn workgroup_argmax(local: u32, size: u32, value: f32, index: u32) -> ArgmaxPartial {
+    wg_value[local] = value;
+    wg_index[local] = index;
+    workgroupBarrier();
+    for (var s = size / 2u; s > 0u; s = s / 2u) {
+        if (local < s && argmax_better(wg_value[local + s], wg_index[local + s], wg_value[local], wg_index[local])) {
+            wg_value[local] = wg_value[local + s];
+            wg_index[local] = wg_index[local + s];
+        }
+        workgroupBarrier();
+    }
+    return ArgmaxPartial(wg_value[0], wg_index[0]);
+}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
@@ -299,25 +316,13 @@ fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index
         u = best.value;
         index = best.index;
     }
-    wg_value[local] = u;
-    wg_index[local] = index;
-    workgroupBarrier();
-    for (var s = WORKGROUP_SIZE / 2u; s > 0u; s = s / 2u) {
-        if (local < s && argmax_better(wg_value[local + s], wg_index[local + s], wg_value[local], wg_index[local])) {
-            wg_value[local] = wg_value[local + s];
-            wg_index[local] = wg_index[local + s];
-        }
-        workgroupBarrier();
-    }
+    let winner = workgroup_argmax(local, WORKGROUP_SIZE, u, index);
     // A 2D dispatch may have workgroups past the end: they must not overwrite the result slots.
     let group = wg.y * params.groups_x + wg.x;
     if (local == 0u && group * UTILITY_ITEMS_PER_WORKGROUP < params.n_items) {
-        partials[group] = ArgmaxPartial(wg_value[0], wg_index[0]);
+        partials[group] = winner;
     }
 }
-
-var<workgroup> red_value: array<f32, REDUCE_SIZE>;
-var<workgroup> red_index: array<u32, REDUCE_SIZE>;
 
 // One workgroup: reduces the partials of a chunk (ceil(n_items / UTILITY_ITEMS_PER_WORKGROUP) of them) and
 // writes the winner to partials[partial_offset].
@@ -333,17 +338,8 @@ fn argmax_reduce(@builtin(local_invocation_index) local: u32) {
             index = p.index;
         }
     }
-    red_value[local] = v;
-    red_index[local] = index;
-    workgroupBarrier();
-    for (var s = REDUCE_SIZE / 2u; s > 0u; s = s / 2u) {
-        if (local < s && argmax_better(red_value[local + s], red_index[local + s], red_value[local], red_index[local])) {
-            red_value[local] = red_value[local + s];
-            red_index[local] = red_index[local + s];
-        }
-        workgroupBarrier();
-    }
+    let winner = workgroup_argmax(local, REDUCE_SIZE, v, index);
     if (local == 0u) {
-        partials[params.partial_offset] = ArgmaxPartial(red_value[0], red_index[0]);
+        partials[params.partial_offset] = winner;
     }
 }

@@ -26,6 +26,8 @@ pub const UTILITY_POINTS_PER_INVOCATION: u32 = 8;
 pub const UTILITY_ITEMS_PER_WORKGROUP: u32 = WORKGROUP_SIZE * UTILITY_POINTS_PER_INVOCATION;
 /// Invocations per workgroup of the argmax reduction (injected as `REDUCE_SIZE`).
 pub const REDUCE_SIZE: u32 = 256;
+// The two reductions share one workgroup array of REDUCE_SIZE slots (utility.wgsl).
+const _: () = assert!(REDUCE_SIZE >= WORKGROUP_SIZE);
 /// The most workgroups one dispatch dimension may hold (WebGPU's default limit).
 pub const MAX_WORKGROUPS_PER_DIM: u32 = 65_535;
 /// The running product of factors is folded into the log sum when it exceeds this (2^60).
