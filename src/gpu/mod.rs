@@ -398,9 +398,7 @@ impl GpuContext {
             return Ok(());
         }
         self.queue.submit([]);
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))?;
+        self.wait_idle()?;
         let c = self.clock.as_mut().expect("checked above");
         let now = std::time::Instant::now();
         let t = (now - c.since).as_secs_f64();
@@ -626,16 +624,7 @@ impl GpuContext {
         }
         let rb = self.buffer(Slot::Readback);
         let slice = rb.slice(0..bytes);
-        let (tx, rx) = mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))?;
-        rx.recv()
-            .map_err(|_| PermapError::Gpu("the readback callback never ran".into()))?
-            .map_err(|e| PermapError::Gpu(format!("mapping the readback buffer: {e}")))?;
+        self.map(slice, wgpu::MapMode::Read, "readback")?;
         {
             let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the readback buffer: {e}")))?;
             out.extend_from_slice(bytemuck::cast_slice(&view[..]));
@@ -719,15 +708,7 @@ impl GpuContext {
         let total = (cands.len() + pitches.len()) as u64;
         self.ensure(Slot::Staging, total)?;
         let staging = self.buffer(Slot::Staging);
-        let slice = staging.slice(0..total);
-        let (tx, rx) = mpsc::channel();
-        slice.map_async(wgpu::MapMode::Write, move |r| {
-            let _ = tx.send(r);
-        });
-        self.wait_idle()?;
-        rx.recv()
-            .map_err(|_| PermapError::Gpu("the staging map callback never ran".into()))?
-            .map_err(|e| PermapError::Gpu(format!("mapping the staging buffer: {e}")))?;
+        self.map(staging.slice(0..total), wgpu::MapMode::Write, "staging")?;
         let (cand_bytes, pitch_bytes) = (cands.len() as u64, pitches.len() as u64);
         for (range, bytes) in [(0..cand_bytes, cands), (cand_bytes..cand_bytes + pitch_bytes, pitches)] {
             if !bytes.is_empty() {
@@ -746,6 +727,18 @@ impl GpuContext {
         }
         self.queue.submit([encoder.finish()]);
         Ok(())
+    }
+
+    /// Maps `slice` for `mode` and waits until it is mapped (`which` names the buffer in errors).
+    fn map(&self, slice: wgpu::BufferSlice<'_>, mode: wgpu::MapMode, which: &str) -> Result<()> {
+        let (tx, rx) = mpsc::channel();
+        slice.map_async(mode, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait_idle()?;
+        rx.recv()
+            .map_err(|_| PermapError::Gpu(format!("the {which} buffer's map callback never ran")))?
+            .map_err(|e| PermapError::Gpu(format!("mapping the {which} buffer: {e}")))
     }
 
     /// Waits until the device has done everything queued.
