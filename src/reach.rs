@@ -102,7 +102,6 @@ impl Reach {
 pub struct Tiling {
     pub points: Vec<TiledPoint>,
     pub starts: Vec<u32>,
-    sort: SortScratch,
 }
 
 /// A point of a [`Tiling`] and its index in the input.
@@ -141,7 +140,7 @@ impl Tiling {
         let mut tiling = Tiling::default();
         let n_tiles = cells[0] * cells[1] * cells[2];
         let item = |i: usize| TiledPoint { position: point(i), index: i as u32 };
-        counting_sort(n, n_tiles, key, item, &mut tiling.sort, &mut tiling.points, &mut tiling.starts);
+        counting_sort(n, n_tiles, key, item, &mut SortScratch::default(), &mut tiling.points, &mut tiling.starts);
         tiling
     }
 
