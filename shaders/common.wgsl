@@ -79,7 +79,7 @@ struct Params {
     grid_origin_lo: vec3<f32>,
     redundancy_reach: f32,
     grid_spacing_lo: vec3<f32>,
-    _pad2: u32,
+    reach_words: u32,
     nz: u32,
     groups_x: u32,
     partial_offset: u32,
@@ -100,7 +100,8 @@ struct Params {
 // scalar load on lavapipe, even inside loops), else as storage arrays.
 @group(0) @binding(4) var<storage, read> classes: array<ClassBelief>;
 @group(0) @binding(5) var<storage, read> candidates: array<Candidate>;
-@group(0) @binding(6) var<storage, read> pitches: array<f32>;
+// Binding 6 is each kernel's side input: the candidates' pitches (utility.wgsl) or the reach masks
+// (psi_candidates.wgsl).
 @group(0) @binding(7) var<storage, read_write> output: array<f32>;
 @group(0) @binding(8) var<storage, read_write> partials: array<ArgmaxPartial>;
 
@@ -233,26 +234,55 @@ fn max4(v: vec4<f32>) -> f32 {
     return max(max(v.x, v.y), max(v.z, v.w));
 }
 
-// The redundancy term of four points: only the poses within redundancy_reach along x of them
-// (the others' factors are exactly 1).
-fn redundancy_log_psi(q: Points) -> vec4<f32> {
-    let x = q.x + q.x_lo;
-    let y = q.y + q.y_lo;
-    let z = q.z + q.z_lo;
-    var acc = log_acc_new();
-    let end_x = max4(x) + params.redundancy_reach;
-    for (var i = first_pose_from(min4(x) - params.redundancy_reach); i < params.n_poses; i = i + 1u) {
-        let pose = poses[i].position;
-        if (pose.x > end_x) {
-            break;
-        }
-        log_acc_mul(&acc, pose_factor(x, y, z, pose));
-    }
-    return log_acc_value(acc);
+// Culling. A parabola factor is exactly 1 outside its parabola and a redundancy factor exactly 1
+// beyond redundancy_reach, so each invocation evaluates only the factors that can reach the ball
+// around its eight points. The tests are conservative: the ball is widened by
+// CULL_MARGIN * (1 + |centre - element| + |centre|), about 10^4 times the f32 rounding of the
+// quantities involved, so culling never changes a value. The factors that pass are visited as the
+// set bits of a mask, not behind an `if`: lavapipe runs an `if`'s body even when no lane takes it,
+// but leaves a loop as soon as no lane has an iteration left. CPU twin: src/reach.rs (per tile, in
+// f64).
+
+// A ball around points (relative to the origin; the low parts are left to the margin).
+struct Ball {
+    centre: vec3<f32>,
+    radius: f32,
 }
 
-// The redundancy term of eight points (each pose loaded once), as above.
-fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
+// The ball around the eight points of qa and qb (their bounding box's).
+fn ball_around(qa: Points, qb: Points) -> Ball {
+    let lo = vec3<f32>(min(min4(qa.x), min4(qb.x)), min(min4(qa.y), min4(qb.y)), min(min4(qa.z), min4(qb.z)));
+    let hi = vec3<f32>(max(max4(qa.x), max4(qb.x)), max(max4(qa.y), max4(qb.y)), max(max4(qa.z), max4(qb.z)));
+    return Ball(0.5 * (lo + hi), 0.5 * length(hi - lo));
+}
+
+// The ball's radius widened by the culling margin for an element at distance `d` from its centre.
+fn cull_radius(ball: Ball, d: f32) -> f32 {
+    return ball.radius + CULL_MARGIN * (1.0 + d + length(ball.centre));
+}
+
+// Whether some point of `ball` may be inside parabola `p` (c^2 / w^2 < a). Over the ball, a is
+// at most a(centre) + r and c at least c(centre) - r (both are 1-Lipschitz).
+fn parabola_reaches(ball: Ball, p: Parabola) -> bool {
+    let d = (ball.centre - p.vertex) - p.vertex_lo;
+    let a = dot(d, p.axis);
+    let c = length(cross(d, p.axis));
+    let r = cull_radius(ball, length(d));
+    let a_max = a + r;
+    let c_min = c - r;
+    return a_max > 0.0 && !(c_min > 0.0 && c_min * c_min * p.inv_w2 >= a_max);
+}
+
+// Whether previous pose `pose` may be within redundancy_reach of some point of `ball`.
+fn pose_reaches(ball: Ball, pose: vec3<f32>) -> bool {
+    let d = length(ball.centre - pose);
+    return d - cull_radius(ball, d) <= params.redundancy_reach;
+}
+
+// The redundancy term of eight points (each pose loaded once): the product over the previous
+// poses less than redundancy_reach along x from them (the others' factors are exactly 1), in
+// windows of 32, each visiting only the poses that reach `ball`.
+fn redundancy_log_psi8(qa: Points, qb: Points, ball: Ball) -> Halves {
     let xa = qa.x + qa.x_lo;
     let ya = qa.y + qa.y_lo;
     let za = qa.z + qa.z_lo;
@@ -262,38 +292,48 @@ fn redundancy_log_psi8(qa: Points, qb: Points) -> Halves {
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
     let end_x = max(max4(xa), max4(xb)) + params.redundancy_reach;
-    for (var i = first_pose_from(min(min4(xa), min4(xb)) - params.redundancy_reach); i < params.n_poses; i = i + 1u) {
-        let pose = poses[i].position;
-        if (pose.x > end_x) {
-            break;
+    // Poses at x >= end_x are at least redundancy_reach from every point.
+    let end = first_pose_from(end_x);
+    for (var base = first_pose_from(min(min4(xa), min4(xb)) - params.redundancy_reach); base < end; base = base + 32u) {
+        var mask = 0u;
+        for (var j = 0u; j < min(32u, end - base); j = j + 1u) {
+            mask = mask | select(0u, 1u << j, pose_reaches(ball, poses[base + j].position));
         }
-        log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
-        log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let pose = poses[base + firstTrailingBit(mask)].position;
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
+            log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+        }
     }
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
 }
 
-// ln Psi_k at four points: the parabolas of target k, plus the (precomputed) redundancy term.
-fn target_log_psi(q: Points, k: u32, redundancy_log: vec4<f32>) -> vec4<f32> {
-    let first = targets[k].first_parabola;
-    let end = first + targets[k].parabola_count;
-    var acc = log_acc_new();
-    for (var i = first; i < end; i = i + 1u) {
-        log_acc_mul(&acc, parabola_factor(q, parabolas[i]));
-    }
-    return log_acc_value(acc) + redundancy_log;
-}
-
-// ln Psi_k at eight points (each parabola loaded once).
-fn target_log_psi8(qa: Points, qb: Points, k: u32, redundancy_log: Halves) -> Halves {
+// ln Psi_k at eight points (each parabola loaded once), plus the (precomputed) redundancy term:
+// the parabolas of target k, in windows of 32, each visiting only those that reach `ball`
+// (ascending, as the CPU twin multiplies them).
+fn target_log_psi8(qa: Points, qb: Points, k: u32, redundancy_log: Halves, ball: Ball) -> Halves {
     let first = targets[k].first_parabola;
     let end = first + targets[k].parabola_count;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
-    for (var i = first; i < end; i = i + 1u) {
-        let p = parabolas[i];
-        log_acc_mul(&acc_a, parabola_factor(qa, p));
-        log_acc_mul(&acc_b, parabola_factor(qb, p));
+    for (var base = first; base < end; base = base + 32u) {
+        var mask = 0u;
+        for (var j = 0u; j < min(32u, end - base); j = j + 1u) {
+            mask = mask | select(0u, 1u << j, parabola_reaches(ball, parabolas[base + j]));
+        }
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let p = parabolas[base + firstTrailingBit(mask)];
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, parabola_factor(qa, p));
+            log_acc_mul(&acc_b, parabola_factor(qb, p));
+        }
     }
     return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
 }

@@ -1,6 +1,93 @@
-// psi_candidates.wgsl: ln Psi_k(q) for every (candidate, target) pair, candidate-major
-// (output[c * n_targets + k]), eight candidates per invocation; the redundancy term is computed
-// once per candidate. CPU twin: fast::psi_candidates.
+// psi_candidates.wgsl: ln Psi_k(q) for every (candidate, target) pair, eight candidates per
+// invocation, each value written at its candidate's place in the request, candidate-major
+// (output[(index - item_offset) * n_targets + k]). CPU twin: fast::psi_candidates.
+//
+// Culling on the host: each chunk's candidates arrive sorted into small tiles of nearby points
+// (PackedScene::candidates_tiled), and for each workgroup's candidates the host has marked the
+// factors that can reach their ball (reach::ReachMasks, the CPU path's conservative test). The
+// kernel visits only the marked factors: the masks are the same for a whole workgroup, so the
+// scene loads stay uniform (one scalar load on lavapipe), and the visits are loops over set bits,
+// which lavapipe leaves as soon as no lane has an iteration left (it would run an `if`'s body).
+
+// The workgroups' reach masks (binding 6, the side input): per workgroup, reach_words words per
+// target, then ceil(n_poses / 32) words of previous poses.
+@group(0) @binding(6) var<storage, read> reach_masks: array<u32>;
+
+// The request indices of candidates c .. c + 3 of this dispatch (past the last: repeats it).
+fn candidate_indices(c: u32) -> vec4<u32> {
+    let last = params.n_items - 1u;
+    return vec4<u32>(
+        candidates[c].index,
+        candidates[min(c + 1u, last)].index,
+        candidates[min(c + 2u, last)].index,
+        candidates[min(c + 3u, last)].index,
+    );
+}
+
+// Writes v[j] for target k at the request place of candidate first + j, for those that exist.
+fn store_at_indices(first: u32, indices: vec4<u32>, k: u32, v: vec4<f32>) {
+    let n = params.n_items;
+    let rows = indices - vec4<u32>(params.item_offset);
+    let stride = params.n_targets;
+    if (first < n) {
+        output[rows.x * stride + k] = v.x;
+    }
+    if (first + 1u < n) {
+        output[rows.y * stride + k] = v.y;
+    }
+    if (first + 2u < n) {
+        output[rows.z * stride + k] = v.z;
+    }
+    if (first + 3u < n) {
+        output[rows.w * stride + k] = v.w;
+    }
+}
+
+// The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
+fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
+    let xa = qa.x + qa.x_lo;
+    let ya = qa.y + qa.y_lo;
+    let za = qa.z + qa.z_lo;
+    let xb = qb.x + qb.x_lo;
+    let yb = qb.y + qb.y_lo;
+    let zb = qb.z + qb.z_lo;
+    var acc_a = log_acc_new();
+    var acc_b = log_acc_new();
+    for (var w = 0u; w * 32u < params.n_poses; w = w + 1u) {
+        var mask = reach_masks[at + w];
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let pose = poses[w * 32u + firstTrailingBit(mask)].position;
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
+            log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+        }
+    }
+    return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
+}
+
+// ln Psi_k at eight points: the marked parabolas of target k (from word `at` of the masks), in
+// ascending order as the CPU twin multiplies them, plus the redundancy term.
+fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_log: Halves) -> Halves {
+    let first = targets[k].first_parabola;
+    var acc_a = log_acc_new();
+    var acc_b = log_acc_new();
+    for (var w = 0u; w < params.reach_words; w = w + 1u) {
+        var mask = reach_masks[at + w];
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let p = parabolas[first + w * 32u + firstTrailingBit(mask)];
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, parabola_factor(qa, p));
+            log_acc_mul(&acc_b, parabola_factor(qb, p));
+        }
+    }
+    return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
+}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
@@ -8,12 +95,18 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     if (c >= params.n_items) {
         return;
     }
+    let c4 = min(c + 4u, params.n_items - 1u);
     let qa = candidate_points(c);
-    let qb = candidate_points(min(c + 4u, params.n_items - 1u));
-    let redundancy_log = redundancy_log_psi8(qa, qb);
+    let qb = candidate_points(c4);
+    let ia = candidate_indices(c);
+    let ib = candidate_indices(c4);
+    let group = wg.y * params.groups_x + wg.x;
+    let target_words = params.n_targets * params.reach_words;
+    let at = group * (target_words + (params.n_poses + 31u) / 32u);
+    let redundancy_log = marked_redundancy_log_psi8(qa, qb, at + target_words);
     for (var k = 0u; k < params.n_targets; k = k + 1u) {
-        let v = target_log_psi8(qa, qb, k, redundancy_log);
-        store_points(c, params.n_targets, k, v.a);
-        store_points(c + 4u, params.n_targets, k, v.b);
+        let v = marked_target_log_psi8(qa, qb, k, at + k * params.reach_words, redundancy_log);
+        store_at_indices(c, ia, k, v.a);
+        store_at_indices(c + 4u, ib, k, v.b);
     }
 }

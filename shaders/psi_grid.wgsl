@@ -63,17 +63,17 @@ fn reduce_end(best: vec4<f32>, sum: vec4<f32>) -> vec4<f32> {
     return best;
 }
 
-fn reduced_log_psi(qa: Points, qb: Points, redundancy_log: Halves) -> Halves {
+fn reduced_log_psi(qa: Points, qb: Points, redundancy_log: Halves, ball: Ball) -> Halves {
     if (!GRID_REDUCE) {
-        return target_log_psi8(qa, qb, params.selection, redundancy_log);
+        return target_log_psi8(qa, qb, params.selection, redundancy_log, ball);
     }
-    let first = target_log_psi8(qa, qb, 0u, redundancy_log);
+    let first = target_log_psi8(qa, qb, 0u, redundancy_log, ball);
     var best_a = first.a;
     var best_b = first.b;
     var sum_a = vec4<f32>(1.0);
     var sum_b = vec4<f32>(1.0);
     for (var k = 1u; k < params.n_targets; k = k + 1u) {
-        let l = target_log_psi8(qa, qb, k, redundancy_log);
+        let l = target_log_psi8(qa, qb, k, redundancy_log, ball);
         let ra = reduce_step(best_a, sum_a, l.a);
         let rb = reduce_step(best_b, sum_b, l.b);
         best_a = ra[0];
@@ -96,7 +96,8 @@ fn psi_grid(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_inde
     let c4 = next_cell(next_cell(next_cell(next_cell(c0))));
     let qa = grid_points(c0);
     let qb = grid_points(c4);
-    let v = reduced_log_psi(qa, qb, redundancy_log_psi8(qa, qb));
+    let ball = ball_around(qa, qb);
+    let v = reduced_log_psi(qa, qb, redundancy_log_psi8(qa, qb, ball), ball);
     store_points(i, 1u, 0u, v.a);
     store_points(i + 4u, 1u, 0u, v.b);
 }

@@ -10,6 +10,9 @@
 // branch on a uniform parameter would cost the metric gain, the semantic gain and the 2D and 3D
 // variants of both on every (candidate, target) pair.
 
+// The candidates' pitches (3D; binding 6, the side input).
+@group(0) @binding(6) var<storage, read> pitches: array<f32>;
+
 // The lowest value an argmax slot holds (empty lanes; NaN utilities are mapped to it).
 const NO_UTILITY: f32 = -3.0e38;
 const NO_INDEX: u32 = 0xffffffffu;
@@ -219,6 +222,7 @@ fn candidate_utilities(ga: Group, gb: Group) -> Halves {
     var have_redundancy = false;
     var ua = vec4<f32>(0.0);
     var ub = vec4<f32>(0.0);
+    let ball = ball_around(ga.q, gb.q);
     for (var base = 0u; base < params.n_targets; base = base + 32u) {
         let end = min(base + 32u, params.n_targets);
         var seen = 0u;
@@ -229,7 +233,7 @@ fn candidate_utilities(ga: Group, gb: Group) -> Halves {
             seen = seen | select(0u, 1u << (k - base), sees);
         }
         if (seen != 0u && !have_redundancy) {
-            redundancy_log = redundancy_log_psi8(ga.q, gb.q);
+            redundancy_log = redundancy_log_psi8(ga.q, gb.q, ball);
             have_redundancy = true;
         }
         // Ascending k, as the CPU twin sums them.
@@ -242,7 +246,7 @@ fn candidate_utilities(ga: Group, gb: Group) -> Halves {
             let t = targets[k];
             let sa = group_sight(ga, t.position);
             let sb = group_sight(gb, t.position);
-            let l = target_log_psi8(ga.q, gb.q, k, redundancy_log);
+            let l = target_log_psi8(ga.q, gb.q, k, redundancy_log, ball);
             ua = ua + group_gains(t, sa, exp(-l.a));
             ub = ub + group_gains(t, sb, exp(-l.b));
         }

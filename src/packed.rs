@@ -10,6 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
+use crate::reach::TileGrid;
 use crate::scatter::{SortScratch, counting_sort};
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
@@ -19,6 +20,8 @@ pub const WORKGROUP_SIZE: u32 = 64;
 /// components of two `vec4`s (injected as `PSI_POINTS_PER_INVOCATION`; the kernels are written for
 /// exactly 8).
 pub const PSI_POINTS_PER_INVOCATION: u32 = 8;
+/// Items one workgroup of `psi_grid` / `psi_candidates` covers (one set of reach masks each).
+pub const PSI_ITEMS_PER_WORKGROUP: u32 = WORKGROUP_SIZE * PSI_POINTS_PER_INVOCATION;
 /// Candidates one invocation of `utility` evaluates, as the components of two `vec4`s (injected
 /// as `UTILITY_POINTS_PER_INVOCATION`; the kernel is written for exactly 8).
 pub const UTILITY_POINTS_PER_INVOCATION: u32 = 8;
@@ -39,6 +42,14 @@ pub const REDUNDANCY_CUTOFF: f32 = 87.0;
 pub const SMOOTH_AS_PAPER_W2: f64 = 20.0;
 /// The largest factor strength `δ` the `f32` paths accept: `(1 + δ)·2^60` must stay finite.
 pub const MAX_DELTA: f64 = 1e19;
+/// The culling margin: a ball is widened by `CULL_MARGIN·(1 + distance)` (CPU, `f64`) or
+/// `CULL_MARGIN·(1 + distance + |centre|)` (GPU, `f32`) before a factor is dropped, ≈ 10⁴ times
+/// the rounding of the kernels' tests, so culling never changes a value (`src/reach.rs`,
+/// `common.wgsl`).
+pub const CULL_MARGIN: f32 = 1e-3;
+/// Candidates per tile of the GPU's `ln Ψ` order ([`PackedScene::candidates_tiled`]): a few
+/// invocations' worth, so that the eight points of an invocation lie close together.
+pub const GPU_POINTS_PER_TILE: usize = 32;
 /// `selection` value of [`Params`] meaning "reduce over all targets".
 pub const SELECT_REDUCE: u32 = u32::MAX;
 /// `reduction` codes of [`Params`].
@@ -59,6 +70,7 @@ pub fn wgsl_constants() -> String {
          const REDUCE_SIZE: u32 = {REDUCE_SIZE}u;\n\
          const FOLD_THRESHOLD: f32 = {FOLD_THRESHOLD:e};\n\
          const REDUNDANCY_CUTOFF: f32 = {REDUNDANCY_CUTOFF:.1};\n\
+         const CULL_MARGIN: f32 = {CULL_MARGIN:e};\n\
          const SELECT_REDUCE: u32 = {SELECT_REDUCE}u;\n\
          const REDUCE_MIN: u32 = {REDUCE_MIN}u;\n\
          const REDUCE_MAX: u32 = {REDUCE_MAX}u;\n\
@@ -187,7 +199,8 @@ pub struct Params {
     /// by x) within it along x of their points.
     pub redundancy_reach: f32,
     pub grid_spacing_lo: [f32; 3],
-    pub _pad2: u32,
+    /// `ln Ψ` of candidates: words per target of the reach masks ([`crate::reach::ReachMasks`]).
+    pub reach_words: u32,
     pub nz: u32,
     /// Workgroups along x of a 2D dispatch (the linear workgroup index is `y·groups_x + x`).
     pub groups_x: u32,
@@ -447,6 +460,25 @@ impl PackedScene {
         Candidate { position, yaw: crate::fast::wrap_yaw(c.yaw) as f32, position_lo, index: i as u32 }
     }
 
+    /// Packs `cands`, candidates `first_index..` of a request, into `scratch.packed` sorted into
+    /// tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
+    /// fastest, in request order within a tile), each keeping its request index. The GPU's
+    /// `ln Ψ` evaluates eight consecutive candidates an invocation and culls the factors that
+    /// cannot reach them (common.wgsl): close points make that culling effective. No pitches
+    /// (`ln Ψ` does not depend on the orientation). A parallel counting sort reading the request
+    /// in order; the scratch keeps its memory between calls.
+    pub fn candidates_tiled(&self, cands: &[Viewpoint], first_index: usize, scratch: &mut CoherentScratch) {
+        let rel = |i: usize| {
+            let p = cands[i].position - self.origin;
+            [p.x, p.y, p.z]
+        };
+        let grid = TileGrid::over(cands.len(), &rel, GPU_POINTS_PER_TILE);
+        let CoherentScratch { sort, starts, packed, pitches } = scratch;
+        let item = |i: usize| self.candidate(first_index + i, &cands[i]);
+        counting_sort(cands.len(), grid.tile_count(), |i| grid.tile_of(rel(i)), item, sort, packed, starts);
+        pitches.clear();
+    }
+
     /// Packs the candidates into `scratch` in a coherent order that puts similar views next to
     /// each other (`scratch.packed`, and `scratch.pitches`, empty in 2D): a counting sort by (cell
     /// of a 32 x 32 (x 8) grid over the scene's bounds, heading in 32 bins (x pitch in 4)).
@@ -484,7 +516,8 @@ impl PackedScene {
     }
 }
 
-/// The host memory of [`PackedScene::candidates_coherent`], kept between calls.
+/// The host memory of [`PackedScene::candidates_coherent`] and [`PackedScene::candidates_tiled`],
+/// kept between calls.
 #[derive(Debug, Default)]
 pub struct CoherentScratch {
     sort: SortScratch,

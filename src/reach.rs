@@ -6,7 +6,7 @@
 //! dropped only when every point of the ball is outside it by a margin far larger than the
 //! rounding of the `f32` kernels, so culling never changes a value.
 
-use crate::packed::PackedScene;
+use crate::packed::{CULL_MARGIN, PackedScene};
 use crate::scatter::{SortScratch, counting_sort};
 
 /// The ball around a tile of points (positions relative to the scene's origin, as in
@@ -37,9 +37,9 @@ pub struct Reach {
 }
 
 /// Slack added to the ball's radius: relative to the distances involved, ≈ 10⁴ times the `f32`
-/// rounding of the kernels' inside-tests.
+/// rounding of the kernels' inside-tests ([`CULL_MARGIN`]).
 fn margin(distance: f64) -> f64 {
-    1e-3 + 1e-3 * distance
+    CULL_MARGIN as f64 * (1.0 + distance)
 }
 
 impl Reach {
@@ -116,37 +116,122 @@ pub struct TiledPoint {
 pub const POINTS_PER_TILE: usize = 256;
 
 impl Tiling {
-    /// Tiles over the bounding box of the `n` points `point(i)` (a uniform grid whose cells hold
-    /// about [`POINTS_PER_TILE`] points if the points were uniform), by a parallel counting sort.
+    /// Tiles over the bounding box of the `n` points `point(i)` (a [`TileGrid`] of about
+    /// [`POINTS_PER_TILE`] points a tile), by a parallel counting sort.
     pub fn new(n: usize, point: impl Fn(usize) -> [f64; 3] + Sync) -> Tiling {
-        use rayon::prelude::*;
-        let (lo, hi) = (0..n).into_par_iter().with_min_len(4096).map(|i| (point(i), point(i))).reduce(
-            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-            |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))),
-        );
-        let extent: [f64; 3] = std::array::from_fn(|j| if n == 0 { 0.0 } else { hi[j] - lo[j] });
-        // Equal-sided cells over the axes the points spread along.
-        let spread: Vec<f64> = extent.iter().copied().filter(|&e| e > 1e-9).collect();
-        let tiles_wanted = (n / POINTS_PER_TILE).max(1) as f64;
-        let side =
-            if spread.is_empty() { 1.0 } else { (spread.iter().product::<f64>() / tiles_wanted).powf(1.0 / spread.len() as f64) };
-        let cells: [usize; 3] = std::array::from_fn(|j| ((extent[j] / side).ceil() as usize).clamp(1, 1024));
-        let inv_side = 1.0 / side;
-        let key = |i: usize| {
-            let p = point(i);
-            let c: [usize; 3] = std::array::from_fn(|j| (((p[j] - lo[j]) * inv_side) as usize).min(cells[j] - 1));
-            ((c[2] * cells[1] + c[1]) * cells[0] + c[0]) as u32
-        };
+        let grid = TileGrid::over(n, &point, POINTS_PER_TILE);
         let mut tiling = Tiling::default();
-        let n_tiles = cells[0] * cells[1] * cells[2];
         let item = |i: usize| TiledPoint { position: point(i), index: i as u32 };
-        counting_sort(n, n_tiles, key, item, &mut SortScratch::default(), &mut tiling.points, &mut tiling.starts);
+        counting_sort(
+            n,
+            grid.tile_count(),
+            |i| grid.tile_of(point(i)),
+            item,
+            &mut SortScratch::default(),
+            &mut tiling.points,
+            &mut tiling.starts,
+        );
         tiling
     }
 
     /// The points of every non-empty tile.
     pub fn tiles(&self) -> impl Iterator<Item = &[TiledPoint]> {
         self.starts.windows(2).map(|w| &self.points[w[0] as usize..w[1] as usize]).filter(|t| !t.is_empty())
+    }
+}
+
+/// Per group of consecutive points, which factors can reach the group's ball, as bit masks: the
+/// GPU's `ln Ψ` kernel reads them (`psi_candidates.wgsl`) instead of testing every factor itself.
+/// Group `g` has [`ReachMasks::stride`] words from `g·stride`: per target `words_per_target`
+/// words (bit `b` of word `w`: the target's parabola `32w + b`), then the previous poses'
+/// words (bit `b` of word `w`: pose `32w + b`).
+#[derive(Clone, Debug, Default)]
+pub struct ReachMasks {
+    pub words: Vec<u32>,
+    pub words_per_target: usize,
+    pub stride: usize,
+}
+
+impl ReachMasks {
+    /// The masks of the groups of `group` consecutive points of `points` (positions relative to
+    /// the scene's origin), each group's ball around its points, in parallel (reusing the memory).
+    pub fn fill(&mut self, scene: &PackedScene, n: usize, point: impl Fn(usize) -> [f64; 3] + Sync, group: usize) {
+        use rayon::prelude::*;
+        let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
+        self.words_per_target = most_parabolas.div_ceil(32);
+        let pose_words = scene.poses.len().div_ceil(32);
+        let n_targets = scene.targets.len();
+        self.stride = n_targets * self.words_per_target + pose_words;
+        let (wpt, stride) = (self.words_per_target, self.stride);
+        self.words.clear();
+        self.words.resize(n.div_ceil(group) * stride, 0);
+        if stride == 0 {
+            return;
+        }
+        self.words.par_chunks_mut(stride).enumerate().for_each_init(Reach::default, |reach, (g, words)| {
+            let (start, end) = (g * group, ((g + 1) * group).min(n));
+            let mut lo = [f64::INFINITY; 3];
+            let mut hi = [f64::NEG_INFINITY; 3];
+            for i in start..end {
+                let p = point(i);
+                for j in 0..3 {
+                    lo[j] = lo[j].min(p[j]);
+                    hi[j] = hi[j].max(p[j]);
+                }
+            }
+            reach.fill(scene, &Ball::around_box(lo, hi));
+            for (k, t) in scene.targets.iter().enumerate() {
+                for &i in reach.parabolas(k) {
+                    let bit = (i - t.first_parabola) as usize;
+                    words[k * wpt + bit / 32] |= 1 << (bit % 32);
+                }
+            }
+            for &i in reach.poses() {
+                words[n_targets * wpt + i as usize / 32] |= 1 << (i % 32);
+            }
+        });
+    }
+}
+
+/// A uniform grid of equal-sided cells (tiles) over the bounding box of some points, over the axes
+/// they spread along, sized so that each tile would hold about `per_tile` of them were they
+/// uniform (at most 1024 tiles an axis). Tiles are numbered x fastest.
+#[derive(Clone, Copy, Debug)]
+pub struct TileGrid {
+    lo: [f64; 3],
+    inv_side: f64,
+    cells: [usize; 3],
+}
+
+impl TileGrid {
+    /// The grid over the `n` points `point(i)` (their bounding box by a parallel reduction).
+    pub fn over(n: usize, point: &(impl Fn(usize) -> [f64; 3] + Sync), per_tile: usize) -> TileGrid {
+        use rayon::prelude::*;
+        let (lo, hi) = (0..n).into_par_iter().with_min_len(4096).map(|i| (point(i), point(i))).reduce(
+            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+            |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))),
+        );
+        let extent: [f64; 3] = std::array::from_fn(|j| if n == 0 { 0.0 } else { hi[j] - lo[j] });
+        let spread: Vec<f64> = extent.iter().copied().filter(|&e| e > 1e-9).collect();
+        let tiles_wanted = (n / per_tile.max(1)).max(1) as f64;
+        let side =
+            if spread.is_empty() { 1.0 } else { (spread.iter().product::<f64>() / tiles_wanted).powf(1.0 / spread.len() as f64) };
+        let cells = std::array::from_fn(|j| ((extent[j] / side).ceil() as usize).clamp(1, 1024));
+        let lo = if n == 0 { [0.0; 3] } else { lo };
+        TileGrid { lo, inv_side: 1.0 / side, cells }
+    }
+
+    /// How many tiles the grid has.
+    pub fn tile_count(&self) -> usize {
+        self.cells[0] * self.cells[1] * self.cells[2]
+    }
+
+    /// The tile of point `p` (points outside the box go to the nearest tile).
+    #[inline]
+    pub fn tile_of(&self, p: [f64; 3]) -> u32 {
+        let c: [usize; 3] =
+            std::array::from_fn(|j| (((p[j] - self.lo[j]) * self.inv_side).max(0.0) as usize).min(self.cells[j] - 1));
+        ((c[2] * self.cells[1] + c[1]) * self.cells[0] + c[0]) as u32
     }
 }
 

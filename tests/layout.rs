@@ -55,6 +55,7 @@ fn shared_structs_match_naga_reflection() {
             grid_origin_lo,
             redundancy_reach,
             grid_spacing_lo,
+            reach_words,
             nz,
             groups_x,
             partial_offset,

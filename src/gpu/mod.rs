@@ -15,9 +15,11 @@ use crate::error::{PermapError, Result};
 use crate::fast;
 use crate::grid::{Grid, TargetSelection};
 use crate::packed::{
-    ArgmaxPartial, Candidate, CoherentScratch, MAX_WORKGROUPS_PER_DIM, PSI_POINTS_PER_INVOCATION, PackedScene, Params,
-    REDUCE_SIZE, SELECT_REDUCE, UTILITY_ITEMS_PER_WORKGROUP, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE, task_code,
+    ArgmaxPartial, Candidate, CoherentScratch, MAX_WORKGROUPS_PER_DIM, PSI_ITEMS_PER_WORKGROUP, PSI_POINTS_PER_INVOCATION,
+    PackedScene, Params, REDUCE_SIZE, SELECT_REDUCE, UTILITY_ITEMS_PER_WORKGROUP, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE,
+    task_code,
 };
+use crate::reach::ReachMasks;
 use crate::scene::Viewpoint;
 use shaders::{Module, SceneArrays};
 
@@ -110,7 +112,8 @@ enum Slot {
     Poses,
     Classes,
     Candidates,
-    Pitches,
+    /// Binding 6, each kernel's side input: the candidates' pitches (utility) or the reach masks (`ln Ψ`).
+    Side,
     Output,
     Partials,
     Readback,
@@ -202,8 +205,9 @@ pub struct GpuContext {
     max_binding: u64,
     max_buffer: u64,
     max_groups: u32,
-    /// Host memory of the utility's candidate packing, kept between calls.
+    /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
+    reach_masks: ReachMasks,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
 }
@@ -324,6 +328,7 @@ impl GpuContext {
             max_buffer: limits.max_buffer_size,
             max_groups,
             scratch: CoherentScratch::default(),
+            reach_masks: ReachMasks::default(),
             clock: None,
         })
     }
@@ -467,7 +472,7 @@ impl GpuContext {
                 Slot::Poses,
                 Slot::Classes,
                 Slot::Candidates,
-                Slot::Pitches,
+                Slot::Side,
                 Slot::Output,
                 Slot::Partials,
             ];
@@ -538,7 +543,7 @@ impl GpuContext {
             }
         }
         self.ensure(Slot::Params, size_of::<Params>() as u64)?;
-        for slot in [Slot::Candidates, Slot::Pitches, Slot::Output, Slot::Partials] {
+        for slot in [Slot::Candidates, Slot::Side, Slot::Output, Slot::Partials] {
             self.ensure(slot, MIN_BUFFER_BYTES)?;
         }
         Ok(())
@@ -694,23 +699,24 @@ impl GpuContext {
         })
     }
 
-    /// Uploads the candidates `start..start + n` of `packed`/`pitches` into the candidate buffers,
+    /// Uploads the candidates `start..start + n` of `packed` into the candidate buffer and `side`
+    /// (the chunk's side input: its pitches or reach masks, possibly empty) into the side buffer,
     /// through the staging buffer this context keeps: `Queue::write_buffer` allocates a new
     /// staging buffer for every write, which cost 5 to 20 ms for 32 MB on lavapipe depending on
     /// the allocator's history (BENCHMARKS.md). Mapping the kept buffer waits for the device, so
     /// the chunks of a request too large for one dispatch no longer overlap their upload with the
     /// previous chunk's kernels; a request of one chunk (up to 4 million candidates at the default
     /// 128 MiB binding) is not affected.
-    fn upload_candidates(&mut self, packed: &[Candidate], pitches: &[f32], start: u64, n: u64) -> Result<()> {
-        let (s, e) = (start as usize, (start + n) as usize);
-        let cands: &[u8] = bytemuck::cast_slice(&packed[s..e]);
-        let pitches: &[u8] = if pitches.is_empty() { &[] } else { bytemuck::cast_slice(&pitches[s..e]) };
-        let total = (cands.len() + pitches.len()) as u64;
+    fn upload_candidates(&mut self, packed: &[Candidate], side: &[u8], start: u64, n: u64) -> Result<()> {
+        let cands: &[u8] = bytemuck::cast_slice(&packed[start as usize..(start + n) as usize]);
+        let total = (cands.len() + side.len()) as u64;
+        self.check_binding("a chunk's side input (pitches or reach masks)", side.len() as u64)?;
+        self.ensure(Slot::Side, side.len() as u64)?;
         self.ensure(Slot::Staging, total)?;
         let staging = self.buffer(Slot::Staging);
         self.map(staging.slice(0..total), wgpu::MapMode::Write, "staging")?;
-        let (cand_bytes, pitch_bytes) = (cands.len() as u64, pitches.len() as u64);
-        for (range, bytes) in [(0..cand_bytes, cands), (cand_bytes..cand_bytes + pitch_bytes, pitches)] {
+        let (cand_bytes, side_bytes) = (cands.len() as u64, side.len() as u64);
+        for (range, bytes) in [(0..cand_bytes, cands), (cand_bytes..cand_bytes + side_bytes, side)] {
             if !bytes.is_empty() {
                 let mut view = staging
                     .slice(range)
@@ -721,9 +727,9 @@ impl GpuContext {
         }
         staging.unmap();
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cands.len() as u64);
-        if !pitches.is_empty() {
-            encoder.copy_buffer_to_buffer(staging, cands.len() as u64, self.buffer(Slot::Pitches), 0, pitches.len() as u64);
+        encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cand_bytes);
+        if !side.is_empty() {
+            encoder.copy_buffer_to_buffer(staging, cand_bytes, self.buffer(Slot::Side), 0, side_bytes);
         }
         self.queue.submit([encoder.finish()]);
         Ok(())
@@ -757,7 +763,7 @@ impl GpuContext {
         let chunk = self.chunk_items(&sizes)?.min(n_cands.max(1));
         self.ensure(Slot::Candidates, chunk * size_of::<Candidate>() as u64)?;
         if scene.dims == 3 {
-            self.ensure(Slot::Pitches, chunk * 4)?;
+            self.ensure(Slot::Side, chunk * 4)?;
         }
         Ok(chunk)
     }
@@ -773,13 +779,24 @@ impl GpuContext {
         self.upload_scene(scene)?;
         let chunk = self.candidate_chunk(scene, total, n_targets)?;
         self.clock_mark(Phase::Upload)?;
-        let (packed, pitches) = scene.candidates(cands);
-        self.clock_mark(Phase::Pack)?;
         let base = scene.params;
-        self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, |ctx, start, n| {
-            ctx.upload_candidates(&packed, &pitches, start, n)?;
-            Ok(Params { n_items: n as u32, item_offset: start as u32, ..base })
-        })
+        // Each chunk (consecutive request indices) sorted into tiles of nearby candidates; the
+        // kernel writes every value at its candidate's place in the chunk.
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let mut masks = std::mem::take(&mut self.reach_masks);
+        let values = self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, |ctx, start, n| {
+            let (s, e) = (start as usize, (start + n) as usize);
+            scene.candidates_tiled(&cands[s..e], s, &mut scratch);
+            let packed = &scratch.packed;
+            let position = |i: usize| std::array::from_fn(|j| packed[i].position[j] as f64 + packed[i].position_lo[j] as f64);
+            masks.fill(scene, packed.len(), position, PSI_ITEMS_PER_WORKGROUP as usize);
+            ctx.clock_mark(Phase::Pack)?;
+            ctx.upload_candidates(packed, bytemuck::cast_slice(&masks.words), 0, n)?;
+            Ok(Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base })
+        });
+        self.scratch = scratch;
+        self.reach_masks = masks;
+        values
     }
 
     /// The utility of every candidate (and, through [`GpuContext::best`], its argmax).
@@ -828,13 +845,14 @@ impl GpuContext {
         let mut scratch = std::mem::take(&mut self.scratch);
         scene.candidates_coherent(cands, &mut scratch);
         self.clock_mark(Phase::Pack)?;
-        let (packed, pitches) = (&scratch.packed, &scratch.pitches);
+        let (packed, pitches): (_, &[u8]) = (&scratch.packed, bytemuck::cast_slice(&scratch.pitches));
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
         let mut start = 0;
         let mut chunk_index = 0;
         while start < total {
             let n = chunk.min(total - start);
-            self.upload_candidates(packed, pitches, start, n)?;
+            let side: &[u8] = if pitches.is_empty() { &[] } else { &pitches[start as usize * 4..(start + n) as usize * 4] };
+            self.upload_candidates(packed, side, start, n)?;
             self.clock_mark(Phase::Upload)?;
             let params =
                 Params { n_items: n as u32, item_offset: start as u32, partial_offset: (groups + chunk_index) as u32, ..base };
