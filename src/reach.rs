@@ -170,16 +170,7 @@ impl ReachMasks {
         }
         self.words.par_chunks_mut(stride).enumerate().for_each_init(Reach::default, |reach, (g, words)| {
             let (start, end) = (g * group, ((g + 1) * group).min(n));
-            let mut lo = [f64::INFINITY; 3];
-            let mut hi = [f64::NEG_INFINITY; 3];
-            for i in start..end {
-                let p = point(i);
-                for j in 0..3 {
-                    lo[j] = lo[j].min(p[j]);
-                    hi[j] = hi[j].max(p[j]);
-                }
-            }
-            reach.fill(scene, &Ball::around_box(lo, hi));
+            reach.fill(scene, &ball_around_points((start..end).map(&point)));
             for (k, t) in scene.targets.iter().enumerate() {
                 for &i in reach.parabolas(k) {
                     let bit = (i - t.first_parabola) as usize;
@@ -237,12 +228,17 @@ impl TileGrid {
 
 /// The ball around the points of a tile.
 pub fn ball_around(tile: &[TiledPoint]) -> Ball {
+    ball_around_points(tile.iter().map(|p| p.position))
+}
+
+/// The ball around some points (that of their bounding box).
+pub fn ball_around_points(points: impl Iterator<Item = [f64; 3]>) -> Ball {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for p in tile {
+    for p in points {
         for j in 0..3 {
-            lo[j] = lo[j].min(p.position[j]);
-            hi[j] = hi[j].max(p.position[j]);
+            lo[j] = lo[j].min(p[j]);
+            hi[j] = hi[j].max(p[j]);
         }
     }
     Ball::around_box(lo, hi)
@@ -314,6 +310,35 @@ mod tests {
             }
         }
         assert!(dropped > kept / 10, "culling should drop a good share of the parabolas ({dropped} dropped, {kept} kept)");
+    }
+
+    /// Each group's masks mark exactly the factors [`Reach::fill`] keeps for the group's ball.
+    #[test]
+    fn reach_masks_mark_what_reaches_each_group() {
+        let scene = crate::bench::standard_scene(2, 5);
+        let packed = PackedScene::new(&scene).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let points: Vec<[f64; 3]> = (0..3000).map(|_| [rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), 0.0]).collect();
+        let mut masks = ReachMasks::default();
+        masks.fill(&packed, points.len(), |i| points[i], 64);
+        assert_eq!(masks.words.len(), points.len().div_ceil(64) * masks.stride);
+        let mut reach = Reach::default();
+        for (g, group) in points.chunks(64).enumerate() {
+            let tiled: Vec<TiledPoint> = group.iter().map(|&position| TiledPoint { position, index: 0 }).collect();
+            reach.fill(&packed, &ball_around(&tiled));
+            let words = &masks.words[g * masks.stride..(g + 1) * masks.stride];
+            for (k, t) in packed.targets.iter().enumerate() {
+                let marked: Vec<u32> = (0..t.parabola_count)
+                    .filter(|&b| words[k * masks.words_per_target + b as usize / 32] & (1 << (b % 32)) != 0)
+                    .map(|b| t.first_parabola + b)
+                    .collect();
+                assert_eq!(marked, reach.parabolas(k), "group {g}, target {k}");
+            }
+            let pose_words = &words[packed.targets.len() * masks.words_per_target..];
+            let marked: Vec<u32> =
+                (0..packed.poses.len() as u32).filter(|&i| pose_words[i as usize / 32] & (1 << (i % 32)) != 0).collect();
+            assert_eq!(marked, reach.poses(), "group {g}, poses");
+        }
     }
 
     #[test]

@@ -68,9 +68,11 @@ fn culled_grids_of_awkward_sizes_match_the_reference() {
     grids_match(&mut common::gpu::cpu_evaluator(), "cpu");
 }
 
+/// Both GPU cullings: the host's reach masks of `ln Ψ` and the per-invocation tests of the grid and
+/// utility kernels (breaking either makes this fail: tried).
 #[test]
-fn gpu_pose_windows_match_the_reference() {
-    let Some(mut gpu) = common::gpu::shared_gpu("gpu_pose_windows_match_the_reference") else {
+fn gpu_culling_matches_the_reference() {
+    let Some(mut gpu) = common::gpu::shared_gpu("gpu_culling_matches_the_reference") else {
         return;
     };
     candidate_sets_match(&mut gpu, "gpu");
