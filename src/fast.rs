@@ -422,7 +422,7 @@ macro_rules! with_dims {
 pub fn psi_grid(scene: &PackedScene, grid: &Grid, sel: TargetSelection) -> Vec<f32> {
     let params = scene.grid_params(grid, sel);
     let n = grid.cell_count();
-    let mut out = vec![0.0f32; n];
+    let mut out = crate::bigvec::zeroed_f32(n);
     let (nx, rows) = (grid.nx, n / grid.nx.max(1));
     let band = TILE_ROWS.min(rows.max(1)) * nx;
     out.par_chunks_mut(band).enumerate().for_each_init(Reach::default, |reach, (t, band_out)| {
@@ -499,7 +499,7 @@ fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
 /// it ([`Reach`]); the results land in the request's order.
 pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
     let nt = scene.targets.len();
-    let mut out = vec![0.0f32; cands.len() * nt];
+    let mut out = crate::bigvec::zeroed_f32(cands.len() * nt);
     if out.is_empty() {
         return out;
     }
@@ -732,7 +732,7 @@ const UTILITY_TASK: usize = LANES * BLOCKS_PER_TASK;
 pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32> {
     let params = Params { task: task_code(task), ..scene.params };
     let reach = Reach::all(scene);
-    let mut out = vec![0.0f32; cands.len()];
+    let mut out = crate::bigvec::zeroed_f32(cands.len());
     out.par_chunks_mut(UTILITY_TASK)
         .zip(cands.par_chunks(UTILITY_TASK))
         .for_each(|(out, cands)| with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &reach, &params, cands, out))));

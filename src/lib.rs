@@ -8,6 +8,7 @@
 
 pub mod backend;
 pub mod bench;
+pub mod bigvec;
 pub mod candidates;
 pub mod categorical;
 pub mod ekf;

@@ -657,7 +657,7 @@ impl GpuContext {
         let per_round = (rb_bytes / chunk_bytes.max(1)).max(1);
         self.ensure(Slot::Output, chunk_bytes)?;
         self.ensure(Slot::Readback, rb_bytes)?;
-        let mut out = Vec::with_capacity((total * out_per_item) as usize);
+        let mut out = crate::bigvec::with_capacity_f32((total * out_per_item) as usize);
         let mut start = 0;
         while start < total {
             let mut rb_used = 0;
@@ -772,7 +772,7 @@ impl GpuContext {
     pub fn log_psi_candidates(&mut self, scene: &PackedScene, cands: &[Viewpoint]) -> Result<Vec<f32>> {
         let n_targets = scene.targets.len() as u64;
         let total = cands.len() as u64;
-        if total == 0 {
+        if total == 0 || n_targets == 0 {
             return Ok(Vec::new());
         }
         self.clock_start();
@@ -880,7 +880,7 @@ impl GpuContext {
         self.read_back(rb_bytes, &mut words)?;
         self.clock_mark(Phase::Readback)?;
         // The utilities come back in the coherent order: put each at its request index.
-        let mut utilities = vec![0.0f32; if write_all { total as usize } else { 0 }];
+        let mut utilities = crate::bigvec::zeroed_f32(if write_all { total as usize } else { 0 });
         for (j, &w) in words[..utilities.len()].iter().enumerate() {
             utilities[packed[j].index as usize] = f32::from_bits(w);
         }
