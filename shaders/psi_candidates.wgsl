@@ -2,16 +2,25 @@
 // invocation, each value written at its candidate's place in the request, candidate-major
 // (output[(index - item_offset) * n_targets + k]). CPU twin: fast::psi_candidates.
 //
-// Culling on the host: each chunk's candidates arrive sorted into small tiles of nearby points
-// (PackedScene::candidates_tiled), and for each workgroup's candidates the host has marked the
+// Culling on the host: each chunk's candidates arrive sorted into tiles of about one workgroup's
+// worth of nearby points (PackedScene::candidates_tiled), and for each workgroup's candidates the host has marked the
 // factors that can reach their ball (reach::ReachMasks, the CPU path's conservative test). The
 // kernel visits only the marked factors: the masks are the same for a whole workgroup, so the
 // scene loads stay uniform (one scalar load on lavapipe), and the visits are loops over set bits,
 // which lavapipe leaves as soon as no lane has an iteration left (it would run an `if`'s body).
+// The loops over words and targets test at their end (`break if`): tested first, each of them ran
+// one more pass with every lane masked off, inner loops included (12% more instructions in the
+// kernel under callgrind).
 
 // The workgroups' reach masks (binding 6, the side input): per workgroup, reach_words words per
-// target, then ceil(n_poses / 32) words of previous poses.
+// target, then pose_words() words of previous poses.
 @group(0) @binding(6) var<storage, read> reach_masks: array<u32>;
+
+// Words of previous poses per workgroup (at least one, as reach_words is at least one: the host
+// pads with empty words so that every word loop below may test at its end).
+fn pose_words() -> u32 {
+    return max(1u, (params.n_poses + 31u) / 32u);
+}
 
 // The request indices of candidates c .. c + 3 of this dispatch (past the last: repeats it).
 fn candidate_indices(c: u32) -> vec4<u32> {
@@ -53,7 +62,8 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
     let zb = qb.z + qb.z_lo;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
-    for (var w = 0u; w * 32u < params.n_poses; w = w + 1u) {
+    var w = 0u;
+    loop {
         var mask = reach_masks[at + w];
         loop {
             if (mask == 0u) {
@@ -63,6 +73,10 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
             mask = mask & (mask - 1u);
             log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
             log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+        }
+        continuing {
+            w = w + 1u;
+            break if w >= pose_words();
         }
     }
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
@@ -74,7 +88,8 @@ fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_lo
     let first = targets[k].first_parabola;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
-    for (var w = 0u; w < params.reach_words; w = w + 1u) {
+    var w = 0u;
+    loop {
         var mask = reach_masks[at + w];
         loop {
             if (mask == 0u) {
@@ -84,6 +99,10 @@ fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_lo
             mask = mask & (mask - 1u);
             log_acc_mul(&acc_a, parabola_factor(qa, p));
             log_acc_mul(&acc_b, parabola_factor(qb, p));
+        }
+        continuing {
+            w = w + 1u;
+            break if w >= params.reach_words;
         }
     }
     return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
@@ -102,11 +121,16 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let ib = candidate_indices(c4);
     let group = wg.y * params.groups_x + wg.x;
     let target_words = params.n_targets * params.reach_words;
-    let at = group * (target_words + (params.n_poses + 31u) / 32u);
+    let at = group * (target_words + pose_words());
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at + target_words);
-    for (var k = 0u; k < params.n_targets; k = k + 1u) {
+    var k = 0u;
+    loop {
         let v = marked_target_log_psi8(qa, qb, k, at + k * params.reach_words, redundancy_log);
         store_at_indices(c, ia, k, v.a);
         store_at_indices(c + 4u, ib, k, v.b);
+        continuing {
+            k = k + 1u;
+            break if k >= params.n_targets;
+        }
     }
 }

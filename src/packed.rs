@@ -47,9 +47,11 @@ pub const MAX_DELTA: f64 = 1e19;
 /// the rounding of the kernels' tests, so culling never changes a value (`src/reach.rs`,
 /// `common.wgsl`).
 pub const CULL_MARGIN: f32 = 1e-3;
-/// Candidates per tile of the GPU's `ln Ψ` order ([`PackedScene::candidates_tiled`]): a few
-/// invocations' worth, so that the eight points of an invocation lie close together.
-pub const GPU_POINTS_PER_TILE: usize = 32;
+/// Candidates per tile of the GPU's `ln Ψ` order ([`PackedScene::candidates_tiled`]): one
+/// workgroup's worth, so that the candidates of a workgroup (the unit of its reach masks) fill a
+/// compact region. (Tiles of 32 made a workgroup a strip of 16 tiles: 36% more instructions in the
+/// kernel under callgrind.)
+pub const GPU_POINTS_PER_TILE: usize = PSI_ITEMS_PER_WORKGROUP as usize;
 /// `selection` value of [`Params`] meaning "reduce over all targets".
 pub const SELECT_REDUCE: u32 = u32::MAX;
 /// `reduction` codes of [`Params`].

@@ -144,7 +144,7 @@ impl Tiling {
 /// GPU's `ln Ψ` kernel reads them (`psi_candidates.wgsl`) instead of testing every factor itself.
 /// Group `g` has [`ReachMasks::stride`] words from `g·stride`: per target `words_per_target`
 /// words (bit `b` of word `w`: the target's parabola `32w + b`), then the previous poses'
-/// words (bit `b` of word `w`: pose `32w + b`).
+/// words (bit `b` of word `w`: pose `32w + b`); at least one word of each kind.
 #[derive(Clone, Debug, Default)]
 pub struct ReachMasks {
     pub words: Vec<u32>,
@@ -158,16 +158,14 @@ impl ReachMasks {
     pub fn fill(&mut self, scene: &PackedScene, n: usize, point: impl Fn(usize) -> [f64; 3] + Sync, group: usize) {
         use rayon::prelude::*;
         let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
-        self.words_per_target = most_parabolas.div_ceil(32);
-        let pose_words = scene.poses.len().div_ceil(32);
+        // At least one word each (empty if need be): the kernel's word loops test at their end.
+        self.words_per_target = most_parabolas.div_ceil(32).max(1);
+        let pose_words = scene.poses.len().div_ceil(32).max(1);
         let n_targets = scene.targets.len();
         self.stride = n_targets * self.words_per_target + pose_words;
         let (wpt, stride) = (self.words_per_target, self.stride);
         self.words.clear();
         self.words.resize(n.div_ceil(group) * stride, 0);
-        if stride == 0 {
-            return;
-        }
         self.words.par_chunks_mut(stride).enumerate().for_each_init(Reach::default, |reach, (g, words)| {
             let (start, end) = (g * group, ((g + 1) * group).min(n));
             reach.fill(scene, &ball_around_points((start..end).map(&point)));
