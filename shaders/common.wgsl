@@ -199,12 +199,12 @@ fn expm1_taylor(x: vec4<f32>) -> vec4<f32> {
     return p * x;
 }
 
-// ln of the product of the redundancy factors of every previous pose at the points (shared by all
-// targets). Exponents above params.redundancy_cutoff (<= REDUNDANCY_CUTOFF) give a factor of 1.
-fn pose_factor(x: vec4<f32>, y: vec4<f32>, z: vec4<f32>, pose: vec3<f32>) -> vec4<f32> {
-    let dx = x - pose.x;
-    let dy = y - pose.y;
-    let dz = z - pose.z;
+// One previous pose's redundancy factor at four points (shared by all targets). Exponents above
+// params.redundancy_cutoff (<= REDUNDANCY_CUTOFF) give a factor of 1.
+fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
+    let dx = (q.x + q.x_lo) - pose.x;
+    let dy = (q.y + q.y_lo) - pose.y;
+    let dz = (q.z + q.z_lo) - pose.z;
     let e = (dx * dx + dy * dy + dz * dz) * params.redundancy_inv_two_sigma2;
     let keep = e <= vec4<f32>(params.redundancy_cutoff);
     return select(vec4<f32>(1.0), 1.0 + params.redundancy_scale * exp(-e), keep);
@@ -284,11 +284,7 @@ fn pose_reaches(ball: Ball, pose: vec3<f32>) -> bool {
 // windows of 32, each visiting only the poses that reach `ball`.
 fn redundancy_log_psi8(qa: Points, qb: Points, ball: Ball) -> Halves {
     let xa = qa.x + qa.x_lo;
-    let ya = qa.y + qa.y_lo;
-    let za = qa.z + qa.z_lo;
     let xb = qb.x + qb.x_lo;
-    let yb = qb.y + qb.y_lo;
-    let zb = qb.z + qb.z_lo;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
     let end_x = max(max4(xa), max4(xb)) + params.redundancy_reach;
@@ -305,8 +301,8 @@ fn redundancy_log_psi8(qa: Points, qb: Points, ball: Ball) -> Halves {
             }
             let pose = poses[base + firstTrailingBit(mask)].position;
             mask = mask & (mask - 1u);
-            log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
-            log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+            log_acc_mul(&acc_a, pose_factor(qa, pose));
+            log_acc_mul(&acc_b, pose_factor(qb, pose));
         }
     }
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));

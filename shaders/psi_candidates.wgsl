@@ -53,13 +53,9 @@ fn store_at_indices(first: u32, indices: vec4<u32>, k: u32, v: vec4<f32>) {
 }
 
 // The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
+// The same visit as marked_target_log_psi8's over another array: one function for both would pick
+// the array behind a branch, and lavapipe runs both sides of every branch.
 fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
-    let xa = qa.x + qa.x_lo;
-    let ya = qa.y + qa.y_lo;
-    let za = qa.z + qa.z_lo;
-    let xb = qb.x + qb.x_lo;
-    let yb = qb.y + qb.y_lo;
-    let zb = qb.z + qb.z_lo;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
     var w = 0u;
@@ -71,8 +67,8 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
             }
             let pose = poses[w * 32u + firstTrailingBit(mask)].position;
             mask = mask & (mask - 1u);
-            log_acc_mul(&acc_a, pose_factor(xa, ya, za, pose));
-            log_acc_mul(&acc_b, pose_factor(xb, yb, zb, pose));
+            log_acc_mul(&acc_a, pose_factor(qa, pose));
+            log_acc_mul(&acc_b, pose_factor(qb, pose));
         }
         continuing {
             w = w + 1u;
