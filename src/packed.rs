@@ -465,8 +465,8 @@ impl PackedScene {
     /// Packs `cands`, candidates `first_index..` of a request, into `scratch.packed` sorted into
     /// tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
     /// fastest, in request order within a tile), each keeping its request index. The GPU's
-    /// `ln Ψ` evaluates eight consecutive candidates an invocation and culls the factors that
-    /// cannot reach them (common.wgsl): close points make that culling effective. No pitches
+    /// `ln Ψ` visits, for each workgroup of consecutive candidates, only the factors that reach
+    /// their ball ([`crate::reach::ReachMasks`]): compact tiles keep those balls small. No pitches
     /// (`ln Ψ` does not depend on the orientation). A parallel counting sort reading the request
     /// in order; the scratch keeps its memory between calls.
     pub fn candidates_tiled(&self, cands: &[Viewpoint], first_index: usize, scratch: &mut CoherentScratch) {

@@ -153,8 +153,9 @@ pub struct ReachMasks {
 }
 
 impl ReachMasks {
-    /// The masks of the groups of `group` consecutive points of `points` (positions relative to
-    /// the scene's origin), each group's ball around its points, in parallel (reusing the memory).
+    /// The masks of the groups of `group` consecutive points of the `n` points `point(i)`
+    /// (positions relative to the scene's origin), each group's ball around its points, in
+    /// parallel (reusing the memory).
     pub fn fill(&mut self, scene: &PackedScene, n: usize, point: impl Fn(usize) -> [f64; 3] + Sync, group: usize) {
         use rayon::prelude::*;
         let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
