@@ -235,8 +235,9 @@ fn max4(v: vec4<f32>) -> f32 {
 }
 
 // Culling. A parabola factor is exactly 1 outside its parabola and a redundancy factor exactly 1
-// beyond redundancy_reach, so each invocation evaluates only the factors that can reach the ball
-// around its eight points. The tests are conservative: the ball is widened by
+// beyond redundancy_reach, so each invocation of the grid and utility kernels evaluates only the
+// factors that can reach the ball around its eight points (ln Psi of candidates reads masks the
+// host computed per workgroup instead: psi_candidates.wgsl). The tests are conservative: the ball is widened by
 // CULL_MARGIN * (1 + |centre - element| + |centre|), about 10^4 times the f32 rounding of the
 // quantities involved, so culling never changes a value. The factors that pass are visited as the
 // set bits of a mask, not behind an `if`: lavapipe runs an `if`'s body even when no lane takes it,
@@ -334,38 +335,25 @@ fn target_log_psi8(qa: Points, qb: Points, k: u32, redundancy_log: Halves, ball:
     return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
 }
 
-// The four points of candidates c, c + 1, c + 2, c + 3 of this dispatch (indices past the last
-// candidate repeat it).
-fn candidate_points(c: u32) -> Points {
-    let last = params.n_items - 1u;
-    let a = candidates[c];
-    let b = candidates[min(c + 1u, last)];
-    let d = candidates[min(c + 2u, last)];
-    let e = candidates[min(c + 3u, last)];
-    return Points(
-        vec4<f32>(a.position.x, b.position.x, d.position.x, e.position.x),
-        vec4<f32>(a.position.y, b.position.y, d.position.y, e.position.y),
-        vec4<f32>(a.position.z, b.position.z, d.position.z, e.position.z),
-        vec4<f32>(a.position_lo.x, b.position_lo.x, d.position_lo.x, e.position_lo.x),
-        vec4<f32>(a.position_lo.y, b.position_lo.y, d.position_lo.y, e.position_lo.y),
-        vec4<f32>(a.position_lo.z, b.position_lo.z, d.position_lo.z, e.position_lo.z),
-    );
-}
-
 // Writes v[j] to output[(first + j) * stride + offset] for the points that exist (first + j < n_items).
 fn store_points(first: u32, stride: u32, offset: u32, v: vec4<f32>) {
+    store_rows(first, vec4<u32>(first) + vec4<u32>(0u, 1u, 2u, 3u), stride, offset, v);
+}
+
+// Writes v[j] to output[rows[j] * stride + offset] for the points first + j that exist.
+fn store_rows(first: u32, rows: vec4<u32>, stride: u32, offset: u32, v: vec4<f32>) {
     let n = params.n_items;
     if (first < n) {
-        output[first * stride + offset] = v.x;
+        output[rows.x * stride + offset] = v.x;
     }
     if (first + 1u < n) {
-        output[(first + 1u) * stride + offset] = v.y;
+        output[rows.y * stride + offset] = v.y;
     }
     if (first + 2u < n) {
-        output[(first + 2u) * stride + offset] = v.z;
+        output[rows.z * stride + offset] = v.z;
     }
     if (first + 3u < n) {
-        output[(first + 3u) * stride + offset] = v.w;
+        output[rows.w * stride + offset] = v.w;
     }
 }
 

@@ -22,34 +22,28 @@ fn pose_words() -> u32 {
     return max(1u, (params.n_poses + 31u) / 32u);
 }
 
-// The request indices of candidates c .. c + 3 of this dispatch (past the last: repeats it).
-fn candidate_indices(c: u32) -> vec4<u32> {
-    let last = params.n_items - 1u;
-    return vec4<u32>(
-        candidates[c].index,
-        candidates[min(c + 1u, last)].index,
-        candidates[min(c + 2u, last)].index,
-        candidates[min(c + 3u, last)].index,
-    );
+// Candidates c .. c + 3 of this dispatch (past the last: repeats it): their points and request
+// indices.
+struct IndexedPoints {
+    q: Points,
+    index: vec4<u32>,
 }
 
-// Writes v[j] for target k at the request place of candidate first + j, for those that exist.
-fn store_at_indices(first: u32, indices: vec4<u32>, k: u32, v: vec4<f32>) {
-    let n = params.n_items;
-    let rows = indices - vec4<u32>(params.item_offset);
-    let stride = params.n_targets;
-    if (first < n) {
-        output[rows.x * stride + k] = v.x;
-    }
-    if (first + 1u < n) {
-        output[rows.y * stride + k] = v.y;
-    }
-    if (first + 2u < n) {
-        output[rows.z * stride + k] = v.z;
-    }
-    if (first + 3u < n) {
-        output[rows.w * stride + k] = v.w;
-    }
+fn candidate_points(c: u32) -> IndexedPoints {
+    let last = params.n_items - 1u;
+    let a = candidates[c];
+    let b = candidates[min(c + 1u, last)];
+    let d = candidates[min(c + 2u, last)];
+    let e = candidates[min(c + 3u, last)];
+    let q = Points(
+        vec4<f32>(a.position.x, b.position.x, d.position.x, e.position.x),
+        vec4<f32>(a.position.y, b.position.y, d.position.y, e.position.y),
+        vec4<f32>(a.position.z, b.position.z, d.position.z, e.position.z),
+        vec4<f32>(a.position_lo.x, b.position_lo.x, d.position_lo.x, e.position_lo.x),
+        vec4<f32>(a.position_lo.y, b.position_lo.y, d.position_lo.y, e.position_lo.y),
+        vec4<f32>(a.position_lo.z, b.position_lo.z, d.position_lo.z, e.position_lo.z),
+    );
+    return IndexedPoints(q, vec4<u32>(a.index, b.index, d.index, e.index));
 }
 
 // The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
@@ -111,10 +105,13 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
         return;
     }
     let c4 = min(c + 4u, params.n_items - 1u);
-    let qa = candidate_points(c);
-    let qb = candidate_points(c4);
-    let ia = candidate_indices(c);
-    let ib = candidate_indices(c4);
+    let ca = candidate_points(c);
+    let cb = candidate_points(c4);
+    let qa = ca.q;
+    let qb = cb.q;
+    // Each value at its candidate's place in the request, within this chunk.
+    let ia = ca.index - vec4<u32>(params.item_offset);
+    let ib = cb.index - vec4<u32>(params.item_offset);
     let group = wg.y * params.groups_x + wg.x;
     let target_words = params.n_targets * params.reach_words;
     let at = group * (target_words + pose_words());
@@ -122,8 +119,8 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     var k = 0u;
     loop {
         let v = marked_target_log_psi8(qa, qb, k, at + k * params.reach_words, redundancy_log);
-        store_at_indices(c, ia, k, v.a);
-        store_at_indices(c + 4u, ib, k, v.b);
+        store_rows(c, ia, params.n_targets, k, v.a);
+        store_rows(c + 4u, ib, params.n_targets, k, v.b);
         continuing {
             k = k + 1u;
             break if k >= params.n_targets;

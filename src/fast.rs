@@ -135,6 +135,15 @@ pub struct Lanes {
     pub z: F,
 }
 
+/// Sets lane `l` of the double-`f32` points `q + q_lo` to the position `p` (relative to the
+/// scene's origin).
+#[inline(always)]
+fn set_point(q: &mut Lanes, q_lo: &mut Lanes, l: usize, p: [f64; 3]) {
+    (q.x[l], q_lo.x[l]) = split(p[0]);
+    (q.y[l], q_lo.y[l]) = split(p[1]);
+    (q.z[l], q_lo.z[l]) = split(p[2]);
+}
+
 /// Twin of `LogAcc`: a product of factors whose binary exponent is moved into an integer sum when
 /// it exceeds 2^60 (exact: the product becomes its mantissa in [1, 2)), per lane.
 #[derive(Clone, Copy)]
@@ -466,10 +475,7 @@ fn psi_grid_band<const D3: bool>(scene: &PackedScene, reach: &mut Reach, params:
             for (b, block) in row_out.chunks_mut(LANES).enumerate() {
                 let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
                 for l in 0..LANES {
-                    let p = position(x0 + b * LANES + l.min(block.len() - 1), first_row + r);
-                    (q.x[l], q_lo.x[l]) = split(p[0]);
-                    (q.y[l], q_lo.y[l]) = split(p[1]);
-                    (q.z[l], q_lo.z[l]) = split(p[2]);
+                    set_point(&mut q, &mut q_lo, l, position(x0 + b * LANES + l.min(block.len() - 1), first_row + r));
                 }
                 let red = redundancy_log_psi::<D3>(scene, reach, &q);
                 let v = reduced_log_psi::<D3>(scene, reach, params, &q, &q_lo, &red);
@@ -487,9 +493,7 @@ fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
     let o = &scene.origin;
     for l in 0..LANES {
         let p = &cands[l.min(cands.len() - 1)].position;
-        (q.x[l], q_lo.x[l]) = split(p.x - o.x);
-        (q.y[l], q_lo.y[l]) = split(p.y - o.y);
-        (q.z[l], q_lo.z[l]) = split(p.z - o.z);
+        set_point(&mut q, &mut q_lo, l, [p.x - o.x, p.y - o.y, p.z - o.z]);
     }
     (q, q_lo)
 }
@@ -524,10 +528,7 @@ fn psi_candidates_tile<const D3: bool>(scene: &PackedScene, reach: &Reach, tile:
     for block in tile.chunks(LANES) {
         let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
         for l in 0..LANES {
-            let p = &block[l.min(block.len() - 1)].position;
-            (q.x[l], q_lo.x[l]) = split(p[0]);
-            (q.y[l], q_lo.y[l]) = split(p[1]);
-            (q.z[l], q_lo.z[l]) = split(p[2]);
+            set_point(&mut q, &mut q_lo, l, block[l.min(block.len() - 1)].position);
         }
         let red = redundancy_log_psi::<D3>(scene, reach, &q);
         for k in 0..nt {

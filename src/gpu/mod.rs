@@ -755,16 +755,14 @@ impl GpuContext {
             .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))
     }
 
-    fn candidate_chunk(&mut self, scene: &PackedScene, n_cands: u64, outputs_per_candidate: u64) -> Result<u64> {
+    fn candidate_chunk(&mut self, n_cands: u64, outputs_per_candidate: u64) -> Result<u64> {
         let mut sizes = vec![(size_of::<Candidate>() as u64, "one candidate"), (4, "one candidate's pitch")];
         if outputs_per_candidate > 0 {
             sizes.push((outputs_per_candidate * 4, "one candidate's outputs (one ln Ψ per target)"));
         }
         let chunk = self.chunk_items(&sizes)?.min(n_cands.max(1));
+        // (The side input, pitches or reach masks, is sized by upload_candidates.)
         self.ensure(Slot::Candidates, chunk * size_of::<Candidate>() as u64)?;
-        if scene.dims == 3 {
-            self.ensure(Slot::Side, chunk * 4)?;
-        }
         Ok(chunk)
     }
 
@@ -777,7 +775,7 @@ impl GpuContext {
         }
         self.clock_start();
         self.upload_scene(scene)?;
-        let chunk = self.candidate_chunk(scene, total, n_targets)?;
+        let chunk = self.candidate_chunk(total, n_targets)?;
         self.clock_mark(Phase::Upload)?;
         let base = scene.params;
         // Each chunk (consecutive request indices) sorted into tiles of nearby candidates; the
@@ -826,7 +824,7 @@ impl GpuContext {
         }
         self.clock_start();
         self.upload_scene(scene)?;
-        let chunk = self.candidate_chunk(scene, total, if write_all { 1 } else { 0 })?;
+        let chunk = self.candidate_chunk(total, if write_all { 1 } else { 0 })?;
         // Partials: one per workgroup of a chunk, then one result slot per chunk.
         let n_chunks = total.div_ceil(chunk);
         let groups = chunk.div_ceil(UTILITY_ITEMS_PER_WORKGROUP as u64);
@@ -935,9 +933,10 @@ fn build_pipelines(device: &wgpu::Device, layout: &wgpu::PipelineLayout, arrays:
             device.create_shader_module(desc)
         } else {
             // SAFETY: these are our own kernels, not untrusted code. Every loop is bounded by a
-            // count from the uniform parameters; every index stays inside the arrays, which
-            // `upload_scene`/`candidate_chunk` size for the request (checked against the same
-            // counts, and against the uniform capacities for the uniform variant); every integer
+            // count from the uniform parameters (or by the 32 bits of a mask); every index stays
+            // inside the arrays, which `upload_scene`, `candidate_chunk` and `upload_candidates`
+            // size for the request (checked against the same counts, and against the uniform
+            // capacities for the uniform variant; the reach masks hold every workgroup's words); every integer
             // divisor (grid sizes) is at least 1. wgpu's injected bounds checks and loop counters
             // cost a large factor on lavapipe.
             unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
