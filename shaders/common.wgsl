@@ -92,6 +92,12 @@ struct Params {
     inv_var_bearing: f32,
     confidence_near: f32,
     confidence_far: f32,
+    block_cells: vec3<u32>,
+    n_blocks: u32,
+    block_first: vec3<u32>,
+    _pad0: u32,
+    block_counts: vec3<u32>,
+    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -235,9 +241,9 @@ fn max4(v: vec4<f32>) -> f32 {
 }
 
 // Culling. A parabola factor is exactly 1 outside its parabola and a redundancy factor exactly 1
-// beyond redundancy_reach, so each invocation of the grid and utility kernels evaluates only the
-// factors that can reach the ball around its eight points (ln Psi of candidates reads masks the
-// host computed per workgroup instead: psi_candidates.wgsl). The tests are conservative: the ball is widened by
+// beyond redundancy_reach, so each invocation of the utility kernel evaluates only the factors
+// that can reach the ball around its eight points (the ln Psi kernels of grids and candidates read
+// masks the host computed per workgroup instead: masks.wgsl). The tests are conservative: the ball is widened by
 // CULL_MARGIN * (1 + |centre - element| + |centre|), about 10^4 times the f32 rounding of the
 // quantities involved, so culling never changes a value. The factors that pass are visited as the
 // set bits of a mask, not behind an `if`: lavapipe runs an `if`'s body even when no lane takes it,

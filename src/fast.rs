@@ -449,13 +449,8 @@ const TILE_COLUMNS: usize = 16;
 #[inline(always)]
 fn psi_grid_band<const D3: bool>(scene: &PackedScene, reach: &mut Reach, params: &Params, first_row: usize, out: &mut [f32]) {
     let (nx, ny) = (params.nx as usize, params.ny as usize);
-    // Twin of `grid_points`: the shader's two-sum is an f64 sum here.
-    let origin: [f64; 3] = std::array::from_fn(|i| params.grid_origin[i] as f64 + params.grid_origin_lo[i] as f64);
-    let spacing: [f64; 3] = std::array::from_fn(|i| params.grid_spacing[i] as f64 + params.grid_spacing_lo[i] as f64);
-    let position = |ix: usize, row: usize| -> [f64; 3] {
-        let c = [ix, row % ny, row / ny];
-        std::array::from_fn(|j| origin[j] + c[j] as f64 * spacing[j])
-    };
+    // Twin of `row_points`: the shader's two-sum is an f64 sum here.
+    let position = |ix: usize, row: usize| params.cell_position([ix as u64, (row % ny) as u64, (row / ny) as u64]);
     let rows = out.len() / nx;
     // The band's rows may cross a z-slice: the tiles' y and z ranges are those of all its rows.
     let (mut lo_yz, mut hi_yz) = ([usize::MAX; 2], [0usize; 2]);

@@ -59,12 +59,8 @@ impl Reach {
             }
             self.starts.push(self.parabolas.len());
         }
-        let params = &scene.params;
-        for (i, pose) in scene.poses.iter().enumerate() {
-            let p = pose.position.map(f64::from);
-            let dist = distance(ball.centre, p);
-            let nearest = (dist - ball.radius - margin(dist)).max(0.0);
-            if nearest * nearest * params.redundancy_inv_two_sigma2 as f64 <= params.redundancy_cutoff as f64 {
+        for i in 0..scene.poses.len() {
+            if pose_reaches(scene, i, ball) {
                 self.poses.push(i as u32);
             }
         }
@@ -157,6 +153,20 @@ impl ReachMasks {
     /// (positions relative to the scene's origin), each group's ball around its points, in
     /// parallel (reusing the memory).
     pub fn fill(&mut self, scene: &PackedScene, n: usize, point: impl Fn(usize) -> [f64; 3] + Sync, group: usize) {
+        let ball = |g: usize| ball_around_points((g * group..((g + 1) * group).min(n)).map(&point));
+        self.fill_balls(scene, n.div_ceil(group), ball, None);
+    }
+
+    /// The masks of `groups` groups, group `g` in `ball(g)`, in parallel (reusing the memory).
+    /// With `only_target = Some(k)` only target `k`'s parabolas are marked (the other targets'
+    /// words stay empty).
+    pub fn fill_balls(
+        &mut self,
+        scene: &PackedScene,
+        groups: usize,
+        ball: impl Fn(usize) -> Ball + Sync,
+        only_target: Option<usize>,
+    ) {
         use rayon::prelude::*;
         let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
         // At least one word each (empty if need be): the kernel's word loops test at their end.
@@ -165,19 +175,32 @@ impl ReachMasks {
         let n_targets = scene.targets.len();
         self.stride = n_targets * self.words_per_target + pose_words;
         let (wpt, stride) = (self.words_per_target, self.stride);
+        let marked = only_target.map_or(0..n_targets, |k| k..k + 1);
+        let params = &scene.params;
+        // A pose farther than this along x from a ball's centre, beyond its radius, is beyond the
+        // cut-off that pose_reaches applies (with its margin) at every distance.
+        let reach = (params.redundancy_cutoff as f64 / params.redundancy_inv_two_sigma2 as f64).sqrt();
+        let window = |radius: f64| (reach + radius + margin(0.0)) / (1.0 - CULL_MARGIN as f64) * (1.0 + 1e-9);
         self.words.clear();
-        self.words.resize(n.div_ceil(group) * stride, 0);
-        self.words.par_chunks_mut(stride).enumerate().for_each_init(Reach::default, |reach, (g, words)| {
-            let (start, end) = (g * group, ((g + 1) * group).min(n));
-            reach.fill(scene, &ball_around_points((start..end).map(&point)));
-            for (k, t) in scene.targets.iter().enumerate() {
-                for &i in reach.parabolas(k) {
-                    let bit = (i - t.first_parabola) as usize;
-                    words[k * wpt + bit / 32] |= 1 << (bit % 32);
+        self.words.resize(groups * stride, 0);
+        self.words.par_chunks_mut(stride).with_min_len(16).enumerate().for_each(|(g, words)| {
+            let ball = ball(g);
+            for k in marked.clone() {
+                let t = &scene.targets[k];
+                for bit in 0..t.parabola_count as usize {
+                    if parabola_reaches(scene, t.first_parabola as usize + bit, &ball) {
+                        words[k * wpt + bit / 32] |= 1 << (bit % 32);
+                    }
                 }
             }
-            for &i in reach.poses() {
-                words[n_targets * wpt + i as usize / 32] |= 1 << (i % 32);
+            // The poses are sorted by x: only those within the window along x can reach.
+            let (cx, w) = (ball.centre[0], window(ball.radius));
+            let from = scene.poses.partition_point(|p| (p.position[0] as f64) < cx - w);
+            let to = scene.poses.partition_point(|p| (p.position[0] as f64) <= cx + w);
+            for i in from..to {
+                if pose_reaches(scene, i, &ball) {
+                    words[n_targets * wpt + i / 32] |= 1 << (i % 32);
+                }
             }
         });
     }
@@ -264,6 +287,14 @@ fn parabola_reaches(scene: &PackedScene, i: usize, ball: &Ball) -> bool {
     }
     let c_min = c - radius;
     !(c_min > 0.0 && c_min * c_min * p.inv_w2 as f64 >= a_max)
+}
+
+/// Whether previous pose `i` may be within its factor's cut-off of some point of `ball`.
+fn pose_reaches(scene: &PackedScene, i: usize, ball: &Ball) -> bool {
+    let params = &scene.params;
+    let dist = distance(ball.centre, scene.poses[i].position.map(f64::from));
+    let nearest = (dist - ball.radius - margin(dist)).max(0.0);
+    nearest * nearest * params.redundancy_inv_two_sigma2 as f64 <= params.redundancy_cutoff as f64
 }
 
 #[cfg(test)]

@@ -67,7 +67,11 @@ fn shared_structs_match_naga_reflection() {
             inv_var_range,
             inv_var_bearing,
             confidence_near,
-            confidence_far
+            confidence_far,
+            block_cells,
+            n_blocks,
+            block_first,
+            block_counts
         }),
     ];
     let mut failures = Vec::new();

@@ -17,7 +17,7 @@ use crate::grid::{Grid, TargetSelection};
 use crate::packed::{
     ArgmaxPartial, Candidate, CoherentScratch, MAX_WORKGROUPS_PER_DIM, PSI_ITEMS_PER_WORKGROUP, PSI_POINTS_PER_INVOCATION,
     PackedScene, Params, REDUCE_SIZE, SELECT_REDUCE, UTILITY_ITEMS_PER_WORKGROUP, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE,
-    task_code,
+    chunk_blocks, task_code,
 };
 use crate::reach::ReachMasks;
 use crate::scene::Viewpoint;
@@ -550,9 +550,10 @@ impl GpuContext {
     }
 
     /// The dispatch size of `which` for `items` items (several per invocation): (x, y) workgroups.
-    fn dispatch_size(&self, which: Kernel, items: u64) -> (u32, u32) {
+    fn dispatch_size(&self, which: Kernel, params: &Params, items: u64) -> (u32, u32) {
         let per_group = (WORKGROUP_SIZE * which.points_per_invocation()) as u64;
-        let groups = items.div_ceil(per_group).max(1);
+        // The grid kernel's workgroups are blocks of cells (packed::chunk_blocks).
+        let groups = if which == Kernel::PsiGrid { params.n_blocks as u64 } else { items.div_ceil(per_group) }.max(1);
         let max = self.max_groups as u64;
         if groups <= max { (groups as u32, 1) } else { (max as u32, groups.div_ceil(max) as u32) }
     }
@@ -572,7 +573,7 @@ impl GpuContext {
 
     /// Encodes one dispatch of `pipeline` over `items` items with `params` (groups filled in).
     fn dispatch(&mut self, encoder: &mut wgpu::CommandEncoder, which: Kernel, mut params: Params, items: u64) {
-        let (gx, gy) = self.dispatch_size(which, items);
+        let (gx, gy) = self.dispatch_size(which, &params, items);
         params.groups_x = gx;
         self.queue.write_buffer(self.buffer(Slot::Params), 0, bytemuck::bytes_of(&params));
         self.bind_group();
@@ -639,15 +640,16 @@ impl GpuContext {
     }
 
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
-    /// outputs each, and reads back every output. `prepare` uploads a chunk's inputs and returns
-    /// its params.
+    /// outputs each, and reads back every output. `prepare(ctx, start, most)` picks the length of
+    /// the chunk from `start` (at most `most`, at least 1), uploads its inputs, and returns the
+    /// length and the chunk's params.
     fn run_chunked(
         &mut self,
         which: Kernel,
         total: u64,
         chunk: u64,
         out_per_item: u64,
-        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<Params>,
+        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params)>,
     ) -> Result<Vec<f32>> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;
@@ -665,8 +667,7 @@ impl GpuContext {
                 if start >= total {
                     break;
                 }
-                let n = chunk.min(total - start);
-                let params = prepare(self, start, n)?;
+                let (n, params) = prepare(self, start, chunk.min(total - start))?;
                 self.clock_mark(Phase::Upload)?;
                 let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 self.dispatch(&mut encoder, which, params, n);
@@ -694,9 +695,47 @@ impl GpuContext {
         self.upload_scene(scene)?;
         let chunk = self.chunk_items(&[(4, "one grid cell's value")])?;
         let base = scene.grid_params(grid, sel);
-        self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |_, start, n| {
-            Ok(Params { n_items: n as u32, item_offset: start as u32, ..base })
-        })
+        let only_target = match sel {
+            TargetSelection::Target(k) => Some(k),
+            TargetSelection::Reduce(_) => None,
+        };
+        // A chunk's workgroups are the blocks its cells touch: as many cells as fit one dispatch.
+        let most_blocks = (self.max_groups as u64).pow(2);
+        let mut masks = std::mem::take(&mut self.reach_masks);
+        let values = self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |ctx, start, most| {
+            let blocks = |n: u64| {
+                let (first, counts) = chunk_blocks(&base, start, n);
+                (first, counts, counts.iter().map(|&c| c as u64).product::<u64>())
+            };
+            // The longest chunk whose blocks fit (they grow with its length; one cell is one block).
+            let (mut fits, mut over) = (1, most + 1);
+            while over - fits > 1 {
+                let mid = fits + (over - fits) / 2;
+                if blocks(mid).2 <= most_blocks { fits = mid } else { over = mid }
+            }
+            let (block_first, block_counts, n_blocks) = blocks(fits);
+            // Workgroup g's block, x fastest (as psi_grid.wgsl numbers them).
+            let [cx, cy, _] = block_counts;
+            let block = |g: usize| {
+                let g = g as u32;
+                [block_first[0] + g % cx, block_first[1] + (g / cx) % cy, block_first[2] + g / (cx * cy)]
+            };
+            masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
+            ctx.clock_mark(Phase::Pack)?;
+            ctx.upload_candidates(&[], bytemuck::cast_slice(&masks.words), 0, 0)?;
+            let params = Params {
+                n_items: fits as u32,
+                item_offset: start as u32,
+                block_first,
+                block_counts,
+                n_blocks: n_blocks as u32,
+                reach_words: masks.words_per_target as u32,
+                ..base
+            };
+            Ok((fits, params))
+        });
+        self.reach_masks = masks;
+        values
     }
 
     /// Uploads the candidates `start..start + n` of `packed` into the candidate buffer and `side`
@@ -790,7 +829,7 @@ impl GpuContext {
             masks.fill(scene, packed.len(), position, PSI_ITEMS_PER_WORKGROUP as usize);
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_candidates(packed, bytemuck::cast_slice(&masks.words), 0, n)?;
-            Ok(Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base })
+            Ok((n, Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base }))
         });
         self.scratch = scratch;
         self.reach_masks = masks;

@@ -10,6 +10,9 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub const PSI_GRID: &str = include_str!("../../shaders/psi_grid.wgsl");
 /// `shaders/psi_candidates.wgsl`.
 pub const PSI_CANDIDATES: &str = include_str!("../../shaders/psi_candidates.wgsl");
+/// `shaders/masks.wgsl`: the reach masks and the visits of the factors they mark (appended to
+/// common.wgsl for `psi_grid.wgsl` and `psi_candidates.wgsl`).
+pub const MASKS: &str = include_str!("../../shaders/masks.wgsl");
 /// `shaders/utility.wgsl` (two entry points: `utility`, `argmax_reduce`).
 pub const UTILITY: &str = include_str!("../../shaders/utility.wgsl");
 
@@ -90,7 +93,7 @@ impl Module {
             Module::PsiCandidates => PSI_CANDIDATES,
             Module::Utility => UTILITY,
         };
-        format!("{}\n{}\n{COMMON}\n{kernel}", wgsl_constants(), arrays.declarations())
+        format!("{}\n{}\n{COMMON}\n{MASKS}\n{kernel}", wgsl_constants(), arrays.declarations())
     }
 }
 
@@ -109,7 +112,7 @@ pub fn utility_source(arrays: SceneArrays, task: u32, dims: u32) -> String {
 pub fn grid_source(arrays: SceneArrays, selection: u32, reduction: u32) -> String {
     let reduce = selection == crate::packed::SELECT_REDUCE;
     format!(
-        "{}\nconst GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n{}\n{COMMON}\n{PSI_GRID}",
+        "{}\nconst GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n{}\n{COMMON}\n{MASKS}\n{PSI_GRID}",
         wgsl_constants(),
         arrays.declarations()
     )

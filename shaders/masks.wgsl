@@ -1,0 +1,71 @@
+// masks.wgsl: the reach masks the host computed per workgroup (reach::ReachMasks, the CPU path's
+// conservative f64 culling test), and the visits of the factors they mark. Appended to common.wgsl
+// by the kernels that cull on the host: psi_candidates.wgsl and psi_grid.wgsl.
+//
+// The masks are the same for a whole workgroup, so the scene loads stay uniform (one scalar load
+// on lavapipe), and the visits are loops over set bits, which lavapipe leaves as soon as no lane
+// has an iteration left (it would run an `if`'s body). The loops over words test at their end
+// (`break if`): tested first, each of them ran one more pass with every lane masked off, inner
+// loops included (12% more instructions in the ln Psi kernel under callgrind).
+
+// The workgroups' reach masks (binding 6, the side input): per workgroup, reach_words words per
+// target, then pose_words() words of previous poses.
+@group(0) @binding(6) var<storage, read> reach_masks: array<u32>;
+
+// Words of previous poses per workgroup (at least one, as reach_words is at least one: the host
+// pads with empty words so that every word loop below may test at its end).
+fn pose_words() -> u32 {
+    return max(1u, (params.n_poses + 31u) / 32u);
+}
+
+// The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
+// The same visit as marked_target_log_psi8's over another array: one function for both would pick
+// the array behind a branch, and lavapipe runs both sides of every branch.
+fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
+    var acc_a = log_acc_new();
+    var acc_b = log_acc_new();
+    var w = 0u;
+    loop {
+        var mask = reach_masks[at + w];
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let pose = poses[w * 32u + firstTrailingBit(mask)].position;
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, pose_factor(qa, pose));
+            log_acc_mul(&acc_b, pose_factor(qb, pose));
+        }
+        continuing {
+            w = w + 1u;
+            break if w >= pose_words();
+        }
+    }
+    return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
+}
+
+// ln Psi_k at eight points: the marked parabolas of target k (from word `at` of the masks), in
+// ascending order as the CPU twin multiplies them, plus the redundancy term.
+fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_log: Halves) -> Halves {
+    let first = targets[k].first_parabola;
+    var acc_a = log_acc_new();
+    var acc_b = log_acc_new();
+    var w = 0u;
+    loop {
+        var mask = reach_masks[at + w];
+        loop {
+            if (mask == 0u) {
+                break;
+            }
+            let p = parabolas[first + w * 32u + firstTrailingBit(mask)];
+            mask = mask & (mask - 1u);
+            log_acc_mul(&acc_a, parabola_factor(qa, p));
+            log_acc_mul(&acc_b, parabola_factor(qb, p));
+        }
+        continuing {
+            w = w + 1u;
+            break if w >= params.reach_words;
+        }
+    }
+    return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
+}
