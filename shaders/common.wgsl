@@ -77,7 +77,7 @@ struct Params {
     grid_spacing: vec3<f32>,
     ny: u32,
     grid_origin_lo: vec3<f32>,
-    redundancy_reach: f32,
+    _pad2: u32,
     grid_spacing_lo: vec3<f32>,
     reach_words: u32,
     nz: u32,
@@ -95,7 +95,7 @@ struct Params {
     block_cells: vec3<u32>,
     n_blocks: u32,
     block_first: vec3<u32>,
-    _pad0: u32,
+    mask_offset: u32,
     block_counts: vec3<u32>,
     _pad1: u32,
 }
@@ -214,131 +214,6 @@ fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
     let e = (dx * dx + dy * dy + dz * dz) * params.redundancy_inv_two_sigma2;
     let keep = e <= vec4<f32>(params.redundancy_cutoff);
     return select(vec4<f32>(1.0), 1.0 + params.redundancy_scale * exp(-e), keep);
-}
-
-// The first previous pose (they are sorted by x) with x >= `x`: a binary search.
-fn first_pose_from(x: f32) -> u32 {
-    var lo = 0u;
-    var hi = params.n_poses;
-    loop {
-        if (lo >= hi) {
-            break;
-        }
-        let mid = (lo + hi) / 2u;
-        let below = poses[mid].position.x < x;
-        lo = select(lo, mid + 1u, below);
-        hi = select(mid, hi, below);
-    }
-    return lo;
-}
-
-fn min4(v: vec4<f32>) -> f32 {
-    return min(min(v.x, v.y), min(v.z, v.w));
-}
-
-fn max4(v: vec4<f32>) -> f32 {
-    return max(max(v.x, v.y), max(v.z, v.w));
-}
-
-// Culling. A parabola factor is exactly 1 outside its parabola and a redundancy factor exactly 1
-// beyond redundancy_reach, so each invocation of the utility kernel evaluates only the factors
-// that can reach the ball around its eight points (the ln Psi kernels of grids and candidates read
-// masks the host computed per workgroup instead: masks.wgsl). The tests are conservative: the ball is widened by
-// CULL_MARGIN * (1 + |centre - element| + |centre|), about 10^4 times the f32 rounding of the
-// quantities involved, so culling never changes a value. The factors that pass are visited as the
-// set bits of a mask, not behind an `if`: lavapipe runs an `if`'s body even when no lane takes it,
-// but leaves a loop as soon as no lane has an iteration left. CPU twin: src/reach.rs (per tile, in
-// f64).
-
-// A ball around points (relative to the origin; the low parts are left to the margin).
-struct Ball {
-    centre: vec3<f32>,
-    radius: f32,
-}
-
-// The ball around the eight points of qa and qb (their bounding box's).
-fn ball_around(qa: Points, qb: Points) -> Ball {
-    let lo = vec3<f32>(min(min4(qa.x), min4(qb.x)), min(min4(qa.y), min4(qb.y)), min(min4(qa.z), min4(qb.z)));
-    let hi = vec3<f32>(max(max4(qa.x), max4(qb.x)), max(max4(qa.y), max4(qb.y)), max(max4(qa.z), max4(qb.z)));
-    return Ball(0.5 * (lo + hi), 0.5 * length(hi - lo));
-}
-
-// The ball's radius widened by the culling margin for an element at distance `d` from its centre.
-fn cull_radius(ball: Ball, d: f32) -> f32 {
-    return ball.radius + CULL_MARGIN * (1.0 + d + length(ball.centre));
-}
-
-// Whether some point of `ball` may be inside parabola `p` (c^2 / w^2 < a). Over the ball, a is
-// at most a(centre) + r and c at least c(centre) - r (both are 1-Lipschitz).
-fn parabola_reaches(ball: Ball, p: Parabola) -> bool {
-    let d = (ball.centre - p.vertex) - p.vertex_lo;
-    let a = dot(d, p.axis);
-    let c = length(cross(d, p.axis));
-    let r = cull_radius(ball, length(d));
-    let a_max = a + r;
-    let c_min = c - r;
-    return a_max > 0.0 && !(c_min > 0.0 && c_min * c_min * p.inv_w2 >= a_max);
-}
-
-// Whether previous pose `pose` may be within redundancy_reach of some point of `ball`.
-fn pose_reaches(ball: Ball, pose: vec3<f32>) -> bool {
-    let d = length(ball.centre - pose);
-    return d - cull_radius(ball, d) <= params.redundancy_reach;
-}
-
-// The redundancy term of eight points (each pose loaded once): the product over the previous
-// poses less than redundancy_reach along x from them (the others' factors are exactly 1), in
-// windows of 32, each visiting only the poses that reach `ball`.
-fn redundancy_log_psi8(qa: Points, qb: Points, ball: Ball) -> Halves {
-    let xa = qa.x + qa.x_lo;
-    let xb = qb.x + qb.x_lo;
-    var acc_a = log_acc_new();
-    var acc_b = log_acc_new();
-    let end_x = max(max4(xa), max4(xb)) + params.redundancy_reach;
-    // Poses at x >= end_x are at least redundancy_reach from every point.
-    let end = first_pose_from(end_x);
-    for (var base = first_pose_from(min(min4(xa), min4(xb)) - params.redundancy_reach); base < end; base = base + 32u) {
-        var mask = 0u;
-        for (var j = 0u; j < min(32u, end - base); j = j + 1u) {
-            mask = mask | select(0u, 1u << j, pose_reaches(ball, poses[base + j].position));
-        }
-        loop {
-            if (mask == 0u) {
-                break;
-            }
-            let pose = poses[base + firstTrailingBit(mask)].position;
-            mask = mask & (mask - 1u);
-            log_acc_mul(&acc_a, pose_factor(qa, pose));
-            log_acc_mul(&acc_b, pose_factor(qb, pose));
-        }
-    }
-    return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
-}
-
-// ln Psi_k at eight points (each parabola loaded once), plus the (precomputed) redundancy term:
-// the parabolas of target k, in windows of 32, each visiting only those that reach `ball`
-// (ascending, as the CPU twin multiplies them).
-fn target_log_psi8(qa: Points, qb: Points, k: u32, redundancy_log: Halves, ball: Ball) -> Halves {
-    let first = targets[k].first_parabola;
-    let end = first + targets[k].parabola_count;
-    var acc_a = log_acc_new();
-    var acc_b = log_acc_new();
-    for (var base = first; base < end; base = base + 32u) {
-        var mask = 0u;
-        for (var j = 0u; j < min(32u, end - base); j = j + 1u) {
-            mask = mask | select(0u, 1u << j, parabola_reaches(ball, parabolas[base + j]));
-        }
-        loop {
-            if (mask == 0u) {
-                break;
-            }
-            let p = parabolas[base + firstTrailingBit(mask)];
-            mask = mask & (mask - 1u);
-            log_acc_mul(&acc_a, parabola_factor(qa, p));
-            log_acc_mul(&acc_b, parabola_factor(qb, p));
-        }
-    }
-    return Halves(log_acc_value(acc_a) + redundancy_log.a, log_acc_value(acc_b) + redundancy_log.b);
 }
 
 // Writes v[j] to output[(first + j) * stride + offset] for the points that exist (first + j < n_items).

@@ -1,6 +1,6 @@
 // masks.wgsl: the reach masks the host computed per workgroup (reach::ReachMasks, the CPU path's
 // conservative f64 culling test), and the visits of the factors they mark. Appended to common.wgsl
-// by the kernels that cull on the host: psi_candidates.wgsl and psi_grid.wgsl.
+// by every kernel: the factors are culled on the host, per workgroup.
 //
 // The masks are the same for a whole workgroup, so the scene loads stay uniform (one scalar load
 // on lavapipe), and the visits are loops over set bits, which lavapipe leaves as soon as no lane
@@ -8,14 +8,20 @@
 // (`break if`): tested first, each of them ran one more pass with every lane masked off, inner
 // loops included (12% more instructions in the ln Psi kernel under callgrind).
 
-// The workgroups' reach masks (binding 6, the side input): per workgroup, reach_words words per
-// target, then pose_words() words of previous poses.
-@group(0) @binding(6) var<storage, read> reach_masks: array<u32>;
+// Binding 6, the side input: the workgroups' reach masks from word params.mask_offset (the
+// utility's pitches, as f32 bits, before them in 3D). Per workgroup, reach_words words per target,
+// then pose_words() words of previous poses.
+@group(0) @binding(6) var<storage, read> side: array<u32>;
 
 // Words of previous poses per workgroup (at least one, as reach_words is at least one: the host
 // pads with empty words so that every word loop below may test at its end).
 fn pose_words() -> u32 {
     return max(1u, (params.n_poses + 31u) / 32u);
+}
+
+// The first word of workgroup `group`'s masks.
+fn group_masks(group: u32) -> u32 {
+    return params.mask_offset + group * (params.n_targets * params.reach_words + pose_words());
 }
 
 // The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
@@ -26,7 +32,7 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
     var acc_b = log_acc_new();
     var w = 0u;
     loop {
-        var mask = reach_masks[at + w];
+        var mask = side[at + w];
         loop {
             if (mask == 0u) {
                 break;
@@ -52,7 +58,7 @@ fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_lo
     var acc_b = log_acc_new();
     var w = 0u;
     loop {
-        var mask = reach_masks[at + w];
+        var mask = side[at + w];
         loop {
             if (mask == 0u) {
                 break;

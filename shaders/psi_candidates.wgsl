@@ -47,7 +47,7 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let ib = cb.index - vec4<u32>(params.item_offset);
     let group = wg.y * params.groups_x + wg.x;
     let target_words = params.n_targets * params.reach_words;
-    let at = group * (target_words + pose_words());
+    let at = group_masks(group);
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at + target_words);
     var k = 0u;
     loop {

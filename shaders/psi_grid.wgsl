@@ -117,7 +117,7 @@ fn psi_grid(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_inde
     let qa = row_points(c, 0u);
     let qb = row_points(c, 4u);
     let target_words = params.n_targets * params.reach_words;
-    let at = group * (target_words + pose_words());
+    let at = group_masks(group);
     let v = reduced_log_psi(qa, qb, marked_redundancy_log_psi8(qa, qb, at + target_words), at);
     store_row(c, 0u, v.a);
     store_row(c, 4u, v.b);

@@ -10,9 +10,6 @@
 // branch on a uniform parameter would cost the metric gain, the semantic gain and the 2D and 3D
 // variants of both on every (candidate, target) pair.
 
-// The candidates' pitches (3D; binding 6, the side input).
-@group(0) @binding(6) var<storage, read> pitches: array<f32>;
-
 // The lowest value an argmax slot holds (empty lanes; NaN utilities are mapped to it).
 const NO_UTILITY: f32 = -3.0e38;
 const NO_INDEX: u32 = 0xffffffffu;
@@ -34,7 +31,7 @@ fn candidate_view(c: u32) -> View {
     let sy = sin(cand.yaw);
     var pitch = 0.0;
     if (UTILITY_DIMS == 3u) {
-        pitch = pitches[c];
+        pitch = bitcast<f32>(side[c]); // the pitches come first in the side input (masks.wgsl)
     }
     let cp = cos(pitch);
     let sp = sin(pitch);
@@ -212,17 +209,18 @@ fn group_sees(g: Group, target_position: vec3<f32>) -> bool {
     return any(group_sight(g, target_position).visible);
 }
 
-// U(q) of the eight candidates of groups ga and gb. First the targets some of them see (a bit
-// set per 32 targets), then ln Psi and the gains of those targets only. The second part is a loop
-// over the set bits, not an `if` per target: lavapipe runs the body of an `if` even when no lane
-// takes it, but leaves a loop as soon as no lane has an iteration left, so a target that none of
-// a SIMD batch's candidates sees costs only its visibility test.
-fn candidate_utilities(ga: Group, gb: Group) -> Halves {
+// U(q) of the eight candidates of groups ga and gb, the factors culled by the workgroup's masks
+// from word `at` (masks.wgsl). First the targets some of them see (a bit set per 32 targets),
+// then ln Psi and the gains of those targets only. The second part is a loop over the set bits,
+// not an `if` per target: lavapipe runs the body of an `if` even when no lane takes it, but
+// leaves a loop as soon as no lane has an iteration left, so a target that none of a SIMD batch's
+// candidates sees costs only its visibility test.
+fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
     var redundancy_log = Halves(vec4<f32>(0.0), vec4<f32>(0.0));
     var have_redundancy = false;
     var ua = vec4<f32>(0.0);
     var ub = vec4<f32>(0.0);
-    let ball = ball_around(ga.q, gb.q);
+    let target_words = params.n_targets * params.reach_words;
     for (var base = 0u; base < params.n_targets; base = base + 32u) {
         let end = min(base + 32u, params.n_targets);
         var seen = 0u;
@@ -233,7 +231,7 @@ fn candidate_utilities(ga: Group, gb: Group) -> Halves {
             seen = seen | select(0u, 1u << (k - base), sees);
         }
         if (seen != 0u && !have_redundancy) {
-            redundancy_log = redundancy_log_psi8(ga.q, gb.q, ball);
+            redundancy_log = marked_redundancy_log_psi8(ga.q, gb.q, at + target_words);
             have_redundancy = true;
         }
         // Ascending k, as the CPU twin sums them.
@@ -246,7 +244,7 @@ fn candidate_utilities(ga: Group, gb: Group) -> Halves {
             let t = targets[k];
             let sa = group_sight(ga, t.position);
             let sb = group_sight(gb, t.position);
-            let l = target_log_psi8(ga.q, gb.q, k, redundancy_log, ball);
+            let l = marked_target_log_psi8(ga.q, gb.q, k, at + k * params.reach_words, redundancy_log);
             ua = ua + group_gains(t, sa, exp(-l.a));
             ub = ub + group_gains(t, sb, exp(-l.b));
         }
@@ -303,12 +301,13 @@ fn workgroup_argmax(local: u32, size: u32, value: f32, index: u32) -> ArgmaxPart
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let c = first_item(wg, local, UTILITY_POINTS_PER_INVOCATION);
+    let group = wg.y * params.groups_x + wg.x;
     var u = NO_UTILITY;
     var index = NO_INDEX;
     if (c < params.n_items) {
         let ga = candidate_group(c);
         let gb = candidate_group(c + 4u);
-        let us = candidate_utilities(ga, gb);
+        let us = candidate_utilities(ga, gb, group_masks(group));
         // NaN utilities lose to everything.
         let ua = select(vec4<f32>(NO_UTILITY), us.a, us.a >= vec4<f32>(NO_UTILITY));
         let ub = select(vec4<f32>(NO_UTILITY), us.b, us.b >= vec4<f32>(NO_UTILITY));
@@ -322,7 +321,6 @@ fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index
     }
     let winner = workgroup_argmax(local, WORKGROUP_SIZE, u, index);
     // A 2D dispatch may have workgroups past the end: they must not overwrite the result slots.
-    let group = wg.y * params.groups_x + wg.x;
     if (local == 0u && group * UTILITY_ITEMS_PER_WORKGROUP < params.n_items) {
         partials[group] = winner;
     }

@@ -42,10 +42,9 @@ pub const REDUNDANCY_CUTOFF: f32 = 87.0;
 pub const SMOOTH_AS_PAPER_W2: f64 = 20.0;
 /// The largest factor strength `δ` the `f32` paths accept: `(1 + δ)·2^60` must stay finite.
 pub const MAX_DELTA: f64 = 1e19;
-/// The culling margin: a ball is widened by `CULL_MARGIN·(1 + distance)` (CPU, `f64`) or
-/// `CULL_MARGIN·(1 + distance + |centre|)` (GPU, `f32`) before a factor is dropped, ≈ 10⁴ times
-/// the rounding of the kernels' tests, so culling never changes a value (`src/reach.rs`,
-/// `common.wgsl`).
+/// The culling margin: a ball is widened by `CULL_MARGIN·(1 + distance)` before a factor is
+/// dropped, ≈ 10⁴ times the `f32` rounding of the kernels' inside-tests, so culling never changes
+/// a value (`src/reach.rs`; both paths cull on the host, in `f64`).
 pub const CULL_MARGIN: f32 = 1e-3;
 /// Candidates per tile of the GPU's `ln Ψ` order ([`PackedScene::candidates_tiled`]): one
 /// workgroup's worth, so that the candidates of a workgroup (the unit of its reach masks) fill a
@@ -72,7 +71,6 @@ pub fn wgsl_constants() -> String {
          const REDUCE_SIZE: u32 = {REDUCE_SIZE}u;\n\
          const FOLD_THRESHOLD: f32 = {FOLD_THRESHOLD:e};\n\
          const REDUNDANCY_CUTOFF: f32 = {REDUNDANCY_CUTOFF:.1};\n\
-         const CULL_MARGIN: f32 = {CULL_MARGIN:e};\n\
          const SELECT_REDUCE: u32 = {SELECT_REDUCE}u;\n\
          const REDUCE_MIN: u32 = {REDUCE_MIN}u;\n\
          const REDUCE_MAX: u32 = {REDUCE_MAX}u;\n\
@@ -196,10 +194,7 @@ pub struct Params {
     pub grid_spacing: [f32; 3],
     pub ny: u32,
     pub grid_origin_lo: [f32; 3],
-    /// The distance beyond which a previous pose's factor is exactly 1 in `f32`,
-    /// `√(redundancy_cutoff · 2σ²)` with 0.1% to spare: the kernels visit only the poses (sorted
-    /// by x) within it along x of their points.
-    pub redundancy_reach: f32,
+    pub _pad2: u32,
     pub grid_spacing_lo: [f32; 3],
     /// `ln Ψ` of candidates: words per target of the reach masks ([`crate::reach::ReachMasks`]).
     pub reach_words: u32,
@@ -228,7 +223,9 @@ pub struct Params {
     pub n_blocks: u32,
     /// The grid kernel: this chunk's first block, in blocks along x, y and z.
     pub block_first: [u32; 3],
-    pub _pad0: u32,
+    /// Where the reach masks start in the side input (binding 6), in words: after the
+    /// utility's pitches in 3D, else 0.
+    pub mask_offset: u32,
     /// The grid kernel: this chunk's blocks along x, y and z (x fastest).
     pub block_counts: [u32; 3],
     pub _pad1: u32,
@@ -391,7 +388,6 @@ impl PackedScene {
             redundancy_scale: f.redundancy.delta as f32,
             redundancy_inv_two_sigma2: (1.0 / (2.0 * sigma * sigma)) as f32,
             redundancy_cutoff: redundancy_cutoff(f.redundancy.delta),
-            redundancy_reach: ((redundancy_cutoff(f.redundancy.delta) as f64 * 2.0 * sigma * sigma).sqrt() * 1.001 + 1e-6) as f32,
             n_classes: n_classes as u32,
             range: s.range as f32,
             cos_half_fov: if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() as f32 },

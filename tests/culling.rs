@@ -1,7 +1,7 @@
 //! The fast paths skip factors that cannot reach their points: the CPU path culls per tile of
-//! candidates or grid cells (`permap::reach`); the GPU's ln Ψ visits the factors the host marks for
-//! each workgroup (`permap::reach::ReachMasks`), its grid and utility kernels those that reach the
-//! ball of an invocation's points. On the dense standard scene, and on one crowded with 34
+//! candidates or grid cells (`permap::reach`); every GPU kernel visits the factors the host marks
+//! for each workgroup (`permap::reach::ReachMasks`: a tile of candidates, a block of grid cells).
+//! On the dense standard scene, and on one crowded with 34
 //! parabolas a target (two mask words), with candidates clustered, spread and far outside the
 //! room, and on grids whose sizes are not multiples of the tile, both still match the `f64`
 //! reference.
@@ -93,8 +93,9 @@ fn culled_grids_of_awkward_sizes_match_the_reference() {
     grids_match(&mut common::gpu::cpu_evaluator(), "cpu");
 }
 
-/// Both GPU cullings: the host's reach masks of `ln Ψ` and the per-invocation tests of the grid and
-/// utility kernels (breaking either makes this fail: tried).
+/// The GPU's reach masks, for ln Ψ of candidates, grids and utilities (a block ball 30% too small,
+/// chunks' blocks that miss cells, or the utility's masks read from the wrong offset make this or
+/// tests/splitting.rs fail: tried).
 #[test]
 fn gpu_culling_matches_the_reference() {
     let Some(mut gpu) = common::gpu::shared_gpu("gpu_culling_matches_the_reference") else {

@@ -53,7 +53,6 @@ fn shared_structs_match_naga_reflection() {
             grid_spacing,
             ny,
             grid_origin_lo,
-            redundancy_reach,
             grid_spacing_lo,
             reach_words,
             nz,
@@ -71,6 +70,7 @@ fn shared_structs_match_naga_reflection() {
             block_cells,
             n_blocks,
             block_first,
+            mask_offset,
             block_counts
         }),
     ];

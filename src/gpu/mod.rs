@@ -722,7 +722,7 @@ impl GpuContext {
             };
             masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
             ctx.clock_mark(Phase::Pack)?;
-            ctx.upload_candidates(&[], bytemuck::cast_slice(&masks.words), 0, 0)?;
+            ctx.upload_candidates(&[], &[bytemuck::cast_slice(&masks.words)], 0, 0)?;
             let params = Params {
                 n_items: fits as u32,
                 item_offset: start as u32,
@@ -738,36 +738,38 @@ impl GpuContext {
         values
     }
 
-    /// Uploads the candidates `start..start + n` of `packed` into the candidate buffer and `side`
-    /// (the chunk's side input: its pitches or reach masks, possibly empty) into the side buffer,
-    /// through the staging buffer this context keeps: `Queue::write_buffer` allocates a new
-    /// staging buffer for every write, which cost 5 to 20 ms for 32 MB on lavapipe depending on
-    /// the allocator's history (BENCHMARKS.md). Mapping the kept buffer waits for the device, so
-    /// the chunks of a request too large for one dispatch no longer overlap their upload with the
-    /// previous chunk's kernels; a request of one chunk (up to 4 million candidates at the default
-    /// 128 MiB binding) is not affected.
-    fn upload_candidates(&mut self, packed: &[Candidate], side: &[u8], start: u64, n: u64) -> Result<()> {
+    /// Uploads the candidates `start..start + n` of `packed` into the candidate buffer and the
+    /// `side` parts one after the other (the chunk's side input: its pitches, then its reach
+    /// masks) into the side buffer, through the staging buffer this context keeps:
+    /// `Queue::write_buffer` allocates a new staging buffer for every write, which cost 5 to 20 ms
+    /// for 32 MB on lavapipe depending on the allocator's history (BENCHMARKS.md). Mapping the kept
+    /// buffer waits for the device, so the chunks of a request too large for one dispatch no
+    /// longer overlap their upload with the previous chunk's kernels; a request of one chunk (up
+    /// to 4 million candidates at the default 128 MiB binding) is not affected.
+    fn upload_candidates(&mut self, packed: &[Candidate], side: &[&[u8]], start: u64, n: u64) -> Result<()> {
         let cands: &[u8] = bytemuck::cast_slice(&packed[start as usize..(start + n) as usize]);
-        let total = (cands.len() + side.len()) as u64;
-        self.check_binding("a chunk's side input (pitches or reach masks)", side.len() as u64)?;
-        self.ensure(Slot::Side, side.len() as u64)?;
+        let (cand_bytes, side_bytes) = (cands.len() as u64, side.iter().map(|p| p.len() as u64).sum::<u64>());
+        let total = cand_bytes + side_bytes;
+        self.check_binding("a chunk's side input (pitches and reach masks)", side_bytes)?;
+        self.ensure(Slot::Side, side_bytes)?;
         self.ensure(Slot::Staging, total)?;
         let staging = self.buffer(Slot::Staging);
         self.map(staging.slice(0..total), wgpu::MapMode::Write, "staging")?;
-        let (cand_bytes, side_bytes) = (cands.len() as u64, side.len() as u64);
-        for (range, bytes) in [(0..cand_bytes, cands), (cand_bytes..cand_bytes + side_bytes, side)] {
-            if !bytes.is_empty() {
-                let mut view = staging
-                    .slice(range)
-                    .get_mapped_range_mut()
-                    .map_err(|e| PermapError::Gpu(format!("writing the staging buffer: {e}")))?;
-                view.copy_from_slice(bytes);
+        if total > 0 {
+            let mut view = staging
+                .slice(0..total)
+                .get_mapped_range_mut()
+                .map_err(|e| PermapError::Gpu(format!("writing the staging buffer: {e}")))?;
+            let mut at = 0;
+            for bytes in std::iter::once(cands).chain(side.iter().copied()) {
+                view.slice(at..at + bytes.len()).copy_from_slice(bytes);
+                at += bytes.len();
             }
         }
         staging.unmap();
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cand_bytes);
-        if !side.is_empty() {
+        if side_bytes > 0 {
             encoder.copy_buffer_to_buffer(staging, cand_bytes, self.buffer(Slot::Side), 0, side_bytes);
         }
         self.queue.submit([encoder.finish()]);
@@ -828,7 +830,7 @@ impl GpuContext {
             let position = |i: usize| std::array::from_fn(|j| packed[i].position[j] as f64 + packed[i].position_lo[j] as f64);
             masks.fill(scene, packed.len(), position, PSI_ITEMS_PER_WORKGROUP as usize);
             ctx.clock_mark(Phase::Pack)?;
-            ctx.upload_candidates(packed, bytemuck::cast_slice(&masks.words), 0, n)?;
+            ctx.upload_candidates(packed, &[bytemuck::cast_slice(&masks.words)], 0, n)?;
             Ok((n, Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base }))
         });
         self.scratch = scratch;
@@ -884,15 +886,30 @@ impl GpuContext {
         self.clock_mark(Phase::Pack)?;
         let (packed, pitches): (_, &[u8]) = (&scratch.packed, bytemuck::cast_slice(&scratch.pitches));
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
+        let mut masks = std::mem::take(&mut self.reach_masks);
         let mut start = 0;
         let mut chunk_index = 0;
         while start < total {
             let n = chunk.min(total - start);
-            let side: &[u8] = if pitches.is_empty() { &[] } else { &pitches[start as usize * 4..(start + n) as usize * 4] };
-            self.upload_candidates(packed, side, start, n)?;
+            let (s, e) = (start as usize, (start + n) as usize);
+            // The side input: the chunk's pitches (3D), then its workgroups' reach masks.
+            let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
+            let position = |i: usize| {
+                let c = &packed[s + i];
+                std::array::from_fn(|j| c.position[j] as f64 + c.position_lo[j] as f64)
+            };
+            masks.fill(scene, n as usize, position, UTILITY_ITEMS_PER_WORKGROUP as usize);
+            self.clock_mark(Phase::Pack)?;
+            self.upload_candidates(packed, &[chunk_pitches, bytemuck::cast_slice(&masks.words)], start, n)?;
             self.clock_mark(Phase::Upload)?;
-            let params =
-                Params { n_items: n as u32, item_offset: start as u32, partial_offset: (groups + chunk_index) as u32, ..base };
+            let params = Params {
+                n_items: n as u32,
+                item_offset: start as u32,
+                partial_offset: (groups + chunk_index) as u32,
+                reach_words: masks.words_per_target as u32,
+                mask_offset: (chunk_pitches.len() / 4) as u32,
+                ..base
+            };
             let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
             self.dispatch(&mut encoder, Kernel::Utility, params, n);
             if write_all {
@@ -932,6 +949,7 @@ impl GpuContext {
             }
         }
         self.scratch = scratch;
+        self.reach_masks = masks;
         Ok((utilities, best))
     }
 }

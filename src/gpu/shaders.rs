@@ -10,8 +10,8 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub const PSI_GRID: &str = include_str!("../../shaders/psi_grid.wgsl");
 /// `shaders/psi_candidates.wgsl`.
 pub const PSI_CANDIDATES: &str = include_str!("../../shaders/psi_candidates.wgsl");
-/// `shaders/masks.wgsl`: the reach masks and the visits of the factors they mark (appended to
-/// common.wgsl for `psi_grid.wgsl` and `psi_candidates.wgsl`).
+/// `shaders/masks.wgsl`: the side input, the reach masks and the visits of the factors they mark
+/// (appended to common.wgsl for every kernel).
 pub const MASKS: &str = include_str!("../../shaders/masks.wgsl");
 /// `shaders/utility.wgsl` (two entry points: `utility`, `argmax_reduce`).
 pub const UTILITY: &str = include_str!("../../shaders/utility.wgsl");
@@ -101,7 +101,7 @@ impl Module {
 /// (2 or 3), which it takes as the constants `UTILITY_TASK` and `UTILITY_DIMS`.
 pub fn utility_source(arrays: SceneArrays, task: u32, dims: u32) -> String {
     format!(
-        "{}\nconst UTILITY_TASK: u32 = {task}u;\nconst UTILITY_DIMS: u32 = {dims}u;\n{}\n{COMMON}\n{UTILITY}",
+        "{}\nconst UTILITY_TASK: u32 = {task}u;\nconst UTILITY_DIMS: u32 = {dims}u;\n{}\n{COMMON}\n{MASKS}\n{UTILITY}",
         wgsl_constants(),
         arrays.declarations()
     )
