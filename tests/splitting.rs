@@ -49,6 +49,42 @@ fn split_runs_equal_the_unsplit_run() {
     }
 }
 
+/// Where the adapter shares the host's memory (lavapipe does) the buffers are mapped directly; the
+/// staging path of discrete GPUs, forced here, gives the same bits, split into chunks or not.
+#[test]
+fn staged_and_mapped_transfers_agree() {
+    let Some(mut mapped) = common::gpu::shared_gpu("staged_and_mapped_transfers_agree") else {
+        return;
+    };
+    let staging = GpuOptions { staging_only: true, ..common::gpu::test_options() };
+    let Some(mut staged) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", staging) else {
+        return;
+    };
+    let Some(mut staged_split) =
+        common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", GpuOptions { staging_only: true, ..tiny() })
+    else {
+        return;
+    };
+    assert!(!staged.gpu().unwrap().maps_buffers_directly());
+    if mapped.gpu().unwrap().is_software() {
+        assert!(mapped.gpu().unwrap().maps_buffers_directly(), "lavapipe shares the host's memory: buffers are mapped");
+    }
+    for i in 0..2 {
+        let (scene, _, _, _) = verify::workload(5, i);
+        let grid = Grid::new(scene.dims, scene.bounds, 100, 30, 3).unwrap();
+        let a = mapped.log_psi_grid(&scene, &grid, TargetSelection::Target(0)).unwrap();
+        let cands = verify::random_candidates(&scene, 3001, 17);
+        let b = mapped.log_psi_candidates(&scene, &cands).unwrap();
+        let task = verify::tasks_of(&scene)[0];
+        let c = mapped.utilities(&scene, &cands, task).unwrap();
+        for ev in [&mut staged, &mut staged_split] {
+            assert_eq!(ev.log_psi_grid(&scene, &grid, TargetSelection::Target(0)).unwrap(), a, "grid of scene {i}");
+            assert_eq!(ev.log_psi_candidates(&scene, &cands).unwrap(), b, "candidates of scene {i}");
+            assert_eq!(ev.utilities(&scene, &cands, task).unwrap(), c, "utilities of scene {i}");
+        }
+    }
+}
+
 #[test]
 fn a_request_that_cannot_fit_is_does_not_fit() {
     let Some(mut split) = common::gpu::gpu_evaluator_with("a_request_that_cannot_fit_is_does_not_fit", tiny()) else {

@@ -35,6 +35,9 @@ pub struct GpuOptions {
     /// Compile the kernels with wgpu's run-time checks (bounds checks, loop bounding); also set by
     /// `PERMAP_GPU_CHECKED=1`. Off by default: the kernels are trusted and much faster without.
     pub checked_shaders: bool,
+    /// Move the candidates and the results through staging buffers even where the adapter shares
+    /// the host's memory (the path of discrete GPUs; tests of it on lavapipe).
+    pub staging_only: bool,
 }
 
 impl GpuOptions {
@@ -124,11 +127,16 @@ enum Slot {
 const SLOT_COUNT: usize = 11;
 
 impl Slot {
-    fn usage(self) -> wgpu::BufferUsages {
+    /// The buffer's usages; with `mapped`, the host maps the candidate, side and output buffers
+    /// themselves (adapters that share the host's memory).
+    fn usage(self, mapped: bool) -> wgpu::BufferUsages {
         use wgpu::BufferUsages as U;
+        let map = |usage: U| if mapped { usage } else { U::empty() };
         match self {
             Slot::Params => U::UNIFORM | U::COPY_DST,
-            Slot::Output | Slot::Partials => U::STORAGE | U::COPY_SRC,
+            Slot::Output => U::STORAGE | U::COPY_SRC | map(U::MAP_READ),
+            Slot::Candidates | Slot::Side => U::STORAGE | U::COPY_DST | map(U::MAP_WRITE),
+            Slot::Partials => U::STORAGE | U::COPY_SRC,
             Slot::Readback => U::MAP_READ | U::COPY_DST,
             Slot::Staging => U::MAP_WRITE | U::COPY_SRC,
             Slot::Targets | Slot::Parabolas | Slot::Poses => U::UNIFORM | U::STORAGE | U::COPY_DST,
@@ -205,6 +213,9 @@ pub struct GpuContext {
     max_binding: u64,
     max_buffer: u64,
     max_groups: u32,
+    /// The adapter shares the host's memory (a CPU or integrated GPU) and maps the candidate, side
+    /// and output buffers directly: one copy each way instead of two (through staging buffers).
+    mapped: bool,
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
     reach_masks: ReachMasks,
@@ -269,9 +280,12 @@ impl GpuContext {
     fn from_adapter(adapter: &wgpu::Adapter, options: GpuOptions) -> Result<GpuContext> {
         let summary = AdapterSummary::of(adapter);
         let limits = adapter.limits();
+        let shares_memory = matches!(adapter.get_info().device_type, wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu);
+        let mapped =
+            shares_memory && !options.staging_only && adapter.features().contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("permap"),
-            required_features: wgpu::Features::empty(),
+            required_features: if mapped { wgpu::Features::MAPPABLE_PRIMARY_BUFFERS } else { wgpu::Features::empty() },
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -327,6 +341,7 @@ impl GpuContext {
             max_binding,
             max_buffer: limits.max_buffer_size,
             max_groups,
+            mapped,
             scratch: CoherentScratch::default(),
             reach_masks: ReachMasks::default(),
             clock: None,
@@ -336,6 +351,13 @@ impl GpuContext {
     /// The adapter, e.g. `llvmpipe (LLVM 15.0.7, 256 bits) (Vulkan, Cpu)`.
     pub fn describe(&self) -> String {
         format!("{} ({}, {})", self.summary.name, self.summary.backend, self.summary.device_type)
+    }
+
+    /// Whether the host maps the candidate, side and output buffers directly (an adapter that
+    /// shares the host's memory, unless [`GpuOptions::staging_only`]) instead of copying through
+    /// staging buffers.
+    pub fn maps_buffers_directly(&self) -> bool {
+        self.mapped
     }
 
     /// Whether the adapter is a software one (device type `Cpu`, e.g. lavapipe).
@@ -434,7 +456,7 @@ impl GpuContext {
         self.buffers[slot as usize] = Some(self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(&format!("{slot:?}")),
             size: bytes,
-            usage: slot.usage(),
+            usage: slot.usage(self.mapped),
             mapped_at_creation: false,
         }));
         self.buffers_created += 1;
@@ -623,19 +645,20 @@ impl GpuContext {
         }
     }
 
-    /// Maps `bytes` of the readback buffer and appends them to `out` as `T`s.
-    fn read_back<T: bytemuck::Pod>(&self, bytes: u64, out: &mut Vec<T>) -> Result<()> {
+    /// Maps the first `bytes` of the buffer of `slot` (the readback buffer, or the output buffer
+    /// itself where it is mapped) and appends them to `out` as `T`s.
+    fn read_back<T: bytemuck::Pod>(&self, slot: Slot, bytes: u64, out: &mut Vec<T>) -> Result<()> {
         if bytes == 0 {
             return Ok(());
         }
-        let rb = self.buffer(Slot::Readback);
-        let slice = rb.slice(0..bytes);
-        self.map(slice, wgpu::MapMode::Read, "readback")?;
+        let buffer = self.buffer(slot);
+        let slice = buffer.slice(0..bytes);
+        self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
         {
-            let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the readback buffer: {e}")))?;
+            let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
             out.extend_from_slice(bytemuck::cast_slice(&view[..]));
         }
-        rb.unmap();
+        buffer.unmap();
         Ok(())
     }
 
@@ -653,12 +676,15 @@ impl GpuContext {
     ) -> Result<Vec<f32>> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;
-        // The readback buffer holds a whole number of chunks, at most 256 MiB (or one chunk).
-        let per_round = ((256u64 << 20) / chunk_bytes.max(1)).max(1);
+        // The readback buffer holds a whole number of chunks, at most 256 MiB (or one chunk); a
+        // mapped output buffer is read after each chunk instead.
+        let per_round = if self.mapped { 1 } else { ((256u64 << 20) / chunk_bytes.max(1)).max(1) };
         let rb_bytes = (per_round * chunk_bytes).min(total_bytes.next_multiple_of(4)).min(self.max_buffer);
         let per_round = (rb_bytes / chunk_bytes.max(1)).max(1);
         self.ensure(Slot::Output, chunk_bytes)?;
-        self.ensure(Slot::Readback, rb_bytes)?;
+        if !self.mapped {
+            self.ensure(Slot::Readback, rb_bytes)?;
+        }
         let mut out = crate::bigvec::with_capacity_f32((total * out_per_item) as usize);
         let mut start = 0;
         while start < total {
@@ -672,13 +698,15 @@ impl GpuContext {
                 let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 self.dispatch(&mut encoder, which, params, n);
                 let bytes = n * out_per_item * 4;
-                encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), rb_used, bytes);
+                if !self.mapped {
+                    encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), rb_used, bytes);
+                }
                 self.queue.submit([encoder.finish()]);
                 self.clock_mark(Phase::Kernels)?;
                 rb_used += bytes;
                 start += n;
             }
-            self.read_back(rb_used, &mut out)?;
+            self.read_back(if self.mapped { Slot::Output } else { Slot::Readback }, rb_used, &mut out)?;
             self.clock_mark(Phase::Readback)?;
         }
         Ok(out)
@@ -749,30 +777,45 @@ impl GpuContext {
     fn upload_candidates(&mut self, packed: &[Candidate], side: &[&[u8]], start: u64, n: u64) -> Result<()> {
         let cands: &[u8] = bytemuck::cast_slice(&packed[start as usize..(start + n) as usize]);
         let (cand_bytes, side_bytes) = (cands.len() as u64, side.iter().map(|p| p.len() as u64).sum::<u64>());
-        let total = cand_bytes + side_bytes;
         self.check_binding("a chunk's side input (pitches and reach masks)", side_bytes)?;
         self.ensure(Slot::Side, side_bytes)?;
-        self.ensure(Slot::Staging, total)?;
-        let staging = self.buffer(Slot::Staging);
-        self.map(staging.slice(0..total), wgpu::MapMode::Write, "staging")?;
-        if total > 0 {
-            let mut view = staging
-                .slice(0..total)
-                .get_mapped_range_mut()
-                .map_err(|e| PermapError::Gpu(format!("writing the staging buffer: {e}")))?;
-            let mut at = 0;
-            for bytes in std::iter::once(cands).chain(side.iter().copied()) {
-                view.slice(at..at + bytes.len()).copy_from_slice(bytes);
-                at += bytes.len();
-            }
+        if self.mapped {
+            // Straight into the buffers the kernels read.
+            self.write_mapped(Slot::Candidates, &[cands])?;
+            return self.write_mapped(Slot::Side, side);
         }
-        staging.unmap();
+        self.ensure(Slot::Staging, cand_bytes + side_bytes)?;
+        self.write_mapped(Slot::Staging, &[&[cands], side].concat())?;
+        let staging = self.buffer(Slot::Staging);
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cand_bytes);
         if side_bytes > 0 {
             encoder.copy_buffer_to_buffer(staging, cand_bytes, self.buffer(Slot::Side), 0, side_bytes);
         }
         self.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Writes `parts` one after the other at the start of the buffer of `slot` (mapped for it;
+    /// waits until the device is done with the buffer).
+    fn write_mapped(&self, slot: Slot, parts: &[&[u8]]) -> Result<()> {
+        let total: u64 = parts.iter().map(|p| p.len() as u64).sum();
+        if total == 0 {
+            return Ok(());
+        }
+        let buffer = self.buffer(slot);
+        let slice = buffer.slice(0..total);
+        self.map(slice, wgpu::MapMode::Write, &format!("{slot:?}"))?;
+        {
+            let mut view =
+                slice.get_mapped_range_mut().map_err(|e| PermapError::Gpu(format!("writing the {slot:?} buffer: {e}")))?;
+            let mut at = 0;
+            for bytes in parts {
+                view.slice(at..at + bytes.len()).copy_from_slice(bytes);
+                at += bytes.len();
+            }
+        }
+        buffer.unmap();
         Ok(())
     }
 
@@ -931,7 +974,7 @@ impl GpuContext {
         );
         self.queue.submit([encoder.finish()]);
         let mut words: Vec<u32> = Vec::new();
-        self.read_back(rb_bytes, &mut words)?;
+        self.read_back(Slot::Readback, rb_bytes, &mut words)?;
         self.clock_mark(Phase::Readback)?;
         // The utilities come back in the coherent order: put each at its request index.
         let mut utilities = crate::bigvec::zeroed_f32(if write_all { total as usize } else { 0 });
