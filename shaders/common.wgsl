@@ -183,6 +183,10 @@ fn parabola_factor(q: Points, p: Parabola) -> vec4<f32> {
     let c2 = cx * cx + cy * cy + cz * cz;
     let inside = c2 * p.inv_w2 < a;
     let arg = c2 / a;
+    if (!SMOOTH_PROFILES) {
+        // A constant of the pipeline (src/gpu/shaders.rs): only paper-profile parabolas.
+        return select(vec4<f32>(1.0), 1.0 + p.scale * exp(-arg), inside);
+    }
     let is_smooth = p.is_smooth != 0u;
     // paper: scale * exp(-arg); smooth: scale * max(expm1(w2 - arg), 0)
     let x = select(-arg, p.w2 - arg, is_smooth);

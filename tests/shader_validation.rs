@@ -1,7 +1,7 @@
 //! Every shader of `shaders/`, as the crate assembles it, is parsed and validated by naga; all
 //! failures are reported together.
 
-use permap::gpu::shaders::{Module, common_source};
+use permap::gpu::shaders::{Module, Profiles, SceneArrays, common_source};
 
 fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
     let module =
@@ -16,6 +16,12 @@ fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
 fn every_shader_parses_and_validates() {
     let mut failures = Vec::new();
     let mut sources: Vec<(String, String)> = Module::ALL.iter().map(|m| (m.file_name().to_string(), m.source())).collect();
+    // The paper-profile-only variant of each kernel too.
+    sources.extend(
+        Module::ALL
+            .iter()
+            .map(|m| (format!("{} (paper profiles)", m.file_name()), m.source_with(SceneArrays::Storage, Profiles::Paper))),
+    );
     sources.push(("common.wgsl".into(), common_source()));
     for (name, source) in &sources {
         if let Err(e) = validate(name, source) {

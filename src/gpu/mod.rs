@@ -21,7 +21,7 @@ use crate::packed::{
 };
 use crate::reach::ReachMasks;
 use crate::scene::Viewpoint;
-use shaders::{Module, SceneArrays};
+use shaders::{Module, Profiles, SceneArrays};
 
 /// How to choose and limit the adapter.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -195,15 +195,18 @@ pub struct GpuContext {
     device: wgpu::Device,
     queue: wgpu::Queue,
     summary: AdapterSummary,
-    /// Per [`Variant`]: the bind group layout, its pipeline layout, the pipelines (built on first
-    /// use for the storage variant) and the bind group.
+    /// Per [`Variant`]: the bind group layout, its pipeline layout, the pipelines (per variant and
+    /// [`Profiles`], built on first use but for the paper-profile pipelines of the first variant)
+    /// and the bind group.
     layouts: [wgpu::BindGroupLayout; 2],
     pipeline_layouts: [wgpu::PipelineLayout; 2],
-    pipelines: [Option<Pipelines>; 2],
+    pipelines: [[Option<Pipelines>; 2]; 2],
     bind_groups: [Option<wgpu::BindGroup>; 2],
     /// `None` when the uniform binding limit holds not even one element of each array.
     uniform_capacity: Option<UniformCapacity>,
     variant: Variant,
+    /// The profiles of the current scene's parabolas.
+    profiles: Profiles,
     checked: bool,
     buffers: [Option<wgpu::Buffer>; SLOT_COUNT],
     buffers_created: u64,
@@ -313,12 +316,13 @@ impl GpuContext {
                 immediate_size: 0,
             })
         });
-        let mut pipelines = [None, None];
+        let mut pipelines = [[None, None], [None, None]];
         let first = match uniform_capacity {
             Some(c) => (Variant::Uniform, c.arrays()),
             None => (Variant::Storage, SceneArrays::Storage),
         };
-        pipelines[first.0 as usize] = Some(build_pipelines(&device, &pipeline_layouts[first.0 as usize], first.1, checked));
+        pipelines[first.0 as usize][Profiles::Paper as usize] =
+            Some(build_pipelines(&device, &pipeline_layouts[first.0 as usize], first.1, Profiles::Paper, checked));
         let max_groups = options
             .max_workgroups_per_dim
             .map_or(limits.max_compute_workgroups_per_dimension, |g| g.min(limits.max_compute_workgroups_per_dimension))
@@ -333,6 +337,7 @@ impl GpuContext {
             bind_groups: [None, None],
             uniform_capacity,
             variant: first.0,
+            profiles: Profiles::Paper,
             checked,
             buffers: Default::default(),
             buffers_created: 0,
@@ -480,10 +485,11 @@ impl GpuContext {
 
     /// The bind group of the current variant (its pipelines built if needed).
     fn bind_group(&mut self) -> &wgpu::BindGroup {
-        let v = self.variant as usize;
-        if self.pipelines[v].is_none() {
+        let (v, p) = (self.variant as usize, self.profiles as usize);
+        if self.pipelines[v][p].is_none() {
             let arrays = self.scene_arrays();
-            self.pipelines[v] = Some(build_pipelines(&self.device, &self.pipeline_layouts[v], arrays, self.checked));
+            self.pipelines[v][p] =
+                Some(build_pipelines(&self.device, &self.pipeline_layouts[v], arrays, self.profiles, self.checked));
             self.pipeline_sets_built += 1;
         }
         if self.bind_groups[v].is_none() {
@@ -555,6 +561,7 @@ impl GpuContext {
                 && scene.poses.len() <= c.poses as usize
         });
         self.variant = if fits_uniform { Variant::Uniform } else { Variant::Storage };
+        self.profiles = Profiles::of(scene);
         for (slot, bytes, what) in arrays {
             self.check_binding(what, bytes.len() as u64)?;
             // Always large enough for the uniform arrays: switching variants allocates nothing.
@@ -599,37 +606,39 @@ impl GpuContext {
         params.groups_x = gx;
         self.queue.write_buffer(self.buffer(Slot::Params), 0, bytemuck::bytes_of(&params));
         self.bind_group();
-        let v = self.variant as usize;
+        let (v, p) = (self.variant as usize, self.profiles as usize);
         let (task, dims) = (params.task.min(1) as usize, (params.dims.clamp(2, 3) - 2) as usize);
         let grid_slot = if params.selection == SELECT_REDUCE { 1 + params.reduction.min(2) as usize } else { 0 };
-        if which == Kernel::PsiGrid && self.pipelines[v].as_ref().expect("built").psi_grid[grid_slot].is_none() {
+        if which == Kernel::PsiGrid && self.pipelines[v][p].as_ref().expect("built").psi_grid[grid_slot].is_none() {
             let arrays = self.scene_arrays();
             let built = build_grid_pipeline(
                 &self.device,
                 &self.pipeline_layouts[v],
                 arrays,
+                self.profiles,
                 self.checked,
                 params.selection,
                 params.reduction,
             );
-            self.pipelines[v].as_mut().expect("built").psi_grid[grid_slot] = Some(built);
+            self.pipelines[v][p].as_mut().expect("built").psi_grid[grid_slot] = Some(built);
             self.pipeline_sets_built += 1;
         }
-        if which == Kernel::Utility && self.pipelines[v].as_ref().expect("built").utility[task][dims].is_none() {
+        if which == Kernel::Utility && self.pipelines[v][p].as_ref().expect("built").utility[task][dims].is_none() {
             let arrays = self.scene_arrays();
             let built = build_utility_pipelines(
                 &self.device,
                 &self.pipeline_layouts[v],
                 arrays,
+                self.profiles,
                 self.checked,
                 task as u32,
                 dims as u32 + 2,
             );
-            self.pipelines[v].as_mut().expect("built").utility[task][dims] = Some(built);
+            self.pipelines[v][p].as_mut().expect("built").utility[task][dims] = Some(built);
             self.pipeline_sets_built += 1;
         }
         let bg = self.bind_groups[v].as_ref().expect("bind group");
-        let pipelines = self.pipelines[v].as_ref().expect("pipelines built with the bind group");
+        let pipelines = self.pipelines[v][p].as_ref().expect("pipelines built with the bind group");
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
         let pipeline = match which {
             Kernel::PsiGrid => pipelines.psi_grid[grid_slot].as_ref().expect("built"),
@@ -1023,11 +1032,17 @@ fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> wgpu::BindGr
 }
 
 /// Compiles every kernel with the scene arrays bound as `arrays`.
-fn build_pipelines(device: &wgpu::Device, layout: &wgpu::PipelineLayout, arrays: SceneArrays, checked: bool) -> Pipelines {
+fn build_pipelines(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    arrays: SceneArrays,
+    profiles: Profiles,
+    checked: bool,
+) -> Pipelines {
     let module = |m: Module| {
         let desc = wgpu::ShaderModuleDescriptor {
             label: Some(m.file_name()),
-            source: wgpu::ShaderSource::Wgsl(m.source_with(arrays).into()),
+            source: wgpu::ShaderSource::Wgsl(m.source_with(arrays, profiles).into()),
         };
         if checked {
             device.create_shader_module(desc)
@@ -1065,13 +1080,14 @@ fn build_grid_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
     arrays: SceneArrays,
+    profiles: Profiles,
     checked: bool,
     selection: u32,
     reduction: u32,
 ) -> wgpu::ComputePipeline {
     let desc = wgpu::ShaderModuleDescriptor {
         label: Some("psi_grid.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shaders::grid_source(arrays, selection, reduction).into()),
+        source: wgpu::ShaderSource::Wgsl(shaders::grid_source(arrays, profiles, selection, reduction).into()),
     };
     let module = if checked {
         device.create_shader_module(desc)
@@ -1094,13 +1110,14 @@ fn build_utility_pipelines(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
     arrays: SceneArrays,
+    profiles: Profiles,
     checked: bool,
     task: u32,
     dims: u32,
 ) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
     let desc = wgpu::ShaderModuleDescriptor {
         label: Some("utility.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shaders::utility_source(arrays, task, dims).into()),
+        source: wgpu::ShaderSource::Wgsl(shaders::utility_source(arrays, profiles, task, dims).into()),
     };
     let module = if checked {
         device.create_shader_module(desc)

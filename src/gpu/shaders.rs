@@ -44,6 +44,28 @@ impl SceneArrays {
     }
 }
 
+/// Which parabola profiles the kernels evaluate (the constant `SMOOTH_PROFILES`): a scene of
+/// paper-profile parabolas only gets kernels without the smooth profile's `expm1` (lavapipe
+/// evaluates both sides of every select, 13% of the ln Ψ kernel's instructions).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Profiles {
+    /// Every parabola has the paper's profile.
+    Paper = 0,
+    /// Some have the smooth one.
+    Smooth = 1,
+}
+
+impl Profiles {
+    /// The profiles of `scene`'s parabolas.
+    pub fn of(scene: &crate::packed::PackedScene) -> Profiles {
+        if scene.parabolas.iter().any(|p| p.is_smooth != 0) { Profiles::Smooth } else { Profiles::Paper }
+    }
+
+    fn constant(self) -> String {
+        format!("const SMOOTH_PROFILES: bool = {};\n", self == Profiles::Smooth)
+    }
+}
+
 /// One shader module of the crate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Module {
@@ -74,52 +96,47 @@ impl Module {
         }
     }
 
-    /// The complete WGSL source with storage scene arrays: constants, common code, then the kernel.
+    /// The complete WGSL source with storage scene arrays and both profiles: constants, common
+    /// code, then the kernel.
     pub fn source(self) -> String {
-        self.source_with(SceneArrays::Storage)
+        self.source_with(SceneArrays::Storage, Profiles::Smooth)
     }
 
-    /// The complete WGSL source with the scene arrays bound as `arrays` (the utility module for
-    /// the metric task in 2D; see [`utility_source`]).
-    pub fn source_with(self, arrays: SceneArrays) -> String {
-        if self == Module::Utility {
-            return utility_source(arrays, crate::packed::TASK_METRIC, 2);
+    /// The complete WGSL source with the scene arrays bound as `arrays`, for `profiles` (the
+    /// utility module for the metric task in 2D, the grid module for one target; see
+    /// [`utility_source`], [`grid_source`]).
+    pub fn source_with(self, arrays: SceneArrays, profiles: Profiles) -> String {
+        match self {
+            Module::Utility => utility_source(arrays, profiles, crate::packed::TASK_METRIC, 2),
+            Module::PsiGrid => grid_source(arrays, profiles, crate::packed::SELECT_REDUCE - 1, 0),
+            Module::PsiCandidates => kernel_source(arrays, profiles, "", PSI_CANDIDATES),
         }
-        if self == Module::PsiGrid {
-            return grid_source(arrays, crate::packed::SELECT_REDUCE - 1, 0);
-        }
-        let kernel = match self {
-            Module::PsiGrid => PSI_GRID,
-            Module::PsiCandidates => PSI_CANDIDATES,
-            Module::Utility => UTILITY,
-        };
-        format!("{}\n{}\n{COMMON}\n{MASKS}\n{kernel}", wgsl_constants(), arrays.declarations())
     }
+}
+
+/// The constants, the scene arrays, `profiles`, the kernel's own constants `extra`, the common
+/// code and the kernel.
+fn kernel_source(arrays: SceneArrays, profiles: Profiles, extra: &str, kernel: &str) -> String {
+    format!("{}{}{extra}{}\n{COMMON}\n{MASKS}\n{kernel}", wgsl_constants(), profiles.constant(), arrays.declarations())
 }
 
 /// The utility module for one task (a [`crate::packed::TASK_METRIC`]-style code) and dimension
 /// (2 or 3), which it takes as the constants `UTILITY_TASK` and `UTILITY_DIMS`.
-pub fn utility_source(arrays: SceneArrays, task: u32, dims: u32) -> String {
-    format!(
-        "{}\nconst UTILITY_TASK: u32 = {task}u;\nconst UTILITY_DIMS: u32 = {dims}u;\n{}\n{COMMON}\n{MASKS}\n{UTILITY}",
-        wgsl_constants(),
-        arrays.declarations()
-    )
+pub fn utility_source(arrays: SceneArrays, profiles: Profiles, task: u32, dims: u32) -> String {
+    let extra = format!("const UTILITY_TASK: u32 = {task}u;\nconst UTILITY_DIMS: u32 = {dims}u;\n");
+    kernel_source(arrays, profiles, &extra, UTILITY)
 }
 
 /// The grid module for one selection code (a target index, or [`crate::packed::SELECT_REDUCE`])
 /// and reduction code, which it takes as the constants `GRID_REDUCE` and `GRID_REDUCTION`.
-pub fn grid_source(arrays: SceneArrays, selection: u32, reduction: u32) -> String {
+pub fn grid_source(arrays: SceneArrays, profiles: Profiles, selection: u32, reduction: u32) -> String {
     let reduce = selection == crate::packed::SELECT_REDUCE;
-    format!(
-        "{}\nconst GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n{}\n{COMMON}\n{MASKS}\n{PSI_GRID}",
-        wgsl_constants(),
-        arrays.declarations()
-    )
+    let extra = format!("const GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n");
+    kernel_source(arrays, profiles, &extra, PSI_GRID)
 }
 
 /// `common.wgsl` alone with the constants and storage scene arrays (what `tests/layout.rs`
 /// reflects the shared structs from).
 pub fn common_source() -> String {
-    format!("{}\n{}\n{COMMON}", wgsl_constants(), SceneArrays::Storage.declarations())
+    format!("{}{}{}\n{COMMON}", wgsl_constants(), Profiles::Smooth.constant(), SceneArrays::Storage.declarations())
 }
