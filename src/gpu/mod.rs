@@ -321,8 +321,16 @@ impl GpuContext {
             Some(c) => (Variant::Uniform, c.arrays()),
             None => (Variant::Storage, SceneArrays::Storage),
         };
-        pipelines[first.0 as usize][Profiles::Paper as usize] =
-            Some(build_pipelines(&device, &pipeline_layouts[first.0 as usize], first.1, Profiles::Paper, checked));
+        pipelines[first.0 as usize][Profiles::Paper as usize] = Some(
+            KernelBuilder {
+                device: &device,
+                layout: &pipeline_layouts[first.0 as usize],
+                arrays: first.1,
+                profiles: Profiles::Paper,
+                checked,
+            }
+            .pipelines(),
+        );
         let max_groups = options
             .max_workgroups_per_dim
             .map_or(limits.max_compute_workgroups_per_dimension, |g| g.min(limits.max_compute_workgroups_per_dimension))
@@ -483,13 +491,22 @@ impl GpuContext {
         }
     }
 
+    /// What the current scene's kernels are compiled for.
+    fn kernels(&self) -> KernelBuilder<'_> {
+        KernelBuilder {
+            device: &self.device,
+            layout: &self.pipeline_layouts[self.variant as usize],
+            arrays: self.scene_arrays(),
+            profiles: self.profiles,
+            checked: self.checked,
+        }
+    }
+
     /// The bind group of the current variant (its pipelines built if needed).
     fn bind_group(&mut self) -> &wgpu::BindGroup {
         let (v, p) = (self.variant as usize, self.profiles as usize);
         if self.pipelines[v][p].is_none() {
-            let arrays = self.scene_arrays();
-            self.pipelines[v][p] =
-                Some(build_pipelines(&self.device, &self.pipeline_layouts[v], arrays, self.profiles, self.checked));
+            self.pipelines[v][p] = Some(self.kernels().pipelines());
             self.pipeline_sets_built += 1;
         }
         if self.bind_groups[v].is_none() {
@@ -610,30 +627,12 @@ impl GpuContext {
         let (task, dims) = (params.task.min(1) as usize, (params.dims.clamp(2, 3) - 2) as usize);
         let grid_slot = if params.selection == SELECT_REDUCE { 1 + params.reduction.min(2) as usize } else { 0 };
         if which == Kernel::PsiGrid && self.pipelines[v][p].as_ref().expect("built").psi_grid[grid_slot].is_none() {
-            let arrays = self.scene_arrays();
-            let built = build_grid_pipeline(
-                &self.device,
-                &self.pipeline_layouts[v],
-                arrays,
-                self.profiles,
-                self.checked,
-                params.selection,
-                params.reduction,
-            );
+            let built = self.kernels().grid_pipeline(params.selection, params.reduction);
             self.pipelines[v][p].as_mut().expect("built").psi_grid[grid_slot] = Some(built);
             self.pipeline_sets_built += 1;
         }
         if which == Kernel::Utility && self.pipelines[v][p].as_ref().expect("built").utility[task][dims].is_none() {
-            let arrays = self.scene_arrays();
-            let built = build_utility_pipelines(
-                &self.device,
-                &self.pipeline_layouts[v],
-                arrays,
-                self.profiles,
-                self.checked,
-                task as u32,
-                dims as u32 + 2,
-            );
+            let built = self.kernels().utility_pipelines(task as u32, dims as u32 + 2);
             self.pipelines[v][p].as_mut().expect("built").utility[task][dims] = Some(built);
             self.pipeline_sets_built += 1;
         }
@@ -1031,111 +1030,68 @@ fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> wgpu::BindGr
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("permap"), entries: &entries })
 }
 
-/// Compiles every kernel with the scene arrays bound as `arrays`.
-fn build_pipelines(
-    device: &wgpu::Device,
-    layout: &wgpu::PipelineLayout,
+/// What every kernel of one pipeline set is compiled for: the scene arrays' binding, the
+/// parabolas' profiles, and wgpu's run-time checks or not.
+struct KernelBuilder<'a> {
+    device: &'a wgpu::Device,
+    layout: &'a wgpu::PipelineLayout,
     arrays: SceneArrays,
     profiles: Profiles,
     checked: bool,
-) -> Pipelines {
-    let module = |m: Module| {
-        let desc = wgpu::ShaderModuleDescriptor {
-            label: Some(m.file_name()),
-            source: wgpu::ShaderSource::Wgsl(m.source_with(arrays, profiles).into()),
-        };
-        if checked {
-            device.create_shader_module(desc)
+}
+
+impl KernelBuilder<'_> {
+    /// Compiles `source` (named `label` in errors).
+    fn module(&self, label: &str, source: String) -> wgpu::ShaderModule {
+        let desc = wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source.into()) };
+        if self.checked {
+            self.device.create_shader_module(desc)
         } else {
             // SAFETY: these are our own kernels, not untrusted code. Every loop is bounded by a
             // count from the uniform parameters (or by the 32 bits of a mask); every index stays
             // inside the arrays, which `upload_scene`, `candidate_chunk` and `upload_candidates`
             // size for the request (checked against the same counts, and against the uniform
-            // capacities for the uniform variant; the reach masks hold every workgroup's words); every integer
-            // divisor (grid sizes) is at least 1. wgpu's injected bounds checks and loop counters
-            // cost a large factor on lavapipe.
-            unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
+            // capacities for the uniform variant; the reach masks hold every workgroup's words);
+            // every integer divisor (grid sizes) is at least 1. wgpu's injected bounds checks and
+            // loop counters cost a large factor on lavapipe.
+            unsafe { self.device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
         }
-    };
-    let cand_module = module(Module::PsiCandidates);
-    let pipeline = |m: &wgpu::ShaderModule, entry: &str| {
-        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(entry),
-            layout: Some(layout),
-            module: m,
-            entry_point: Some(entry),
-            compilation_options: Default::default(),
-            cache: None,
-        })
-    };
-    Pipelines {
-        psi_grid: Default::default(),
-        psi_candidates: pipeline(&cand_module, "psi_candidates"),
-        utility: Default::default(),
     }
-}
 
-/// Compiles the `psi_grid` kernel for one selection and reduction code.
-fn build_grid_pipeline(
-    device: &wgpu::Device,
-    layout: &wgpu::PipelineLayout,
-    arrays: SceneArrays,
-    profiles: Profiles,
-    checked: bool,
-    selection: u32,
-    reduction: u32,
-) -> wgpu::ComputePipeline {
-    let desc = wgpu::ShaderModuleDescriptor {
-        label: Some("psi_grid.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shaders::grid_source(arrays, profiles, selection, reduction).into()),
-    };
-    let module = if checked {
-        device.create_shader_module(desc)
-    } else {
-        // SAFETY: as in `build_pipelines`.
-        unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
-    };
-    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("psi_grid"),
-        layout: Some(layout),
-        module: &module,
-        entry_point: Some("psi_grid"),
-        compilation_options: Default::default(),
-        cache: None,
-    })
-}
-
-/// Compiles the `utility` and `argmax_reduce` kernels for one task code and dimension.
-fn build_utility_pipelines(
-    device: &wgpu::Device,
-    layout: &wgpu::PipelineLayout,
-    arrays: SceneArrays,
-    profiles: Profiles,
-    checked: bool,
-    task: u32,
-    dims: u32,
-) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
-    let desc = wgpu::ShaderModuleDescriptor {
-        label: Some("utility.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shaders::utility_source(arrays, profiles, task, dims).into()),
-    };
-    let module = if checked {
-        device.create_shader_module(desc)
-    } else {
-        // SAFETY: as in `build_pipelines`.
-        unsafe { device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
-    };
-    let pipeline = |entry: &str| {
-        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+    /// The pipeline of `module`'s entry point `entry`.
+    fn pipeline(&self, module: &wgpu::ShaderModule, entry: &str) -> wgpu::ComputePipeline {
+        self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(entry),
-            layout: Some(layout),
-            module: &module,
+            layout: Some(self.layout),
+            module,
             entry_point: Some(entry),
             compilation_options: Default::default(),
             cache: None,
         })
-    };
-    (pipeline("utility"), pipeline("argmax_reduce"))
+    }
+
+    /// The pipelines built up front (`ln Ψ` of candidates; the others on first use).
+    fn pipelines(&self) -> Pipelines {
+        let m = Module::PsiCandidates;
+        let module = self.module(m.file_name(), m.source_with(self.arrays, self.profiles));
+        Pipelines {
+            psi_grid: Default::default(),
+            psi_candidates: self.pipeline(&module, "psi_candidates"),
+            utility: Default::default(),
+        }
+    }
+
+    /// The `psi_grid` kernel for one selection and reduction code.
+    fn grid_pipeline(&self, selection: u32, reduction: u32) -> wgpu::ComputePipeline {
+        let module = self.module("psi_grid.wgsl", shaders::grid_source(self.arrays, self.profiles, selection, reduction));
+        self.pipeline(&module, "psi_grid")
+    }
+
+    /// The `utility` and `argmax_reduce` kernels for one task code and dimension.
+    fn utility_pipelines(&self, task: u32, dims: u32) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
+        let module = self.module("utility.wgsl", shaders::utility_source(self.arrays, self.profiles, task, dims));
+        (self.pipeline(&module, "utility"), self.pipeline(&module, "argmax_reduce"))
+    }
 }
 
 /// Which compute pipeline a dispatch runs.
