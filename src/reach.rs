@@ -219,11 +219,7 @@ pub struct TileGrid {
 impl TileGrid {
     /// The grid over the `n` points `point(i)` (their bounding box by a parallel reduction).
     pub fn over(n: usize, point: &(impl Fn(usize) -> [f64; 3] + Sync), per_tile: usize) -> TileGrid {
-        use rayon::prelude::*;
-        let (lo, hi) = (0..n).into_par_iter().with_min_len(4096).map(|i| (point(i), point(i))).reduce(
-            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-            |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))),
-        );
+        let (lo, hi) = bounding_box(n, point);
         let extent: [f64; 3] = std::array::from_fn(|j| if n == 0 { 0.0 } else { hi[j] - lo[j] });
         let spread: Vec<f64> = extent.iter().copied().filter(|&e| e > 1e-9).collect();
         let tiles_wanted = (n / per_tile.max(1)).max(1) as f64;
@@ -248,6 +244,25 @@ impl TileGrid {
     }
 }
 
+/// The bounding box (lo, hi) of the `n` points `point(i)`, in parallel: a plain loop over each of a
+/// few parts per thread (compare-and-select, which vectorises), then the parts' boxes merged. (A
+/// reduction of one box per point took 9 ms for 10⁶ points, this one 1 ms.)
+fn bounding_box(n: usize, point: &(impl Fn(usize) -> [f64; 3] + Sync)) -> ([f64; 3], [f64; 3]) {
+    use rayon::prelude::*;
+    let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let part = n.div_ceil(4 * rayon::current_num_threads()).max(4096);
+    (0..n.div_ceil(part))
+        .into_par_iter()
+        .map(|c| {
+            let (mut lo, mut hi) = empty;
+            for i in c * part..((c + 1) * part).min(n) {
+                widen(&mut lo, &mut hi, point(i));
+            }
+            (lo, hi)
+        })
+        .reduce(|| empty, |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))))
+}
+
 /// The ball around the points of a tile.
 pub fn ball_around(tile: &[TiledPoint]) -> Ball {
     ball_around_points(tile.iter().map(|p| p.position))
@@ -255,15 +270,20 @@ pub fn ball_around(tile: &[TiledPoint]) -> Ball {
 
 /// The ball around some points (that of their bounding box).
 pub fn ball_around_points(points: impl Iterator<Item = [f64; 3]>) -> Ball {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     for p in points {
-        for j in 0..3 {
-            lo[j] = lo[j].min(p[j]);
-            hi[j] = hi[j].max(p[j]);
-        }
+        widen(&mut lo, &mut hi, p);
     }
     Ball::around_box(lo, hi)
+}
+
+/// Widens the box `lo..=hi` to hold `p`, by compare and select (vectorises, unlike `f64::min`).
+#[inline(always)]
+fn widen(lo: &mut [f64; 3], hi: &mut [f64; 3], p: [f64; 3]) {
+    for j in 0..3 {
+        lo[j] = if p[j] < lo[j] { p[j] } else { lo[j] };
+        hi[j] = if p[j] > hi[j] { p[j] } else { hi[j] };
+    }
 }
 
 fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -392,6 +412,19 @@ mod tests {
             assert!(seen.iter().all(|&s| s), "every point is in a tile (n = {n})");
             if n == 20_000 {
                 assert!(tiles >= n / POINTS_PER_TILE / 2, "20 000 points make many tiles ({tiles})");
+            }
+        }
+    }
+
+    #[test]
+    fn bounding_box_is_the_points_box() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for n in [0usize, 1, 4095, 4097, 30_001] {
+            let points: Vec<[f64; 3]> = (0..n).map(|_| std::array::from_fn(|_| rng.random_range(-9.0..9.0))).collect();
+            let (lo, hi) = bounding_box(n, &|i| points[i]);
+            for j in 0..3 {
+                let (l, h) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| (l.min(p[j]), h.max(p[j])));
+                assert_eq!((lo[j], hi[j]), (l, h), "n = {n}, axis {j}");
             }
         }
     }
