@@ -238,9 +238,10 @@ impl TileGrid {
     /// The tile of point `p` (points outside the box go to the nearest tile).
     #[inline]
     pub fn tile_of(&self, p: [f64; 3]) -> u32 {
-        let c: [usize; 3] =
-            std::array::from_fn(|j| (((p[j] - self.lo[j]) * self.inv_side).max(0.0) as usize).min(self.cells[j] - 1));
-        ((c[2] * self.cells[1] + c[1]) * self.cells[0] + c[0]) as u32
+        // (`as` truncates toward zero and saturates: anything below the box, or NaN, lands in 0.)
+        let c: [i64; 3] =
+            std::array::from_fn(|j| (((p[j] - self.lo[j]) * self.inv_side) as i64).clamp(0, self.cells[j] as i64 - 1));
+        ((c[2] as usize * self.cells[1] + c[1] as usize) * self.cells[0] + c[0] as usize) as u32
     }
 }
 
