@@ -106,8 +106,8 @@ struct Params {
 // scalar load on lavapipe, even inside loops), else as storage arrays.
 @group(0) @binding(4) var<storage, read> classes: array<ClassBelief>;
 @group(0) @binding(5) var<storage, read> candidates: array<Candidate>;
-// Binding 6 is each kernel's side input: the candidates' pitches (utility.wgsl) or the reach masks
-// (psi_candidates.wgsl).
+// Binding 6 is each kernel's side input: the reach masks (and before them the utility's pitches),
+// declared by masks.wgsl.
 @group(0) @binding(7) var<storage, read_write> output: array<f32>;
 @group(0) @binding(8) var<storage, read_write> partials: array<ArgmaxPartial>;
 

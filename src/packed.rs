@@ -622,6 +622,14 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
+        // Seeded: the same cases every run (and no regression files written).
+        #![proptest_config(ProptestConfig {
+            cases: 512,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2024),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
         /// A grid kernel workgroup is WORKGROUP_SIZE rows of 8 cells, and the blocks of a chunk hold
         /// every cell of it (the kernel stores only the cells of the chunk it meets in them).
         #[test]

@@ -115,7 +115,8 @@ enum Slot {
     Poses,
     Classes,
     Candidates,
-    /// Binding 6, each kernel's side input: the candidates' pitches (utility) or the reach masks (`ln Ψ`).
+    /// Binding 6, each kernel's side input: the reach masks of its workgroups (after the
+    /// candidates' pitches for the utility in 3D).
     Side,
     Output,
     Partials,
@@ -235,9 +236,9 @@ pub struct Phases {
     /// Writing the scene and the candidates, until the device holds them.
     pub upload: f64,
     /// The kernels (and, for the utility, the argmax), with the device-side copy of their
-    /// outputs into the readback buffer, until the device is idle.
+    /// outputs into the readback buffer where there is one, until the device is idle.
     pub kernels: f64,
-    /// Mapping the readback buffer and reading the results out of it.
+    /// Mapping the readback (or the mapped output) buffer and reading the results out of it.
     pub readback: f64,
 }
 
@@ -853,7 +854,7 @@ impl GpuContext {
             sizes.push((outputs_per_candidate * 4, "one candidate's outputs (one ln Ψ per target)"));
         }
         let chunk = self.chunk_items(&sizes)?.min(n_cands.max(1));
-        // (The side input, pitches or reach masks, is sized by upload_candidates.)
+        // (The side input, pitches and reach masks, is sized by upload_candidates.)
         self.ensure(Slot::Candidates, chunk * size_of::<Candidate>() as u64)?;
         Ok(chunk)
     }
