@@ -157,6 +157,15 @@ impl ReachMasks {
         self.fill_balls(scene, n.div_ceil(group), ball, None);
     }
 
+    /// The words per target and per group of the masks of `scene`: at least one word of each
+    /// kind (empty if need be: the kernels' word loops test at their end).
+    pub fn layout(scene: &PackedScene) -> (usize, usize) {
+        let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
+        let words_per_target = most_parabolas.div_ceil(32).max(1);
+        let pose_words = scene.poses.len().div_ceil(32).max(1);
+        (words_per_target, scene.targets.len() * words_per_target + pose_words)
+    }
+
     /// The masks of `groups` groups, group `g` in `ball(g)`, in parallel (reusing the memory).
     /// With `only_target = Some(k)` only target `k`'s parabolas are marked (the other targets'
     /// words stay empty).
@@ -168,12 +177,8 @@ impl ReachMasks {
         only_target: Option<usize>,
     ) {
         use rayon::prelude::*;
-        let most_parabolas = scene.targets.iter().map(|t| t.parabola_count as usize).max().unwrap_or(0);
-        // At least one word each (empty if need be): the kernel's word loops test at their end.
-        self.words_per_target = most_parabolas.div_ceil(32).max(1);
-        let pose_words = scene.poses.len().div_ceil(32).max(1);
         let n_targets = scene.targets.len();
-        self.stride = n_targets * self.words_per_target + pose_words;
+        (self.words_per_target, self.stride) = ReachMasks::layout(scene);
         let (wpt, stride) = (self.words_per_target, self.stride);
         let marked = only_target.map_or(0..n_targets, |k| k..k + 1);
         let params = &scene.params;

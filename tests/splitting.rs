@@ -85,6 +85,41 @@ fn staged_and_mapped_transfers_agree() {
     }
 }
 
+/// A grid of a scene with many targets: a chunk that spans two rows takes a whole plane of
+/// blocks, whose reach masks (a word a target a block) outgrow a 4 KiB binding long before the
+/// chunk's values do, so the chunks shrink to fit them.
+#[test]
+fn grid_chunks_shrink_to_fit_their_masks() {
+    let Some(mut whole) = common::gpu::shared_gpu("grid_chunks_shrink_to_fit_their_masks") else {
+        return;
+    };
+    // 4 KiB bindings, but the adapter's workgroup limit: the masks, not the dispatch, bound the chunks.
+    let options = GpuOptions { max_binding_bytes: Some(4096), ..common::gpu::test_options() };
+    let Some(mut split) = common::gpu::gpu_evaluator_with("grid_chunks_shrink_to_fit_their_masks", options) else {
+        return;
+    };
+    // 40 targets of one parabola each: arrays within 4 KiB, 41 or more mask words a block.
+    let (mut scene, _, _, _) = verify::workload(5, 1);
+    assert_eq!(scene.dims, 3);
+    scene.factors.occlusion.enabled = true;
+    scene.occluders.truncate(1);
+    scene.lights.clear();
+    let t = scene.targets[0].clone();
+    scene.targets = (0..40)
+        .map(|j| {
+            let mut t = t.clone();
+            t.position.x += 0.01 * j as f64;
+            t
+        })
+        .collect();
+    let grid = Grid::new(3, scene.bounds, 40, 40, 12).unwrap();
+    let sel = TargetSelection::Reduce(Reduction::Max);
+    let a = whole.log_psi_grid(&scene, &grid, sel).unwrap();
+    let b = split.log_psi_grid(&scene, &grid, sel).unwrap();
+    assert_eq!(a.len(), grid.cell_count());
+    assert_eq!(a, b, "the split run differs");
+}
+
 #[test]
 fn a_request_that_cannot_fit_is_does_not_fit() {
     let Some(mut split) = common::gpu::gpu_evaluator_with("a_request_that_cannot_fit_is_does_not_fit", tiny()) else {

@@ -736,8 +736,10 @@ impl GpuContext {
             TargetSelection::Target(k) => Some(k),
             TargetSelection::Reduce(_) => None,
         };
-        // A chunk's workgroups are the blocks its cells touch: as many cells as fit one dispatch.
-        let most_blocks = (self.max_groups as u64).pow(2);
+        // A chunk's workgroups are the blocks its cells touch: as many cells as fit one dispatch,
+        // with masks that fit one binding.
+        let mask_bytes = ReachMasks::layout(scene).1 as u64 * 4;
+        let most_blocks = (self.max_groups as u64).pow(2).min((self.max_binding / mask_bytes).max(1));
         let mut masks = std::mem::take(&mut self.reach_masks);
         let values = self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |ctx, start, most| {
             let blocks = |n: u64| {
