@@ -243,7 +243,7 @@ pub struct PackedScene {
     pub bounds_max: Vec3,
     pub targets: Vec<Target>,
     pub parabolas: Vec<Parabola>,
-    /// Sorted by x (the kernels search them by x); empty when the redundancy family is off.
+    /// Sorted by x (the reach masks search them by x); empty when the redundancy family is off.
     pub poses: Vec<Pose>,
     /// `n_classes` entries per target (empty without beliefs).
     pub classes: Vec<ClassBelief>,

@@ -136,8 +136,9 @@ impl Tiling {
     }
 }
 
-/// Per group of consecutive points, which factors can reach the group's ball, as bit masks: the
-/// GPU's `ln Ψ` kernel reads them (`psi_candidates.wgsl`) instead of testing every factor itself.
+/// Per group of points (a workgroup's candidates or block of grid cells), which factors can reach
+/// the group's ball, as bit masks: every GPU kernel reads them (`shaders/masks.wgsl`) instead of
+/// testing the factors itself.
 /// Group `g` has [`ReachMasks::stride`] words from `g·stride`: per target `words_per_target`
 /// words (bit `b` of word `w`: the target's parabola `32w + b`), then the previous poses'
 /// words (bit `b` of word `w`: pose `32w + b`); at least one word of each kind.
