@@ -65,7 +65,17 @@ fn candidate_sets_match(ev: &mut Evaluator, path: &str) {
 
 fn grids_match(ev: &mut Evaluator, path: &str) {
     // The crowded scene on larger grids: its many parabola edges exclude more ill-conditioned cells.
-    let grids = [(2, 37, 53, 1, 0), (2, 200, 3, 1, 0), (3, 21, 19, 7, 0), (3, 5, 3, 40, 0), (2, 67, 61, 1, 1), (3, 23, 25, 9, 1)];
+    // (3D grids of one plane and of one row take the flat block shapes.)
+    let grids = [
+        (2, 37, 53, 1, 0),
+        (2, 200, 3, 1, 0),
+        (3, 21, 19, 7, 0),
+        (3, 5, 3, 40, 0),
+        (3, 13, 11, 1, 0),
+        (3, 300, 1, 1, 0),
+        (2, 67, 61, 1, 1),
+        (3, 23, 25, 9, 1),
+    ];
     for (dims, nx, ny, nz, which) in grids {
         let scene = &scenes(dims)[which];
         let grid = Grid::new(dims, scene.bounds, nx, ny, nz).unwrap();
