@@ -116,10 +116,14 @@ struct Params {
 // all of them. On lavapipe a load whose index comes from a loop is a gather across the SIMD lanes;
 // K points per invocation divide those loads, and the fixed cost of an invocation, by K.
 
-// The first item of this invocation within the dispatch (`points` items per invocation); 2D
-// dispatches are linear.
+// This workgroup's index within the dispatch: 2D dispatches are linear.
+fn workgroup_index(wg: vec3<u32>) -> u32 {
+    return wg.y * params.groups_x + wg.x;
+}
+
+// The first item of this invocation within the dispatch (`points` items per invocation).
 fn first_item(wg: vec3<u32>, local: u32, points: u32) -> u32 {
-    return ((wg.y * params.groups_x + wg.x) * WORKGROUP_SIZE + local) * points;
+    return (workgroup_index(wg) * WORKGROUP_SIZE + local) * points;
 }
 
 // Eight values: points 0-3 and 4-7 of an invocation.
@@ -136,6 +140,18 @@ struct Points {
     x_lo: vec4<f32>,
     y_lo: vec4<f32>,
     z_lo: vec4<f32>,
+}
+
+// The points of four candidates, one vec4 component each.
+fn candidates_points(a: Candidate, b: Candidate, d: Candidate, e: Candidate) -> Points {
+    return Points(
+        vec4<f32>(a.position.x, b.position.x, d.position.x, e.position.x),
+        vec4<f32>(a.position.y, b.position.y, d.position.y, e.position.y),
+        vec4<f32>(a.position.z, b.position.z, d.position.z, e.position.z),
+        vec4<f32>(a.position_lo.x, b.position_lo.x, d.position_lo.x, e.position_lo.x),
+        vec4<f32>(a.position_lo.y, b.position_lo.y, d.position_lo.y, e.position_lo.y),
+        vec4<f32>(a.position_lo.z, b.position_lo.z, d.position_lo.z, e.position_lo.z),
+    );
 }
 
 // Products of factors never overflow: they are multiplied in f32 and, whenever the running

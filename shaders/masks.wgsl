@@ -24,10 +24,12 @@ fn group_masks(group: u32) -> u32 {
     return params.mask_offset + group * (params.n_targets * params.reach_words + pose_words());
 }
 
-// The redundancy term of eight points: the marked previous poses (from word `at` of the masks).
-// The same visit as marked_target_log_psi8's over another array: one function for both would pick
-// the array behind a branch, and lavapipe runs both sides of every branch.
-fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
+// The redundancy term of eight points: the previous poses marked in the workgroup's masks (from
+// word `group_at`, after the targets' words). The same visit as marked_target_log_psi8's over
+// another array: one function for both would pick the array behind a branch, and lavapipe runs
+// both sides of every branch.
+fn marked_redundancy_log_psi8(qa: Points, qb: Points, group_at: u32) -> Halves {
+    let at = group_at + params.n_targets * params.reach_words;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
     var w = 0u;
@@ -50,9 +52,10 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, at: u32) -> Halves {
     return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
 }
 
-// ln Psi_k at eight points: the marked parabolas of target k (from word `at` of the masks), in
-// ascending order as the CPU twin multiplies them, plus the redundancy term.
-fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_log: Halves) -> Halves {
+// ln Psi_k at eight points: the parabolas of target k marked in the workgroup's masks (from word
+// `group_at`), in ascending order as the CPU twin multiplies them, plus the redundancy term.
+fn marked_target_log_psi8(qa: Points, qb: Points, k: u32, group_at: u32, redundancy_log: Halves) -> Halves {
+    let at = group_at + k * params.reach_words;
     let first = targets[k].first_parabola;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();

@@ -20,15 +20,7 @@ fn candidate_points(c: u32) -> IndexedPoints {
     let b = candidates[min(c + 1u, last)];
     let d = candidates[min(c + 2u, last)];
     let e = candidates[min(c + 3u, last)];
-    let q = Points(
-        vec4<f32>(a.position.x, b.position.x, d.position.x, e.position.x),
-        vec4<f32>(a.position.y, b.position.y, d.position.y, e.position.y),
-        vec4<f32>(a.position.z, b.position.z, d.position.z, e.position.z),
-        vec4<f32>(a.position_lo.x, b.position_lo.x, d.position_lo.x, e.position_lo.x),
-        vec4<f32>(a.position_lo.y, b.position_lo.y, d.position_lo.y, e.position_lo.y),
-        vec4<f32>(a.position_lo.z, b.position_lo.z, d.position_lo.z, e.position_lo.z),
-    );
-    return IndexedPoints(q, vec4<u32>(a.index, b.index, d.index, e.index));
+    return IndexedPoints(candidates_points(a, b, d, e), vec4<u32>(a.index, b.index, d.index, e.index));
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -45,13 +37,11 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     // Each value at its candidate's place in the request, within this chunk.
     let ia = ca.index - vec4<u32>(params.item_offset);
     let ib = cb.index - vec4<u32>(params.item_offset);
-    let group = wg.y * params.groups_x + wg.x;
-    let target_words = params.n_targets * params.reach_words;
-    let at = group_masks(group);
-    let redundancy_log = marked_redundancy_log_psi8(qa, qb, at + target_words);
+    let at = group_masks(workgroup_index(wg));
+    let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
-        let v = marked_target_log_psi8(qa, qb, k, at + k * params.reach_words, redundancy_log);
+        let v = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
         store_rows(c, ia, params.n_targets, k, v.a);
         store_rows(c + 4u, ib, params.n_targets, k, v.b);
         continuing {

@@ -40,7 +40,7 @@ fn reduce_end(best: vec4<f32>, sum: vec4<f32>) -> vec4<f32> {
 // The value at eight points, from the masks at word `at` (reduced over the targets or not).
 fn reduced_log_psi(qa: Points, qb: Points, redundancy_log: Halves, at: u32) -> Halves {
     if (!GRID_REDUCE) {
-        return marked_target_log_psi8(qa, qb, params.selection, at + params.selection * params.reach_words, redundancy_log);
+        return marked_target_log_psi8(qa, qb, params.selection, at, redundancy_log);
     }
     let first = marked_target_log_psi8(qa, qb, 0u, at, redundancy_log);
     var best_a = first.a;
@@ -48,7 +48,7 @@ fn reduced_log_psi(qa: Points, qb: Points, redundancy_log: Halves, at: u32) -> H
     var sum_a = vec4<f32>(1.0);
     var sum_b = vec4<f32>(1.0);
     for (var k = 1u; k < params.n_targets; k = k + 1u) {
-        let l = marked_target_log_psi8(qa, qb, k, at + k * params.reach_words, redundancy_log);
+        let l = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
         let ra = reduce_step(best_a, sum_a, l.a);
         let rb = reduce_step(best_b, sum_b, l.b);
         best_a = ra[0];
@@ -103,7 +103,7 @@ fn store_row(c: vec3<u32>, offset: u32, v: vec4<f32>) {
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn psi_grid(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
-    let group = wg.y * params.groups_x + wg.x;
+    let group = workgroup_index(wg);
     if (group >= params.n_blocks) {
         return;
     }
@@ -116,9 +116,8 @@ fn psi_grid(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_inde
     let c = block * size + vec3<u32>((local % runs) * 8u, (local / runs) % size.y, local / (runs * size.y));
     let qa = row_points(c, 0u);
     let qb = row_points(c, 4u);
-    let target_words = params.n_targets * params.reach_words;
     let at = group_masks(group);
-    let v = reduced_log_psi(qa, qb, marked_redundancy_log_psi8(qa, qb, at + target_words), at);
+    let v = reduced_log_psi(qa, qb, marked_redundancy_log_psi8(qa, qb, at), at);
     store_row(c, 0u, v.a);
     store_row(c, 4u, v.b);
 }

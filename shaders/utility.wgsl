@@ -24,9 +24,8 @@ struct View {
     index: u32, // the candidate's index in the request
 }
 
-// One storage-buffer load per candidate: on lavapipe each is a loop over the SIMD lanes.
-fn candidate_view(c: u32) -> View {
-    let cand = candidates[c];
+// The view of candidate `cand`, number c of this dispatch.
+fn candidate_view(cand: Candidate, c: u32) -> View {
     let cy = cos(cand.yaw);
     let sy = sin(cand.yaw);
     var pitch = 0.0;
@@ -150,22 +149,17 @@ struct Group {
     q: Points,
 }
 
-// Candidates c .. c + 3 of this dispatch (indices past the last candidate repeat it).
+// Candidates c .. c + 3 of this dispatch (indices past the last candidate repeat it); one
+// storage-buffer load each (on lavapipe each is a loop over the SIMD lanes).
 fn candidate_group(c: u32) -> Group {
     let last = params.n_items - 1u;
-    let v0 = candidate_view(min(c, last));
-    let v1 = candidate_view(min(c + 1u, last));
-    let v2 = candidate_view(min(c + 2u, last));
-    let v3 = candidate_view(min(c + 3u, last));
-    let q = Points(
-        vec4<f32>(v0.position.x, v1.position.x, v2.position.x, v3.position.x),
-        vec4<f32>(v0.position.y, v1.position.y, v2.position.y, v3.position.y),
-        vec4<f32>(v0.position.z, v1.position.z, v2.position.z, v3.position.z),
-        vec4<f32>(v0.position_lo.x, v1.position_lo.x, v2.position_lo.x, v3.position_lo.x),
-        vec4<f32>(v0.position_lo.y, v1.position_lo.y, v2.position_lo.y, v3.position_lo.y),
-        vec4<f32>(v0.position_lo.z, v1.position_lo.z, v2.position_lo.z, v3.position_lo.z),
-    );
-    return Group(v0, v1, v2, v3, q);
+    let i = min(vec4<u32>(c) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(last));
+    let a = candidates[i.x];
+    let b = candidates[i.y];
+    let d = candidates[i.z];
+    let e = candidates[i.w];
+    let q = candidates_points(a, b, d, e);
+    return Group(candidate_view(a, i.x), candidate_view(b, i.y), candidate_view(d, i.z), candidate_view(e, i.w), q);
 }
 
 // One target as four candidates see it: target - viewpoint, its length, visibility.
@@ -220,7 +214,6 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
     var have_redundancy = false;
     var ua = vec4<f32>(0.0);
     var ub = vec4<f32>(0.0);
-    let target_words = params.n_targets * params.reach_words;
     for (var base = 0u; base < params.n_targets; base = base + 32u) {
         let end = min(base + 32u, params.n_targets);
         var seen = 0u;
@@ -231,7 +224,7 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
             seen = seen | select(0u, 1u << (k - base), sees);
         }
         if (seen != 0u && !have_redundancy) {
-            redundancy_log = marked_redundancy_log_psi8(ga.q, gb.q, at + target_words);
+            redundancy_log = marked_redundancy_log_psi8(ga.q, gb.q, at);
             have_redundancy = true;
         }
         // Ascending k, as the CPU twin sums them.
@@ -244,7 +237,7 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
             let t = targets[k];
             let sa = group_sight(ga, t.position);
             let sb = group_sight(gb, t.position);
-            let l = marked_target_log_psi8(ga.q, gb.q, k, at + k * params.reach_words, redundancy_log);
+            let l = marked_target_log_psi8(ga.q, gb.q, k, at, redundancy_log);
             ua = ua + group_gains(t, sa, exp(-l.a));
             ub = ub + group_gains(t, sb, exp(-l.b));
         }
@@ -301,7 +294,7 @@ fn workgroup_argmax(local: u32, size: u32, value: f32, index: u32) -> ArgmaxPart
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let c = first_item(wg, local, UTILITY_POINTS_PER_INVOCATION);
-    let group = wg.y * params.groups_x + wg.x;
+    let group = workgroup_index(wg);
     var u = NO_UTILITY;
     var index = NO_INDEX;
     if (c < params.n_items) {

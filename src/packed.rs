@@ -156,6 +156,13 @@ pub struct Candidate {
 }
 const _: () = assert!(size_of::<Candidate>() == 32);
 
+impl Candidate {
+    /// The position relative to the origin in `f64` (`position + position_lo`).
+    pub fn relative_position(&self) -> [f64; 3] {
+        std::array::from_fn(|j| self.position[j] as f64 + self.position_lo[j] as f64)
+    }
+}
+
 /// A per-workgroup partial of the argmax: the best utility and its candidate index.
 /// WGSL twin: `ArgmaxPartial` in utility.wgsl.
 #[repr(C)]

@@ -881,8 +881,7 @@ impl GpuContext {
             let (s, e) = (start as usize, (start + n) as usize);
             scene.candidates_tiled(&cands[s..e], s, &mut scratch);
             let packed = &scratch.packed;
-            let position = |i: usize| std::array::from_fn(|j| packed[i].position[j] as f64 + packed[i].position_lo[j] as f64);
-            masks.fill(scene, packed.len(), position, PSI_ITEMS_PER_WORKGROUP as usize);
+            masks.fill(scene, packed.len(), |i| packed[i].relative_position(), PSI_ITEMS_PER_WORKGROUP as usize);
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_candidates(packed, &[bytemuck::cast_slice(&masks.words)], 0, n)?;
             Ok((n, Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base }))
@@ -948,11 +947,7 @@ impl GpuContext {
             let (s, e) = (start as usize, (start + n) as usize);
             // The side input: the chunk's pitches (3D), then its workgroups' reach masks.
             let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
-            let position = |i: usize| {
-                let c = &packed[s + i];
-                std::array::from_fn(|j| c.position[j] as f64 + c.position_lo[j] as f64)
-            };
-            masks.fill(scene, n as usize, position, UTILITY_ITEMS_PER_WORKGROUP as usize);
+            masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), UTILITY_ITEMS_PER_WORKGROUP as usize);
             self.clock_mark(Phase::Pack)?;
             self.upload_candidates(packed, &[chunk_pitches, bytemuck::cast_slice(&masks.words)], start, n)?;
             self.clock_mark(Phase::Upload)?;
