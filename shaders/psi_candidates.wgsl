@@ -1,26 +1,23 @@
 // psi_candidates.wgsl: ln Psi_k(q) for every (candidate, target) pair, eight candidates per
-// invocation, each value written at its candidate's place in the request, candidate-major
-// (output[(index - item_offset) * n_targets + k]). CPU twin: fast::psi_candidates.
+// invocation, candidate-major, each candidate's row at its place in the chunk's tiled order
+// (output[c * n_targets + k] for the chunk's candidate c); the host puts every row back at its
+// candidate's place in the request as it reads them (rows side by side cost lavapipe 47 ms for
+// 10^6 candidates, rows scattered to the request's order 66 ms: BENCHMARKS.md). CPU twin:
+// fast::psi_candidates.
 //
 // Culling on the host: each chunk's candidates arrive sorted into tiles of about one workgroup's
 // worth of nearby points (PackedScene::candidates_tiled), and for each workgroup's candidates the
 // host has marked the factors that can reach their ball (masks.wgsl). The loop over targets tests
 // at its end (`break if`), as the word loops of masks.wgsl do.
 
-// Candidates c .. c + 3 of this dispatch (past the last: repeats it): their points and request
-// indices.
-struct IndexedPoints {
-    q: Points,
-    index: vec4<u32>,
-}
-
-fn candidate_points(c: u32) -> IndexedPoints {
+// The points of candidates c .. c + 3 of this dispatch (past the last: repeats it).
+fn candidate_points(c: u32) -> Points {
     let last = params.n_items - 1u;
     let a = candidates[c];
     let b = candidates[min(c + 1u, last)];
     let d = candidates[min(c + 2u, last)];
     let e = candidates[min(c + 3u, last)];
-    return IndexedPoints(candidates_points(a, b, d, e), vec4<u32>(a.index, b.index, d.index, e.index));
+    return candidates_points(a, b, d, e);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -30,13 +27,11 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
         return;
     }
     let c4 = min(c + 4u, params.n_items - 1u);
-    let ca = candidate_points(c);
-    let cb = candidate_points(c4);
-    let qa = ca.q;
-    let qb = cb.q;
-    // Each value at its candidate's place in the request, within this chunk.
-    let ia = ca.index - vec4<u32>(params.item_offset);
-    let ib = cb.index - vec4<u32>(params.item_offset);
+    let qa = candidate_points(c);
+    let qb = candidate_points(c4);
+    // Rows c .. c + 7 of the chunk's output.
+    let ia = vec4<u32>(c) + vec4<u32>(0u, 1u, 2u, 3u);
+    let ib = ia + vec4<u32>(4u);
     let at = group_masks(workgroup_index(wg));
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;

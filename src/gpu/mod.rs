@@ -20,6 +20,7 @@ use crate::packed::{
     chunk_blocks, task_code,
 };
 use crate::reach::ReachMasks;
+use crate::scatter::DisjointSlots;
 use crate::scene::Viewpoint;
 use shaders::{Module, Profiles, SceneArrays};
 
@@ -223,6 +224,9 @@ pub struct GpuContext {
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
     reach_masks: ReachMasks,
+    /// For a kernel that writes its outputs in its own order of the items (ln Ψ: the tiled
+    /// order), the request index of each output row, over the whole request; kept between calls.
+    output_rows: Vec<u32>,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
 }
@@ -358,6 +362,7 @@ impl GpuContext {
             mapped,
             scratch: CoherentScratch::default(),
             reach_masks: ReachMasks::default(),
+            output_rows: Vec::new(),
             clock: None,
         })
     }
@@ -671,16 +676,45 @@ impl GpuContext {
         Ok(())
     }
 
+    /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`])
+    /// and copies row `r` of them to row `output_rows[first_row + r]` of `out`, in parallel.
+    fn read_back_rows(&self, slot: Slot, first_row: usize, rows: usize, per_row: usize, out: &mut [f32]) -> Result<()> {
+        use rayon::prelude::*;
+        if rows == 0 || per_row == 0 {
+            return Ok(());
+        }
+        let buffer = self.buffer(slot);
+        let slice = buffer.slice(0..(rows * per_row * 4) as u64);
+        self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
+        {
+            let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
+            let values: &[f32] = bytemuck::cast_slice(&view[..]);
+            let dest = &self.output_rows[first_row..first_row + rows];
+            let slots = DisjointSlots::new(out);
+            values.par_chunks(per_row * 4096).zip(dest.par_chunks(4096)).for_each(|(values, dest)| {
+                for (row, &d) in values.chunks_exact(per_row).zip(dest) {
+                    // SAFETY: `output_rows` holds every request index once (a permutation).
+                    unsafe { slots.write_slice(d as usize * per_row, row) };
+                }
+            });
+        }
+        buffer.unmap();
+        Ok(())
+    }
+
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
     /// outputs each, and reads back every output. `prepare(ctx, start, most)` picks the length of
     /// the chunk from `start` (at most `most`, at least 1), uploads its inputs, and returns the
-    /// length and the chunk's params.
+    /// length and the chunk's params. With `permuted`, the kernel writes each chunk's rows in its
+    /// own order and `prepare` appends their request indices to `output_rows`, by which the rows
+    /// are put back in the request's order.
     fn run_chunked(
         &mut self,
         which: Kernel,
         total: u64,
         chunk: u64,
         out_per_item: u64,
+        permuted: bool,
         mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params)>,
     ) -> Result<Vec<f32>> {
         let chunk_bytes = chunk * out_per_item * 4;
@@ -694,10 +728,12 @@ impl GpuContext {
         if !self.mapped {
             self.ensure(Slot::Readback, rb_bytes)?;
         }
-        let mut out = crate::bigvec::with_capacity_f32((total * out_per_item) as usize);
+        let values = (total * out_per_item) as usize;
+        let mut out = if permuted { crate::bigvec::zeroed_f32(values) } else { crate::bigvec::with_capacity_f32(values) };
+        self.output_rows.clear();
         let mut start = 0;
         while start < total {
-            let mut rb_used = 0;
+            let (round_start, mut rb_used) = (start, 0);
             for _ in 0..per_round {
                 if start >= total {
                     break;
@@ -715,7 +751,14 @@ impl GpuContext {
                 rb_used += bytes;
                 start += n;
             }
-            self.read_back(if self.mapped { Slot::Output } else { Slot::Readback }, rb_used, &mut out)?;
+            let slot = if self.mapped { Slot::Output } else { Slot::Readback };
+            if permuted {
+                let (first, rows) = (round_start as usize, (start - round_start) as usize);
+                assert_eq!(self.output_rows.len(), start as usize, "prepare gives every row its request index");
+                self.read_back_rows(slot, first, rows, out_per_item as usize, &mut out)?;
+            } else {
+                self.read_back(slot, rb_used, &mut out)?;
+            }
             self.clock_mark(Phase::Readback)?;
         }
         Ok(out)
@@ -741,7 +784,7 @@ impl GpuContext {
         let mask_bytes = ReachMasks::layout(scene).1 as u64 * 4;
         let most_blocks = (self.max_groups as u64).pow(2).min((self.max_binding / mask_bytes).max(1));
         let mut masks = std::mem::take(&mut self.reach_masks);
-        let values = self.run_chunked(Kernel::PsiGrid, total, chunk, 1, |ctx, start, most| {
+        let values = self.run_chunked(Kernel::PsiGrid, total, chunk, 1, false, |ctx, start, most| {
             let blocks = |n: u64| {
                 let (first, counts) = chunk_blocks(&base, start, n);
                 (first, counts, counts.iter().map(|&c| c as u64).product::<u64>())
@@ -874,13 +917,15 @@ impl GpuContext {
         self.clock_mark(Phase::Upload)?;
         let base = scene.params;
         // Each chunk (consecutive request indices) sorted into tiles of nearby candidates; the
-        // kernel writes every value at its candidate's place in the chunk.
+        // kernel writes the chunk's rows in that order, and the readback puts each row back at
+        // its candidate's place in the request.
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut masks = std::mem::take(&mut self.reach_masks);
-        let values = self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, |ctx, start, n| {
+        let values = self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, true, |ctx, start, n| {
             let (s, e) = (start as usize, (start + n) as usize);
             scene.candidates_tiled(&cands[s..e], s, &mut scratch);
             let packed = &scratch.packed;
+            ctx.output_rows.extend(packed.iter().map(|c| c.index));
             masks.fill(scene, packed.len(), |i| packed[i].relative_position(), PSI_ITEMS_PER_WORKGROUP as usize);
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_candidates(packed, &[bytemuck::cast_slice(&masks.words)], 0, n)?;
