@@ -10,8 +10,8 @@ use bytemuck::{Pod, Zeroable};
 use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
-use crate::reach::{Ball, TileGrid};
-use crate::scatter::{SortScratch, counting_sort};
+use crate::reach::{Ball, TileGrid, widen};
+use crate::scatter::{DisjointSlots, SortScratch, counting_sort, counting_sort_with};
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
 /// Invocations per workgroup of every kernel (injected into the WGSL as `WORKGROUP_SIZE`).
@@ -477,23 +477,65 @@ impl PackedScene {
         Candidate { position, yaw: crate::fast::wrap_yaw(c.yaw) as f32, position_lo, index: i as u32 }
     }
 
-    /// Packs `cands`, candidates `first_index..` of a request, into `scratch.packed` sorted into
-    /// tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
-    /// fastest, in request order within a tile), each keeping its request index. The GPU's
-    /// `ln Ψ` visits, for each workgroup of consecutive candidates, only the factors that reach
-    /// their ball ([`crate::reach::ReachMasks`]): compact tiles keep those balls small. No pitches
-    /// (`ln Ψ` does not depend on the orientation). A parallel counting sort reading the request
-    /// in order; the scratch keeps its memory between calls.
-    pub fn candidates_tiled(&self, cands: &[Viewpoint], first_index: usize, scratch: &mut CoherentScratch) {
+    /// Packs `cands`, candidates `first_index..` of a request, into the slots of `out` sorted
+    /// into tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
+    /// fastest, in request order within a tile), each keeping its request index, which `rows`
+    /// receives too, slot by slot. Returns the ball around each `group` consecutive slots'
+    /// positions ([`Candidate::relative_position`]): the GPU's `ln Ψ` visits, for each workgroup of
+    /// consecutive candidates, only the factors that reach their ball
+    /// ([`crate::reach::ReachMasks`]), and compact tiles keep those balls small. No pitches (`ln Ψ`
+    /// does not depend on the orientation). One parallel counting sort reading the request in order
+    /// writes the candidates, their indices and the balls' boxes, so `out` can be the mapped
+    /// buffer the kernel reads; the scratch keeps its memory between calls.
+    pub fn candidates_tiled(
+        &self,
+        cands: &[Viewpoint],
+        first_index: usize,
+        out: &DisjointSlots<Candidate>,
+        rows: &mut [u32],
+        group: usize,
+        scratch: &mut CoherentScratch,
+    ) -> Vec<Ball> {
+        let n = cands.len();
+        assert!(out.len() == n && rows.len() == n, "one slot and one row per candidate");
         let rel = |i: usize| {
             let p = cands[i].position - self.origin;
             [p.x, p.y, p.z]
         };
-        let grid = TileGrid::over(cands.len(), &rel, GPU_POINTS_PER_TILE);
-        let CoherentScratch { sort, starts, packed, pitches } = scratch;
-        let item = |i: usize| self.candidate(first_index + i, &cands[i]);
-        counting_sort(cands.len(), grid.tile_count(), |i| grid.tile_of(rel(i)), item, sort, packed, starts);
-        pitches.clear();
+        let grid = TileGrid::over(n, &rel, GPU_POINTS_PER_TILE);
+        let CoherentScratch { sort, starts, .. } = scratch;
+        let n_groups = n.div_ceil(group);
+        let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let rows = DisjointSlots::new(rows);
+        let tile = |i: usize| grid.tile_of(rel(i));
+        let boxes = counting_sort_with(
+            n,
+            grid.tile_count(),
+            tile,
+            sort,
+            starts,
+            || vec![empty; n_groups],
+            |boxes, i, slot| {
+                let c = self.candidate(first_index + i, &cands[i]);
+                let (lo, hi) = &mut boxes[slot / group];
+                widen(lo, hi, c.relative_position());
+                // SAFETY: the sort hands every slot to exactly one call.
+                unsafe {
+                    out.write(slot, c);
+                    rows.write(slot, c.index);
+                }
+            },
+        );
+        (0..n_groups)
+            .map(|g| {
+                // (A part that holds none of the group's slots has an empty box: +inf..-inf.)
+                let (lo, hi) = boxes.iter().fold(empty, |(lo, hi), part| {
+                    let (plo, phi) = part[g];
+                    (std::array::from_fn(|j| lo[j].min(plo[j])), std::array::from_fn(|j| hi[j].max(phi[j])))
+                });
+                Ball::around_box(lo, hi)
+            })
+            .collect()
     }
 
     /// Packs the candidates into `scratch` in a coherent order that puts similar views next to
@@ -533,8 +575,8 @@ impl PackedScene {
     }
 }
 
-/// The host memory of [`PackedScene::candidates_coherent`] and [`PackedScene::candidates_tiled`],
-/// kept between calls.
+/// The host memory of [`PackedScene::candidates_coherent`] (and of the sort of
+/// [`PackedScene::candidates_tiled`]), kept between calls.
 #[derive(Debug, Default)]
 pub struct CoherentScratch {
     sort: SortScratch,
@@ -663,6 +705,35 @@ mod tests {
             for j in 0..3 {
                 prop_assert!(((first[j] + counts[j] - 1) * cells[j]) < dims[j] as u32);
             }
+        }
+    }
+
+    /// The tiled packing writes every candidate once, in tiles, with its request index in its slot
+    /// and in `rows`, and each group's ball holds the group's positions (the GPU culls by them).
+    #[test]
+    fn tiled_candidates_are_a_permutation_with_balls_around_their_groups() {
+        let scene = crate::bench::standard_scene(3, 3);
+        let packed = PackedScene::new(&scene).unwrap();
+        for (n, first) in [(0usize, 0usize), (1, 5), (700, 0), (20_000, 1_000)] {
+            let cands = crate::bench::standard_candidates(&scene, n, 9);
+            let (mut out, mut rows) = (vec![Candidate::zeroed(); n], vec![u32::MAX; n]);
+            let group = 512;
+            let balls =
+                packed.candidates_tiled(&cands, first, &DisjointSlots::new(&mut out), &mut rows, group, &mut Default::default());
+            assert_eq!(balls.len(), n.div_ceil(group));
+            let mut seen = vec![false; n];
+            for (slot, c) in out.iter().enumerate() {
+                let i = c.index as usize - first;
+                assert!(!seen[i], "candidate {i} packed twice");
+                seen[i] = true;
+                assert_eq!(rows[slot], c.index);
+                assert_eq!(*c, packed.candidate(c.index as usize, &cands[i]));
+                let ball = &balls[slot / group];
+                let p = c.relative_position();
+                let d = (0..3).map(|j| (p[j] - ball.centre[j]).powi(2)).sum::<f64>().sqrt();
+                assert!(d <= ball.radius * (1.0 + 1e-12), "slot {slot} outside its group's ball");
+            }
+            assert!(seen.iter().all(|&s| s));
         }
     }
 }

@@ -286,7 +286,7 @@ pub fn ball_around_points(points: impl Iterator<Item = [f64; 3]>) -> Ball {
 
 /// Widens the box `lo..=hi` to hold `p`, by compare and select (vectorises, unlike `f64::min`).
 #[inline(always)]
-fn widen(lo: &mut [f64; 3], hi: &mut [f64; 3], p: [f64; 3]) {
+pub fn widen(lo: &mut [f64; 3], hi: &mut [f64; 3], p: [f64; 3]) {
     for j in 0..3 {
         lo[j] = if p[j] < lo[j] { p[j] } else { lo[j] };
         hi[j] = if p[j] > hi[j] { p[j] } else { hi[j] };

@@ -21,6 +21,26 @@ impl<'a, T> DisjointSlots<'a, T> {
         DisjointSlots { ptr: out.as_mut_ptr(), len: out.len(), _out: PhantomData }
     }
 
+    /// Over the `len` slots from `ptr` (memory that may be written but not read: a mapped
+    /// buffer's write-only view).
+    ///
+    /// # Safety
+    /// `ptr` must be aligned and valid for writes of `len` values for `'a`, and nothing else may
+    /// access that memory meanwhile.
+    pub unsafe fn from_raw(ptr: *mut T, len: usize) -> DisjointSlots<'a, T> {
+        DisjointSlots { ptr, len, _out: PhantomData }
+    }
+
+    /// How many slots there are.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no slots.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
     /// Over memory not yet initialised (a `Vec`'s spare capacity).
     pub fn uninit(out: &'a mut [MaybeUninit<T>]) -> DisjointSlots<'a, T> {
         DisjointSlots { ptr: out.as_mut_ptr().cast(), len: out.len(), _out: PhantomData }
@@ -74,6 +94,28 @@ pub fn counting_sort<T: Send>(
     out: &mut Vec<T>,
     starts: &mut Vec<u32>,
 ) {
+    out.clear();
+    out.reserve(n);
+    let slots = DisjointSlots::uninit(&mut out.spare_capacity_mut()[..n]);
+    // SAFETY: `counting_sort_with` hands every slot of 0..n to exactly one call.
+    counting_sort_with(n, n_keys, key, scratch, starts, || (), |_, i, slot| unsafe { slots.write(slot, item(i)) });
+    // SAFETY: the slots of all parts and keys cover 0..n exactly once, so all n were written.
+    unsafe { out.set_len(n) };
+}
+
+/// The slots of [`counting_sort`] without its output: calls `place(state, i, slot)` once for
+/// every item `i`, the slots being a permutation of `0..n` (sorted stably by key), each part of
+/// `0..n` in order on one task with a `state` of its own (from `part_state`), and returns the
+/// parts' states in order.
+pub fn counting_sort_with<S: Send>(
+    n: usize,
+    n_keys: usize,
+    key: impl Fn(usize) -> u32 + Sync,
+    scratch: &mut SortScratch,
+    starts: &mut Vec<u32>,
+    part_state: impl Fn() -> S + Sync,
+    place: impl Fn(&mut S, usize, usize) + Sync,
+) -> Vec<S> {
     use rayon::prelude::*;
     assert!(n <= u32::MAX as usize, "a counting sort of {n} items exceeds u32 slots");
     let part = n.div_ceil(rayon::current_num_threads()).max(4096);
@@ -100,20 +142,19 @@ pub fn counting_sort<T: Send>(
         }
     }
     starts.push(slot);
-    out.clear();
-    out.reserve(n);
-    let slots = DisjointSlots::uninit(&mut out.spare_capacity_mut()[..n]);
     let keys = &keys[..];
-    next.par_chunks_mut(n_keys).enumerate().for_each(|(p, next)| {
-        for i in p * part..((p + 1) * part).min(n) {
-            let slot = &mut next[keys[i] as usize];
-            // SAFETY: the parts' slot ranges per key are disjoint, and each slot is taken once.
-            unsafe { slots.write(*slot as usize, item(i)) };
-            *slot += 1;
-        }
-    });
-    // SAFETY: the slots of all parts and keys cover 0..n exactly once, so all n were written.
-    unsafe { out.set_len(n) };
+    next.par_chunks_mut(n_keys)
+        .enumerate()
+        .map(|(p, next)| {
+            let mut state = part_state();
+            for i in p * part..((p + 1) * part).min(n) {
+                let slot = &mut next[keys[i] as usize];
+                place(&mut state, i, *slot as usize);
+                *slot += 1;
+            }
+            state
+        })
+        .collect()
 }
 
 #[cfg(test)]

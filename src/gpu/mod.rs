@@ -224,6 +224,9 @@ pub struct GpuContext {
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
     reach_masks: ReachMasks,
+    /// The candidates of a chunk packed on the host before they are staged (adapters that do not
+    /// map the candidate buffer).
+    host_candidates: Vec<Candidate>,
     /// For a kernel that writes its outputs in its own order of the items (ln Ψ: the tiled
     /// order), the request index of each output row, over the whole request; kept between calls.
     output_rows: Vec<u32>,
@@ -362,6 +365,7 @@ impl GpuContext {
             mapped,
             scratch: CoherentScratch::default(),
             reach_masks: ReachMasks::default(),
+            host_candidates: Vec::new(),
             output_rows: Vec::new(),
             clock: None,
         })
@@ -804,7 +808,7 @@ impl GpuContext {
             };
             masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
             ctx.clock_mark(Phase::Pack)?;
-            ctx.upload_candidates(&[], &[bytemuck::cast_slice(&masks.words)], 0, 0)?;
+            ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             let params = Params {
                 n_items: fits as u32,
                 item_offset: start as u32,
@@ -820,32 +824,81 @@ impl GpuContext {
         values
     }
 
-    /// Uploads the candidates `start..start + n` of `packed` into the candidate buffer and the
-    /// `side` parts one after the other (the chunk's side input: its pitches, then its reach
-    /// masks) into the side buffer, through the staging buffer this context keeps:
-    /// `Queue::write_buffer` allocates a new staging buffer for every write, which cost 5 to 20 ms
-    /// for 32 MB on lavapipe depending on the allocator's history (BENCHMARKS.md). Mapping the kept
-    /// buffer waits for the device, so the chunks of a request too large for one dispatch no
-    /// longer overlap their upload with the previous chunk's kernels; a request of one chunk (up
-    /// to 4 million candidates at the default 128 MiB binding) is not affected.
-    fn upload_candidates(&mut self, packed: &[Candidate], side: &[&[u8]], start: u64, n: u64) -> Result<()> {
-        let cands: &[u8] = bytemuck::cast_slice(&packed[start as usize..(start + n) as usize]);
-        let (cand_bytes, side_bytes) = (cands.len() as u64, side.iter().map(|p| p.len() as u64).sum::<u64>());
+    /// Uploads `cands` into the candidate buffer and the `side` parts one after the other (the
+    /// chunk's side input: its pitches, then its reach masks) into the side buffer.
+    fn upload_candidates(&mut self, cands: &[Candidate], side: &[&[u8]]) -> Result<()> {
+        if self.mapped {
+            // Straight into the buffer the kernels read.
+            self.write_mapped(Slot::Candidates, &[bytemuck::cast_slice(cands)])?;
+        } else {
+            self.stage(Slot::Candidates, &[bytemuck::cast_slice(cands)])?;
+        }
+        self.upload_side(side)
+    }
+
+    /// Writes `n` candidates into the candidate buffer through `fill`, which must write every
+    /// slot it is given: straight into the mapped buffer where the adapter maps it, otherwise
+    /// into host memory and then through the staging buffer (scattered writes into a staging
+    /// buffer, which may be write-combined memory, would be slow).
+    fn write_candidates_with(&mut self, n: usize, fill: impl FnOnce(&DisjointSlots<Candidate>)) -> Result<()> {
+        let bytes = (n * size_of::<Candidate>()) as u64;
+        if bytes == 0 {
+            fill(&DisjointSlots::new(&mut []));
+            return Ok(());
+        }
+        if !self.mapped {
+            let mut host = std::mem::take(&mut self.host_candidates);
+            if host.len() < n {
+                host.resize(n, bytemuck::Zeroable::zeroed());
+            }
+            fill(&DisjointSlots::new(&mut host[..n]));
+            let staged = self.stage(Slot::Candidates, &[bytemuck::cast_slice(&host[..n])]);
+            self.host_candidates = host;
+            return staged;
+        }
+        let buffer = self.buffer(Slot::Candidates);
+        let slice = buffer.slice(0..bytes);
+        self.map(slice, wgpu::MapMode::Write, "Candidates")?;
+        let written = slice
+            .get_mapped_range_mut()
+            .map_err(|e| PermapError::Gpu(format!("writing the Candidates buffer: {e}")))
+            .and_then(|mut view| {
+                let ptr = view.slice(..).as_raw_element_ptr().as_ptr().cast::<Candidate>();
+                if !ptr.is_aligned() {
+                    return Err(PermapError::Gpu("the mapped Candidates buffer is not aligned for candidates".into()));
+                }
+                // SAFETY: the view maps `n` candidates' bytes, aligned (checked), written only
+                // through the slots while the view lives.
+                fill(&unsafe { DisjointSlots::from_raw(ptr, n) });
+                Ok(())
+            });
+        buffer.unmap();
+        written
+    }
+
+    /// Uploads the `side` parts one after the other into the side buffer (sized for them here).
+    /// `Queue::write_buffer` is not used: it allocates a new staging buffer for every write, which
+    /// cost 5 to 20 ms for 32 MB on lavapipe depending on the allocator's history (BENCHMARKS.md).
+    fn upload_side(&mut self, side: &[&[u8]]) -> Result<()> {
+        let side_bytes = side.iter().map(|p| p.len() as u64).sum::<u64>();
         self.check_binding("a chunk's side input (pitches and reach masks)", side_bytes)?;
         self.ensure(Slot::Side, side_bytes)?;
-        if self.mapped {
-            // Straight into the buffers the kernels read.
-            self.write_mapped(Slot::Candidates, &[cands])?;
-            return self.write_mapped(Slot::Side, side);
+        if self.mapped { self.write_mapped(Slot::Side, side) } else { self.stage(Slot::Side, side) }
+    }
+
+    /// Writes `parts` one after the other into the staging buffer this context keeps and copies
+    /// them to the start of the buffer of `slot` on the device. Mapping the staging buffer waits
+    /// for the device, so the chunks of a request too large for one dispatch do not overlap their
+    /// upload with the previous chunk's kernels.
+    fn stage(&mut self, slot: Slot, parts: &[&[u8]]) -> Result<()> {
+        let bytes = parts.iter().map(|p| p.len() as u64).sum::<u64>();
+        if bytes == 0 {
+            return Ok(());
         }
-        self.ensure(Slot::Staging, cand_bytes + side_bytes)?;
-        self.write_mapped(Slot::Staging, &[&[cands], side].concat())?;
-        let staging = self.buffer(Slot::Staging);
+        self.ensure(Slot::Staging, bytes)?;
+        self.write_mapped(Slot::Staging, parts)?;
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        encoder.copy_buffer_to_buffer(staging, 0, self.buffer(Slot::Candidates), 0, cand_bytes);
-        if side_bytes > 0 {
-            encoder.copy_buffer_to_buffer(staging, cand_bytes, self.buffer(Slot::Side), 0, side_bytes);
-        }
+        encoder.copy_buffer_to_buffer(self.buffer(Slot::Staging), 0, self.buffer(slot), 0, bytes);
         self.queue.submit([encoder.finish()]);
         Ok(())
     }
@@ -921,14 +974,19 @@ impl GpuContext {
         // its candidate's place in the request.
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut masks = std::mem::take(&mut self.reach_masks);
+        let group = PSI_ITEMS_PER_WORKGROUP as usize;
         let values = self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, true, |ctx, start, n| {
             let (s, e) = (start as usize, (start + n) as usize);
-            scene.candidates_tiled(&cands[s..e], s, &mut scratch);
-            let packed = &scratch.packed;
-            ctx.output_rows.extend(packed.iter().map(|c| c.index));
-            masks.fill(scene, packed.len(), |i| packed[i].relative_position(), PSI_ITEMS_PER_WORKGROUP as usize);
+            let mut rows = std::mem::take(&mut ctx.output_rows);
+            rows.resize(e, 0);
+            let mut balls = Vec::new();
+            ctx.write_candidates_with(e - s, |out| {
+                balls = scene.candidates_tiled(&cands[s..e], s, out, &mut rows[s..e], group, &mut scratch);
+            })?;
+            ctx.output_rows = rows;
+            masks.fill_balls(scene, balls.len(), |g| balls[g], None);
             ctx.clock_mark(Phase::Pack)?;
-            ctx.upload_candidates(packed, &[bytemuck::cast_slice(&masks.words)], 0, n)?;
+            ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             Ok((n, Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base }))
         });
         self.scratch = scratch;
@@ -994,7 +1052,7 @@ impl GpuContext {
             let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
             masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), UTILITY_ITEMS_PER_WORKGROUP as usize);
             self.clock_mark(Phase::Pack)?;
-            self.upload_candidates(packed, &[chunk_pitches, bytemuck::cast_slice(&masks.words)], start, n)?;
+            self.upload_candidates(&packed[s..e], &[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
             self.clock_mark(Phase::Upload)?;
             let params = Params {
                 n_items: n as u32,
