@@ -143,11 +143,26 @@ impl Evaluator {
 
     /// `ln Ψ_k(q)` for every (candidate, target) pair, candidate-major (`[c * n_targets + k]`).
     pub fn log_psi_candidates(&mut self, scene: &Scene, cands: &[Viewpoint]) -> Result<Vec<f32>> {
-        let packed = PackedScene::new(scene)?;
-        match &mut self.gpu {
-            Some(g) => on_gpu(g, |g| g.log_psi_candidates(&packed, cands)),
-            None => Ok(fast::psi_candidates(&packed, cands)),
+        let mut out = crate::bigvec::zeroed_f32(cands.len() * scene.targets.len());
+        self.log_psi_candidates_into(scene, cands, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Evaluator::log_psi_candidates`] into `out`, which then holds just those values (empty
+    /// after an error). A loop that passes the same vector each time reuses its memory: for 10⁶
+    /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md).
+    pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
+        let run = PackedScene::new(scene).and_then(|packed| match &mut self.gpu {
+            Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
+            None => {
+                fast::psi_candidates_into(&packed, cands, out);
+                Ok(())
+            }
+        });
+        if run.is_err() {
+            out.clear();
         }
+        run
     }
 
     /// The utility `U(q)` of every candidate (MODEL.md: the sum of the gains of the visible targets).

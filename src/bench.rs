@@ -340,12 +340,17 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                 }
                 Some(ev) => {
                     if want_psi {
-                        let psi = |ev: &mut Evaluator| {
-                            std::hint::black_box(ev.log_psi_candidates(&scene2, &cands)?);
+                        // Into one output vector kept across the calls, as a planning loop would:
+                        // a fresh 40 MB result a call adds its page faults (≈ 6 ms for 10⁶
+                        // candidates here; BENCHMARKS.md) to what is timed.
+                        let mut out = Vec::new();
+                        let mut psi = |ev: &mut Evaluator| {
+                            ev.log_psi_candidates_into(&scene2, &cands, &mut out)?;
+                            std::hint::black_box(&out);
                             Ok(())
                         };
                         let s = median_seconds(repeats, || psi(ev))?;
-                        let phases = median_phases(ev, repeats, psi)?;
+                        let phases = median_phases(ev, repeats, &mut psi)?;
                         push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, phases);
                     }
                     if want_utility {

@@ -15,6 +15,17 @@ pub fn zeroed_f32(n: usize) -> Vec<f32> {
     v
 }
 
+/// `v` made `n` values long for a caller that overwrites all of them: a vector too small is
+/// replaced by [`zeroed_f32`] (on huge pages; the scattered writes of a permuted result into 4 KiB
+/// pages missed the TLB: 12 ms instead of 6 for 40 MB here), otherwise it keeps its memory.
+pub fn resize_f32(v: &mut Vec<f32>, n: usize) {
+    if v.capacity() < n {
+        *v = zeroed_f32(n);
+    } else {
+        v.resize(n, 0.0);
+    }
+}
+
 /// An empty vector with room for `n` values (`f32`), on huge pages where possible.
 pub fn with_capacity_f32(n: usize) -> Vec<f32> {
     let v: Vec<f32> = Vec::with_capacity(n);
@@ -53,6 +64,11 @@ mod tests {
             assert!(v.is_empty() && v.capacity() >= n);
             v.extend((0..n).map(|i| i as f32));
             assert!(v.iter().enumerate().all(|(i, &x)| x == i as f32));
+            for m in [n / 2, n, n + 7] {
+                let mut w = v.clone();
+                super::resize_f32(&mut w, m);
+                assert_eq!(w.len(), m);
+            }
         }
     }
 }

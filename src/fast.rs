@@ -497,10 +497,18 @@ fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
 /// candidates are evaluated tile by tile ([`Tiling`]), each tile with only the factors that reach
 /// it ([`Reach`]); the results land in the request's order.
 pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
+    let mut out = crate::bigvec::zeroed_f32(cands.len() * scene.targets.len());
+    psi_candidates_into(scene, cands, &mut out);
+    out
+}
+
+/// [`psi_candidates`] into `out`, which then holds just those values and keeps its memory (a
+/// planning loop that passes the same vector touches no new pages).
+pub fn psi_candidates_into(scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) {
     let nt = scene.targets.len();
-    let mut out = crate::bigvec::zeroed_f32(cands.len() * nt);
+    crate::bigvec::resize_f32(out, cands.len() * nt);
     if out.is_empty() {
-        return out;
+        return;
     }
     let o = &scene.origin;
     let tiling = Tiling::new(cands.len(), |i| {
@@ -508,12 +516,11 @@ pub fn psi_candidates(scene: &PackedScene, cands: &[Viewpoint]) -> Vec<f32> {
         [p.x - o.x, p.y - o.y, p.z - o.z]
     });
     let tiles: Vec<&[TiledPoint]> = tiling.tiles().collect();
-    let rows = DisjointSlots::new(&mut out);
+    let rows = DisjointSlots::new(out);
     tiles.par_iter().for_each_init(Reach::default, |reach, tile| {
         reach.fill(scene, &ball_around(tile));
         with_dims!(scene, D3, with_best_isa!(psi_candidates_tile::<D3>(scene, reach, tile, &rows)))
     });
-    out
 }
 
 /// The candidates of one tile, with the factors of `reach`.

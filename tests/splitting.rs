@@ -157,6 +157,39 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
     let _ = Task::Metric;
 }
 
+/// `log_psi_candidates_into` a vector reused across calls of other lengths (and holding stale
+/// values) gives the values of a fresh call, on the fast CPU path and on the GPU (mapped, and
+/// staged in chunks), and leaves the vector empty after an error.
+#[test]
+fn psi_into_a_reused_vector_equals_a_fresh_call() {
+    let name = "psi_into_a_reused_vector_equals_a_fresh_call";
+    let (Some(mut mapped), Some(mut split)) = (
+        common::gpu::gpu_evaluator_with(name, common::gpu::test_options()),
+        common::gpu::gpu_evaluator_with(name, GpuOptions { staging_only: true, ..tiny() }),
+    ) else {
+        return;
+    };
+    let mut cpu = common::gpu::cpu_evaluator();
+    let (scene, _, _, _) = verify::workload(7, 3);
+    for ev in [&mut cpu, &mut mapped, &mut split] {
+        let mut out = vec![f32::NAN; 17];
+        for (n, seed) in [(3000, 1), (700, 2), (3000, 3), (0, 4), (1200, 5)] {
+            let cands = verify::random_candidates(&scene, n, seed);
+            ev.log_psi_candidates_into(&scene, &cands, &mut out).unwrap();
+            let fresh = ev.log_psi_candidates(&scene, &cands).unwrap();
+            assert_eq!(out.len(), n * scene.targets.len());
+            assert!(out.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()), "{}: {n} candidates", ev.describe());
+        }
+    }
+    // An error leaves nothing half-written: a scene with more factors than 4 KiB bindings hold.
+    let (mut big, _, _, _) = verify::workload(5, 0);
+    let t = big.targets[0].clone();
+    big.targets = (0..1100).map(|_| t.clone()).collect();
+    let mut out = vec![1.0f32; 50];
+    assert!(split.log_psi_candidates_into(&big, &verify::random_candidates(&big, 10, 1), &mut out).is_err());
+    assert!(out.is_empty(), "a failed call leaves the vector empty");
+}
+
 #[test]
 fn a_planning_loop_creates_nothing_new_after_the_first_call() {
     let Some(mut gpu) =

@@ -707,20 +707,20 @@ impl GpuContext {
     }
 
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
-    /// outputs each, and reads back every output. `prepare(ctx, start, most)` picks the length of
-    /// the chunk from `start` (at most `most`, at least 1), uploads its inputs, and returns the
-    /// length and the chunk's params. With `permuted`, the kernel writes each chunk's rows in its
-    /// own order and `prepare` appends their request indices to `output_rows`, by which the rows
-    /// are put back in the request's order.
+    /// outputs each, and reads every output back into `out` (which then holds just them).
+    /// `prepare(ctx, start, most)` picks the length of the chunk from `start` (at most `most`, at
+    /// least 1), uploads its inputs, and returns the length and the chunk's params. With
+    /// `permuted`, the kernel writes each chunk's rows in its own order and `prepare` sets their
+    /// request indices in `output_rows`, by which the rows are put back in the request's order
+    /// (`out` keeps its memory: a caller that passes the same vector again touches no new pages).
     fn run_chunked(
         &mut self,
         which: Kernel,
-        total: u64,
-        chunk: u64,
-        out_per_item: u64,
+        (total, chunk, out_per_item): (u64, u64, u64),
         permuted: bool,
+        out: &mut Vec<f32>,
         mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params)>,
-    ) -> Result<Vec<f32>> {
+    ) -> Result<()> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;
         // The readback buffer holds a whole number of chunks, at most 256 MiB (or one chunk); a
@@ -733,7 +733,12 @@ impl GpuContext {
             self.ensure(Slot::Readback, rb_bytes)?;
         }
         let values = (total * out_per_item) as usize;
-        let mut out = if permuted { crate::bigvec::zeroed_f32(values) } else { crate::bigvec::with_capacity_f32(values) };
+        if permuted {
+            crate::bigvec::resize_f32(out, values);
+        } else {
+            out.clear();
+            out.reserve(values);
+        }
         self.output_rows.clear();
         let mut start = 0;
         while start < total {
@@ -759,13 +764,13 @@ impl GpuContext {
             if permuted {
                 let (first, rows) = (round_start as usize, (start - round_start) as usize);
                 assert_eq!(self.output_rows.len(), start as usize, "prepare gives every row its request index");
-                self.read_back_rows(slot, first, rows, out_per_item as usize, &mut out)?;
+                self.read_back_rows(slot, first, rows, out_per_item as usize, out)?;
             } else {
-                self.read_back(slot, rb_used, &mut out)?;
+                self.read_back(slot, rb_used, out)?;
             }
             self.clock_mark(Phase::Readback)?;
         }
-        Ok(out)
+        Ok(())
     }
 
     /// `ln Ψ` at every cell of `grid` (x fastest) for `sel`; see [`crate::fast::psi_grid`].
@@ -788,7 +793,8 @@ impl GpuContext {
         let mask_bytes = ReachMasks::layout(scene).1 as u64 * 4;
         let most_blocks = (self.max_groups as u64).pow(2).min((self.max_binding / mask_bytes).max(1));
         let mut masks = std::mem::take(&mut self.reach_masks);
-        let values = self.run_chunked(Kernel::PsiGrid, total, chunk, 1, false, |ctx, start, most| {
+        let mut values = crate::bigvec::with_capacity_f32(total as usize);
+        let run = self.run_chunked(Kernel::PsiGrid, (total, chunk, 1), false, &mut values, |ctx, start, most| {
             let blocks = |n: u64| {
                 let (first, counts) = chunk_blocks(&base, start, n);
                 (first, counts, counts.iter().map(|&c| c as u64).product::<u64>())
@@ -821,7 +827,7 @@ impl GpuContext {
             Ok((fits, params))
         });
         self.reach_masks = masks;
-        values
+        run.map(|()| values)
     }
 
     /// Uploads `cands` into the candidate buffer and the `side` parts one after the other (the
@@ -959,10 +965,19 @@ impl GpuContext {
 
     /// `ln Ψ_k(q)` for every (candidate, target) pair, candidate-major.
     pub fn log_psi_candidates(&mut self, scene: &PackedScene, cands: &[Viewpoint]) -> Result<Vec<f32>> {
+        let mut out = crate::bigvec::zeroed_f32(cands.len() * scene.targets.len());
+        self.log_psi_candidates_into(scene, cands, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`GpuContext::log_psi_candidates`] into `out`, which then holds just those values and keeps
+    /// its memory between calls.
+    pub fn log_psi_candidates_into(&mut self, scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
         let n_targets = scene.targets.len() as u64;
         let total = cands.len() as u64;
         if total == 0 || n_targets == 0 {
-            return Ok(Vec::new());
+            out.clear();
+            return Ok(());
         }
         self.clock_start();
         self.upload_scene(scene)?;
@@ -975,13 +990,13 @@ impl GpuContext {
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut masks = std::mem::take(&mut self.reach_masks);
         let group = PSI_ITEMS_PER_WORKGROUP as usize;
-        let values = self.run_chunked(Kernel::PsiCandidates, total, chunk, n_targets, true, |ctx, start, n| {
+        let run = self.run_chunked(Kernel::PsiCandidates, (total, chunk, n_targets), true, out, |ctx, start, n| {
             let (s, e) = (start as usize, (start + n) as usize);
             let mut rows = std::mem::take(&mut ctx.output_rows);
             rows.resize(e, 0);
             let mut balls = Vec::new();
-            ctx.write_candidates_with(e - s, |out| {
-                balls = scene.candidates_tiled(&cands[s..e], s, out, &mut rows[s..e], group, &mut scratch);
+            ctx.write_candidates_with(e - s, |slots| {
+                balls = scene.candidates_tiled(&cands[s..e], s, slots, &mut rows[s..e], group, &mut scratch);
             })?;
             ctx.output_rows = rows;
             masks.fill_balls(scene, balls.len(), |g| balls[g], None);
@@ -991,7 +1006,11 @@ impl GpuContext {
         });
         self.scratch = scratch;
         self.reach_masks = masks;
-        values
+        if run.is_err() {
+            // Nothing half-written.
+            out.clear();
+        }
+        run
     }
 
     /// The utility of every candidate (and, through [`GpuContext::best`], its argmax).
