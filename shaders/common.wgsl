@@ -190,13 +190,18 @@ fn log_acc_value(acc: LogAcc) -> vec4<f32> {
 fn parabola_factor(q: Points, p: Parabola) -> vec4<f32> {
     let dx = (q.x - p.vertex.x) + (q.x_lo - p.vertex_lo.x);
     let dy = (q.y - p.vertex.y) + (q.y_lo - p.vertex_lo.y);
-    let dz = (q.z - p.vertex.z) + (q.z_lo - p.vertex_lo.z);
-    let a = dx * p.axis.x + dy * p.axis.y + dz * p.axis.z;
-    // the off-axis part d x axis
-    let cx = dy * p.axis.z - dz * p.axis.y;
-    let cy = dz * p.axis.x - dx * p.axis.z;
+    // the off-axis part d x axis: in the plane (PLANAR, a constant of the pipeline) its z
+    // component alone, and no z terms (the CPU twin's D3 = false)
     let cz = dx * p.axis.y - dy * p.axis.x;
-    let c2 = cx * cx + cy * cy + cz * cz;
+    var a = dx * p.axis.x + dy * p.axis.y;
+    var c2 = cz * cz;
+    if (!PLANAR) {
+        let dz = (q.z - p.vertex.z) + (q.z_lo - p.vertex_lo.z);
+        a = a + dz * p.axis.z;
+        let cx = dy * p.axis.z - dz * p.axis.y;
+        let cy = dz * p.axis.x - dx * p.axis.z;
+        c2 = cx * cx + cy * cy + cz * cz;
+    }
     let inside = c2 * p.inv_w2 < a;
     let arg = c2 / a;
     if (!SMOOTH_PROFILES) {
@@ -230,8 +235,12 @@ fn expm1_taylor(x: vec4<f32>) -> vec4<f32> {
 fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
     let dx = (q.x + q.x_lo) - pose.x;
     let dy = (q.y + q.y_lo) - pose.y;
-    let dz = (q.z + q.z_lo) - pose.z;
-    let e = (dx * dx + dy * dy + dz * dz) * params.redundancy_inv_two_sigma2;
+    var d2 = dx * dx + dy * dy;
+    if (!PLANAR) {
+        let dz = (q.z + q.z_lo) - pose.z;
+        d2 = d2 + dz * dz;
+    }
+    let e = d2 * params.redundancy_inv_two_sigma2;
     let keep = e <= vec4<f32>(params.redundancy_cutoff);
     return select(vec4<f32>(1.0), 1.0 + params.redundancy_scale * exp(-e), keep);
 }

@@ -5,8 +5,8 @@
 // (argmax_reduce) that reduces a chunk's partials to one. Ties go to the lowest request index.
 // CPU twins: fast::utility, fast::argmax_reduce.
 
-// The task and the scene's dimension are constants of each utility pipeline (UTILITY_TASK,
-// UTILITY_DIMS, prepended by src/gpu/shaders.rs): lavapipe runs both sides of every branch, so a
+// The task and the scene's dimension are constants of each utility pipeline (UTILITY_TASK, and
+// PLANAR as for every kernel, prepended by src/gpu/shaders.rs): lavapipe runs both sides of every branch, so a
 // branch on a uniform parameter would cost the metric gain, the semantic gain and the 2D and 3D
 // variants of both on every (candidate, target) pair.
 
@@ -29,7 +29,7 @@ fn candidate_view(cand: Candidate, c: u32) -> View {
     let cy = cos(cand.yaw);
     let sy = sin(cand.yaw);
     var pitch = 0.0;
-    if (UTILITY_DIMS == 3u) {
+    if (!PLANAR) {
         pitch = bitcast<f32>(side[c]); // the pitches come first in the side input (masks.wgsl)
     }
     let cp = cos(pitch);
@@ -49,7 +49,7 @@ fn target_visible(view: View, delta: vec3<f32>, r: f32) -> bool {
     let yl = dot(delta, view.left);
     let zu = dot(delta, view.up);
     let in_fov_3d = xf > 0.0 && abs(yl) <= xf * params.tan_half_hfov && abs(zu) <= xf * params.tan_half_vfov;
-    return in_range && select(in_fov_3d, in_fov_2d, UTILITY_DIMS == 2u);
+    return in_range && select(in_fov_3d, in_fov_2d, PLANAR);
 }
 
 // P e for the target's covariance P (symmetric: p00, p01, p02, p11, p12, p22).
@@ -72,7 +72,7 @@ fn cov_mul(t: Target, e: vec3<f32>) -> vec3<f32> {
 fn metric_gain(t: Target, delta: vec3<f32>, r: f32, inv_psi: f32) -> f32 {
     let det_p = t.cov_b.z;
     let w0 = params.inv_var_range;
-    if (UTILITY_DIMS == 2u) {
+    if (PLANAR) {
         let e0 = delta / r;
         let e1 = vec3<f32>(-e0.y, e0.x, 0.0);
         let w1 = params.inv_var_bearing / (r * r);

@@ -16,12 +16,13 @@ fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
 fn every_shader_parses_and_validates() {
     let mut failures = Vec::new();
     let mut sources: Vec<(String, String)> = Module::ALL.iter().map(|m| (m.file_name().to_string(), m.source())).collect();
-    // The paper-profile-only variant of each kernel too.
-    sources.extend(
-        Module::ALL
-            .iter()
-            .map(|m| (format!("{} (paper profiles)", m.file_name()), m.source_with(SceneArrays::Storage, Profiles::Paper))),
-    );
+    // Every variant of each kernel: paper profiles only or both, 2D or 3D.
+    for m in Module::ALL {
+        for (profiles, dims) in [(Profiles::Paper, 2), (Profiles::Paper, 3), (Profiles::Smooth, 2), (Profiles::Smooth, 3)] {
+            let name = format!("{} ({profiles:?} profiles, {dims}D)", m.file_name());
+            sources.push((name, m.source_with(SceneArrays::Storage, profiles, dims)));
+        }
+    }
     sources.push(("common.wgsl".into(), common_source()));
     for (name, source) in &sources {
         if let Err(e) = validate(name, source) {

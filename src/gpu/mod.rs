@@ -151,9 +151,10 @@ impl Slot {
 const MIN_BUFFER_BYTES: u64 = 64;
 
 struct Pipelines {
-    /// `psi_grid` for one target, and reduced by min, max, mean: built on first use.
-    psi_grid: [Option<wgpu::ComputePipeline>; 4],
-    psi_candidates: wgpu::ComputePipeline,
+    /// `psi_grid` per dims - 2 for one target, and reduced by min, max, mean: built on first use.
+    psi_grid: [[Option<wgpu::ComputePipeline>; 4]; 2],
+    /// `psi_candidates` per dims - 2: the 2D one built up front, the 3D one on first use.
+    psi_candidates: [Option<wgpu::ComputePipeline>; 2],
     /// `utility` and `argmax_reduce` per (task code, dims - 2): built on first use.
     utility: [[Option<(wgpu::ComputePipeline, wgpu::ComputePipeline)>; 2]; 2],
 }
@@ -636,9 +637,14 @@ impl GpuContext {
         let (v, p) = (self.variant as usize, self.profiles as usize);
         let (task, dims) = (params.task.min(1) as usize, (params.dims.clamp(2, 3) - 2) as usize);
         let grid_slot = if params.selection == SELECT_REDUCE { 1 + params.reduction.min(2) as usize } else { 0 };
-        if which == Kernel::PsiGrid && self.pipelines[v][p].as_ref().expect("built").psi_grid[grid_slot].is_none() {
-            let built = self.kernels().grid_pipeline(params.selection, params.reduction);
-            self.pipelines[v][p].as_mut().expect("built").psi_grid[grid_slot] = Some(built);
+        if which == Kernel::PsiGrid && self.pipelines[v][p].as_ref().expect("built").psi_grid[dims][grid_slot].is_none() {
+            let built = self.kernels().grid_pipeline(params.selection, params.reduction, dims as u32 + 2);
+            self.pipelines[v][p].as_mut().expect("built").psi_grid[dims][grid_slot] = Some(built);
+            self.pipeline_sets_built += 1;
+        }
+        if which == Kernel::PsiCandidates && self.pipelines[v][p].as_ref().expect("built").psi_candidates[dims].is_none() {
+            let built = self.kernels().psi_candidates_pipeline(dims as u32 + 2);
+            self.pipelines[v][p].as_mut().expect("built").psi_candidates[dims] = Some(built);
             self.pipeline_sets_built += 1;
         }
         if which == Kernel::Utility && self.pipelines[v][p].as_ref().expect("built").utility[task][dims].is_none() {
@@ -650,8 +656,8 @@ impl GpuContext {
         let pipelines = self.pipelines[v][p].as_ref().expect("pipelines built with the bind group");
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
         let pipeline = match which {
-            Kernel::PsiGrid => pipelines.psi_grid[grid_slot].as_ref().expect("built"),
-            Kernel::PsiCandidates => &pipelines.psi_candidates,
+            Kernel::PsiGrid => pipelines.psi_grid[dims][grid_slot].as_ref().expect("built"),
+            Kernel::PsiCandidates => pipelines.psi_candidates[dims].as_ref().expect("built"),
             Kernel::Utility => &pipelines.utility[task][dims].as_ref().expect("built").0,
         };
         pass.set_pipeline(pipeline);
@@ -1190,20 +1196,25 @@ impl KernelBuilder<'_> {
         })
     }
 
-    /// The pipelines built up front (`ln Ψ` of candidates; the others on first use).
+    /// The pipelines built up front (`ln Ψ` of candidates in 2D; the others on first use).
     fn pipelines(&self) -> Pipelines {
-        let m = Module::PsiCandidates;
-        let module = self.module(m.file_name(), m.source_with(self.arrays, self.profiles));
         Pipelines {
             psi_grid: Default::default(),
-            psi_candidates: self.pipeline(&module, "psi_candidates"),
+            psi_candidates: [Some(self.psi_candidates_pipeline(2)), None],
             utility: Default::default(),
         }
     }
 
-    /// The `psi_grid` kernel for one selection and reduction code.
-    fn grid_pipeline(&self, selection: u32, reduction: u32) -> wgpu::ComputePipeline {
-        let module = self.module("psi_grid.wgsl", shaders::grid_source(self.arrays, self.profiles, selection, reduction));
+    /// The `psi_candidates` kernel for `dims` dimensions.
+    fn psi_candidates_pipeline(&self, dims: u32) -> wgpu::ComputePipeline {
+        let m = Module::PsiCandidates;
+        let module = self.module(m.file_name(), m.source_with(self.arrays, self.profiles, dims));
+        self.pipeline(&module, "psi_candidates")
+    }
+
+    /// The `psi_grid` kernel for one selection and reduction code and `dims` dimensions.
+    fn grid_pipeline(&self, selection: u32, reduction: u32, dims: u32) -> wgpu::ComputePipeline {
+        let module = self.module("psi_grid.wgsl", shaders::grid_source(self.arrays, self.profiles, selection, reduction, dims));
         self.pipeline(&module, "psi_grid")
     }
 

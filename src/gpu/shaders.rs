@@ -96,47 +96,59 @@ impl Module {
         }
     }
 
-    /// The complete WGSL source with storage scene arrays and both profiles: constants, common
-    /// code, then the kernel.
+    /// The complete WGSL source with storage scene arrays, both profiles and three dimensions:
+    /// constants, common code, then the kernel.
     pub fn source(self) -> String {
-        self.source_with(SceneArrays::Storage, Profiles::Smooth)
+        self.source_with(SceneArrays::Storage, Profiles::Smooth, 3)
     }
 
-    /// The complete WGSL source with the scene arrays bound as `arrays`, for `profiles` (the
-    /// utility module for the metric task in 2D, the grid module for one target; see
-    /// [`utility_source`], [`grid_source`]).
-    pub fn source_with(self, arrays: SceneArrays, profiles: Profiles) -> String {
+    /// The complete WGSL source with the scene arrays bound as `arrays`, for `profiles` and a
+    /// scene of `dims` (2 or 3) dimensions (the utility module for the metric task, the grid
+    /// module for one target; see [`utility_source`], [`grid_source`]).
+    pub fn source_with(self, arrays: SceneArrays, profiles: Profiles, dims: u32) -> String {
         match self {
-            Module::Utility => utility_source(arrays, profiles, crate::packed::TASK_METRIC, 2),
-            Module::PsiGrid => grid_source(arrays, profiles, crate::packed::SELECT_REDUCE - 1, 0),
-            Module::PsiCandidates => kernel_source(arrays, profiles, "", PSI_CANDIDATES),
+            Module::Utility => utility_source(arrays, profiles, crate::packed::TASK_METRIC, dims),
+            Module::PsiGrid => grid_source(arrays, profiles, crate::packed::SELECT_REDUCE - 1, 0, dims),
+            Module::PsiCandidates => kernel_source(arrays, profiles, dims, "", PSI_CANDIDATES),
         }
     }
 }
 
-/// The constants, the scene arrays, `profiles`, the kernel's own constants `extra`, the common
-/// code and the kernel.
-fn kernel_source(arrays: SceneArrays, profiles: Profiles, extra: &str, kernel: &str) -> String {
-    format!("{}{}{extra}{}\n{COMMON}\n{MASKS}\n{kernel}", wgsl_constants(), profiles.constant(), arrays.declarations())
+/// `const PLANAR`, which every kernel takes: a 2D scene's kernels drop the z terms of the factors
+/// (as the CPU twins' `D3 = false` do; 2D positions have no z). In the 2D ln Ψ kernel they were
+/// 12% of the instructions (callgrind, 10⁶ candidates of the standard workload: 1029 → 908 M).
+fn planar_constant(dims: u32) -> String {
+    format!("const PLANAR: bool = {};\n", dims == 2)
 }
 
-/// The utility module for one task (a [`crate::packed::TASK_METRIC`]-style code) and dimension
-/// (2 or 3), which it takes as the constants `UTILITY_TASK` and `UTILITY_DIMS`.
+/// The constants, the scene arrays, `profiles`, the dimension, the kernel's own constants `extra`,
+/// the common code and the kernel.
+fn kernel_source(arrays: SceneArrays, profiles: Profiles, dims: u32, extra: &str, kernel: &str) -> String {
+    let (constants, profiles, planar, arrays) =
+        (wgsl_constants(), profiles.constant(), planar_constant(dims), arrays.declarations());
+    format!("{constants}{profiles}{planar}{extra}{arrays}\n{COMMON}\n{MASKS}\n{kernel}")
+}
+
+/// The utility module for one task (a [`crate::packed::TASK_METRIC`]-style code), which it takes
+/// as the constant `UTILITY_TASK`, and dimension (2 or 3).
 pub fn utility_source(arrays: SceneArrays, profiles: Profiles, task: u32, dims: u32) -> String {
-    let extra = format!("const UTILITY_TASK: u32 = {task}u;\nconst UTILITY_DIMS: u32 = {dims}u;\n");
-    kernel_source(arrays, profiles, &extra, UTILITY)
+    let extra = format!("const UTILITY_TASK: u32 = {task}u;\n");
+    kernel_source(arrays, profiles, dims, &extra, UTILITY)
 }
 
 /// The grid module for one selection code (a target index, or [`crate::packed::SELECT_REDUCE`])
-/// and reduction code, which it takes as the constants `GRID_REDUCE` and `GRID_REDUCTION`.
-pub fn grid_source(arrays: SceneArrays, profiles: Profiles, selection: u32, reduction: u32) -> String {
+/// and reduction code, which it takes as the constants `GRID_REDUCE` and `GRID_REDUCTION`, and
+/// dimension (2 or 3).
+pub fn grid_source(arrays: SceneArrays, profiles: Profiles, selection: u32, reduction: u32, dims: u32) -> String {
     let reduce = selection == crate::packed::SELECT_REDUCE;
     let extra = format!("const GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n");
-    kernel_source(arrays, profiles, &extra, PSI_GRID)
+    kernel_source(arrays, profiles, dims, &extra, PSI_GRID)
 }
 
 /// `common.wgsl` alone with the constants and storage scene arrays (what `tests/layout.rs`
 /// reflects the shared structs from).
 pub fn common_source() -> String {
-    format!("{}{}{}\n{COMMON}", wgsl_constants(), Profiles::Smooth.constant(), SceneArrays::Storage.declarations())
+    let (constants, profiles, planar, arrays) =
+        (wgsl_constants(), Profiles::Smooth.constant(), planar_constant(3), SceneArrays::Storage.declarations());
+    format!("{constants}{profiles}{planar}{arrays}\n{COMMON}")
 }
