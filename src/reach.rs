@@ -220,6 +220,9 @@ pub struct TileGrid {
     lo: [f64; 3],
     inv_side: f64,
     cells: [usize; 3],
+    /// The last cell along each axis (`cells - 1`), and the tile index's stride along each.
+    last: [f64; 3],
+    stride: [u32; 3],
 }
 
 impl TileGrid {
@@ -233,7 +236,9 @@ impl TileGrid {
             if spread.is_empty() { 1.0 } else { (spread.iter().product::<f64>() / tiles_wanted).powf(1.0 / spread.len() as f64) };
         let cells = std::array::from_fn(|j| ((extent[j] / side).ceil() as usize).clamp(1, 1024));
         let lo = if n == 0 { [0.0; 3] } else { lo };
-        TileGrid { lo, inv_side: 1.0 / side, cells }
+        let last = std::array::from_fn(|j| (cells[j] - 1) as f64);
+        let stride = [1, cells[0] as u32, (cells[0] * cells[1]) as u32];
+        TileGrid { lo, inv_side: 1.0 / side, cells, last, stride }
     }
 
     /// How many tiles the grid has.
@@ -241,13 +246,18 @@ impl TileGrid {
         self.cells[0] * self.cells[1] * self.cells[2]
     }
 
-    /// The tile of point `p` (points outside the box go to the nearest tile).
+    /// The tile of point `p` (points outside the box go to the nearest tile; NaN to 0): clamped
+    /// in `f64`, then truncated (the clamp makes the unchecked conversion exact; the saturating
+    /// `as i64` casts and integer clamps took 9-12 ms for 10⁶ points here, this 5.5-6).
     #[inline]
     pub fn tile_of(&self, p: [f64; 3]) -> u32 {
-        // (`as` truncates toward zero and saturates: anything below the box, or NaN, lands in 0.)
-        let c: [i64; 3] =
-            std::array::from_fn(|j| (((p[j] - self.lo[j]) * self.inv_side) as i64).clamp(0, self.cells[j] as i64 - 1));
-        ((c[2] as usize * self.cells[1] + c[1] as usize) * self.cells[0] + c[0] as usize) as u32
+        let c: [u32; 3] = std::array::from_fn(|j| {
+            // `f64::max` returns 0 for NaN.
+            let x = ((p[j] - self.lo[j]) * self.inv_side).max(0.0).min(self.last[j]);
+            // SAFETY: `x` is in 0..=cells - 1 (at most 1023), so it converts exactly.
+            unsafe { x.to_int_unchecked::<u32>() }
+        });
+        c[2] * self.stride[2] + c[1] * self.stride[1] + c[0]
     }
 }
 
@@ -421,6 +431,31 @@ mod tests {
                 assert!(tiles >= n / POINTS_PER_TILE / 2, "20 000 points make many tiles ({tiles})");
             }
         }
+    }
+
+    /// A point's tile is its cell of the grid, x fastest; points outside the box (and NaN, and
+    /// infinities) go to the nearest tile along each axis.
+    #[test]
+    fn tile_of_is_the_clamped_cell() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let points: Vec<[f64; 3]> = (0..5000).map(|_| std::array::from_fn(|j| rng.random_range(-4.0..4.0 + j as f64))).collect();
+        let grid = TileGrid::over(points.len(), &|i| points[i], 64);
+        let cell = |p: [f64; 3], j: usize| {
+            let x = ((p[j] - grid.lo[j]) * grid.inv_side).floor();
+            if x.is_nan() { 0 } else { x.clamp(0.0, (grid.cells[j] - 1) as f64) as usize }
+        };
+        let mut probes = points.clone();
+        probes.extend([
+            [-100.0, 0.0, 0.0],
+            [100.0, 100.0, 100.0],
+            [f64::NAN, 1.0, f64::INFINITY],
+            [f64::NEG_INFINITY, 0.5, -0.5],
+        ]);
+        for p in probes {
+            let expected = (cell(p, 2) * grid.cells[1] + cell(p, 1)) * grid.cells[0] + cell(p, 0);
+            assert_eq!(grid.tile_of(p) as usize, expected, "point {p:?}");
+        }
+        assert!(grid.tile_count() >= 5000 / 64 / 2, "about one tile per 64 points ({})", grid.tile_count());
     }
 
     #[test]
