@@ -479,8 +479,9 @@ impl PackedScene {
 
     /// Packs `cands`, candidates `first_index..` of a request, into the slots of `out` sorted
     /// into tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
-    /// fastest, in request order within a tile), each keeping its request index, which `rows`
-    /// receives too, slot by slot. Returns the ball around each `group` consecutive slots'
+    /// fastest, in request order within a tile), each keeping its request index, and sets
+    /// `rows[i]` to `first_index` plus candidate `i`'s slot (its row in the tiled order of the
+    /// whole request, whose chunks are consecutive). Returns the ball around each `group` consecutive slots'
     /// positions ([`Candidate::relative_position`]): the GPU's `ln Ψ` visits, for each workgroup of
     /// consecutive candidates, only the factors that reach their ball
     /// ([`crate::reach::ReachMasks`]), and compact tiles keep those balls small. No pitches (`ln Ψ`
@@ -522,7 +523,7 @@ impl PackedScene {
                 // SAFETY: the sort hands every slot to exactly one call.
                 unsafe {
                     out.write(slot, c);
-                    rows.write(slot, c.index);
+                    rows.write(i, (first_index + slot) as u32);
                 }
             },
         );
@@ -709,7 +710,8 @@ mod tests {
     }
 
     /// The tiled packing writes every candidate once, in tiles, with its request index in its slot
-    /// and in `rows`, and each group's ball holds the group's positions (the GPU culls by them).
+    /// and its slot in `rows`, and each group's ball holds the group's positions (the GPU culls by
+    /// them).
     #[test]
     fn tiled_candidates_are_a_permutation_with_balls_around_their_groups() {
         let scene = crate::bench::standard_scene(3, 3);
@@ -726,7 +728,7 @@ mod tests {
                 let i = c.index as usize - first;
                 assert!(!seen[i], "candidate {i} packed twice");
                 seen[i] = true;
-                assert_eq!(rows[slot], c.index);
+                assert_eq!(rows[i] as usize, first + slot);
                 assert_eq!(*c, packed.candidate(c.index as usize, &cands[i]));
                 let ball = &balls[slot / group];
                 let p = c.relative_position();

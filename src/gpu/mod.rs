@@ -229,7 +229,7 @@ pub struct GpuContext {
     /// map the candidate buffer).
     host_candidates: Vec<Candidate>,
     /// For a kernel that writes its outputs in its own order of the items (ln Ψ: the tiled
-    /// order), the request index of each output row, over the whole request; kept between calls.
+    /// order), the row of that order each item of the request lands in; kept between calls.
     output_rows: Vec<u32>,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
@@ -686,8 +686,11 @@ impl GpuContext {
         Ok(())
     }
 
-    /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`])
-    /// and copies row `r` of them to row `output_rows[first_row + r]` of `out`, in parallel.
+    /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`]),
+    /// rows `first_row ..` of the kernel's order, and fills rows `first_row .. first_row + rows` of
+    /// `out` (request order) from them, row `r` from the kernel's row `output_rows[r]`, in
+    /// parallel. (Gathering into `out` in order took lavapipe 8 ms for 10⁶ rows of 10, scattering
+    /// the kernel's rows 13-14 ms.)
     fn read_back_rows(&self, slot: Slot, first_row: usize, rows: usize, per_row: usize, out: &mut [f32]) -> Result<()> {
         use rayon::prelude::*;
         if rows == 0 || per_row == 0 {
@@ -699,12 +702,12 @@ impl GpuContext {
         {
             let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
             let values: &[f32] = bytemuck::cast_slice(&view[..]);
-            let dest = &self.output_rows[first_row..first_row + rows];
-            let slots = DisjointSlots::new(out);
-            values.par_chunks(per_row * 4096).zip(dest.par_chunks(4096)).for_each(|(values, dest)| {
-                for (row, &d) in values.chunks_exact(per_row).zip(dest) {
-                    // SAFETY: `output_rows` holds every request index once (a permutation).
-                    unsafe { slots.write_slice(d as usize * per_row, row) };
+            let from = &self.output_rows[first_row..first_row + rows];
+            let out = &mut out[first_row * per_row..(first_row + rows) * per_row];
+            out.par_chunks_mut(per_row * 4096).zip(from.par_chunks(4096)).for_each(|(out, from)| {
+                for (row, &f) in out.chunks_exact_mut(per_row).zip(from) {
+                    let at = (f as usize - first_row) * per_row;
+                    row.copy_from_slice(&values[at..at + per_row]);
                 }
             });
         }
@@ -716,8 +719,9 @@ impl GpuContext {
     /// outputs each, and reads every output back into `out` (which then holds just them).
     /// `prepare(ctx, start, most)` picks the length of the chunk from `start` (at most `most`, at
     /// least 1), uploads its inputs, and returns the length and the chunk's params. With
-    /// `permuted`, the kernel writes each chunk's rows in its own order and `prepare` sets their
-    /// request indices in `output_rows`, by which the rows are put back in the request's order
+    /// `permuted`, the kernel writes each chunk's rows in its own order and `prepare` sets, for
+    /// each of the chunk's items, the row of that order it lands in (`output_rows`, over the
+    /// whole request), by which the rows are put back in the request's order
     /// (`out` keeps its memory: a caller that passes the same vector again touches no new pages).
     fn run_chunked(
         &mut self,
@@ -769,7 +773,7 @@ impl GpuContext {
             let slot = if self.mapped { Slot::Output } else { Slot::Readback };
             if permuted {
                 let (first, rows) = (round_start as usize, (start - round_start) as usize);
-                assert_eq!(self.output_rows.len(), start as usize, "prepare gives every row its request index");
+                assert_eq!(self.output_rows.len(), start as usize, "prepare gives every item its row");
                 self.read_back_rows(slot, first, rows, out_per_item as usize, out)?;
             } else {
                 self.read_back(slot, rb_used, out)?;
