@@ -39,6 +39,11 @@ fn candidates(c: &mut Criterion) {
         }
         for (name, ev) in evs.iter_mut() {
             group.bench_function(BenchmarkId::new(*name, n), |b| b.iter(|| ev.log_psi_candidates(&scene, &cands).unwrap()));
+            // Into one vector kept across the calls (what `permap bench` times): no new pages.
+            let mut out = Vec::new();
+            group.bench_function(BenchmarkId::new(format!("{name}_into"), n), |b| {
+                b.iter(|| ev.log_psi_candidates_into(&scene, &cands, &mut out).unwrap())
+            });
         }
         group.finish();
 
