@@ -79,13 +79,16 @@ if command -v cargo >/dev/null; then
     TESTS=""
     for t in gpu_equivalence splitting culling; do
         exe=$(timeout "$(left 240)" cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
-            | grep -o '"executable":"[^"]*"' | tail -1 | cut -d'"' -f4)
-        TESTS="$TESTS $exe"
+            | grep -o "\"executable\":\"[^\"]*/deps/$t-[^\"]*\"" | tail -1 | cut -d'"' -f4)
+        if [ -n "$exe" ]; then TESTS="$TESTS $exe"; else echo "FAIL: no test binary for $t"; status=1; fi
     done
 else
     echo "no cargo: using the prebuilt release binaries in .gl/bin/"
     BIN=.gl/bin/permap
-    TESTS=$(ls .gl/bin/gpu_equivalence .gl/bin/splitting .gl/bin/culling 2>/dev/null)
+    TESTS=""
+    for t in gpu_equivalence splitting culling; do
+        if [ -x ".gl/bin/$t" ]; then TESTS="$TESTS .gl/bin/$t"; else echo "FAIL: no .gl/bin/$t"; status=1; fi
+    done
 fi
 [ -x "$BIN" ] || { echo "FAIL: no permap binary at $BIN"; exit 1; }
 
