@@ -50,7 +50,8 @@ fn split_runs_equal_the_unsplit_run() {
 }
 
 /// Where the adapter shares the host's memory (lavapipe does) the buffers are mapped directly; the
-/// staging path of discrete GPUs, forced here, gives the same bits, split into chunks or not.
+/// staging path of discrete GPUs, forced here, gives the same bits, split into chunks or not, and
+/// so does the in-order use of mapped buffers of integrated GPUs.
 #[test]
 fn staged_and_mapped_transfers_agree() {
     let Some(mut mapped) = common::gpu::shared_gpu("staged_and_mapped_transfers_agree") else {
@@ -65,6 +66,10 @@ fn staged_and_mapped_transfers_agree() {
     else {
         return;
     };
+    let in_order = GpuOptions { in_order_mapping: true, ..common::gpu::test_options() };
+    let Some(mut in_order) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", in_order) else {
+        return;
+    };
     assert!(!staged.gpu().unwrap().maps_buffers_directly());
     if mapped.gpu().unwrap().is_software() {
         assert!(mapped.gpu().unwrap().maps_buffers_directly(), "lavapipe shares the host's memory: buffers are mapped");
@@ -77,7 +82,7 @@ fn staged_and_mapped_transfers_agree() {
         let b = mapped.log_psi_candidates(&scene, &cands).unwrap();
         let task = verify::tasks_of(&scene)[0];
         let c = mapped.utilities(&scene, &cands, task).unwrap();
-        for ev in [&mut staged, &mut staged_split] {
+        for ev in [&mut staged, &mut staged_split, &mut in_order] {
             assert_eq!(ev.log_psi_grid(&scene, &grid, TargetSelection::Target(0)).unwrap(), a, "grid of scene {i}");
             assert_eq!(ev.log_psi_candidates(&scene, &cands).unwrap(), b, "candidates of scene {i}");
             assert_eq!(ev.utilities(&scene, &cands, task).unwrap(), c, "utilities of scene {i}");
@@ -158,20 +163,21 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
 }
 
 /// `log_psi_candidates_into` a vector reused across calls of other lengths (and holding stale
-/// values) gives the values of a fresh call, on the fast CPU path and on the GPU (mapped, and
-/// staged in chunks), and leaves the vector empty after an error.
+/// values) gives the values of a fresh call, on the fast CPU path and on the GPU (mapped, staged
+/// in chunks, and mapped but used in order, in chunks), and leaves the vector empty after an error.
 #[test]
 fn psi_into_a_reused_vector_equals_a_fresh_call() {
     let name = "psi_into_a_reused_vector_equals_a_fresh_call";
-    let (Some(mut mapped), Some(mut split)) = (
+    let (Some(mut mapped), Some(mut split), Some(mut in_order)) = (
         common::gpu::gpu_evaluator_with(name, common::gpu::test_options()),
         common::gpu::gpu_evaluator_with(name, GpuOptions { staging_only: true, ..tiny() }),
+        common::gpu::gpu_evaluator_with(name, GpuOptions { in_order_mapping: true, ..tiny() }),
     ) else {
         return;
     };
     let mut cpu = common::gpu::cpu_evaluator();
     let (scene, _, _, _) = verify::workload(7, 3);
-    for ev in [&mut cpu, &mut mapped, &mut split] {
+    for ev in [&mut cpu, &mut mapped, &mut split, &mut in_order] {
         let mut out = vec![f32::NAN; 17];
         for (n, seed) in [(3000, 1), (700, 2), (3000, 3), (0, 4), (1200, 5)] {
             let cands = verify::random_candidates(&scene, n, seed);

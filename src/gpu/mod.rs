@@ -39,6 +39,11 @@ pub struct GpuOptions {
     /// Move the candidates and the results through staging buffers even where the adapter shares
     /// the host's memory (the path of discrete GPUs; tests of it on lavapipe).
     pub staging_only: bool,
+    /// Where the buffers are mapped directly, write and read them only in order, as on an
+    /// integrated GPU (whose mapped memory may be uncached or write-combined, where scattered
+    /// writes and gathered reads are slow); tests of that path on lavapipe. A CPU adapter's
+    /// mapped memory is the host's own, which the tiled ln Ψ fills and reads out of order.
+    pub in_order_mapping: bool,
 }
 
 impl GpuOptions {
@@ -222,12 +227,19 @@ pub struct GpuContext {
     /// The adapter shares the host's memory (a CPU or integrated GPU) and maps the candidate, side
     /// and output buffers directly: one copy each way instead of two (through staging buffers).
     mapped: bool,
+    /// The mapped buffers are ordinary host memory (a CPU adapter, unless
+    /// [`GpuOptions::in_order_mapping`]): the tiled ln Ψ scatters its candidates into the mapped
+    /// candidate buffer and gathers its rows out of the mapped output; otherwise it packs and
+    /// gathers in host memory and copies in order.
+    mapped_is_host_memory: bool,
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
     reach_masks: ReachMasks,
-    /// The candidates of a chunk packed on the host before they are staged (adapters that do not
-    /// map the candidate buffer).
+    /// The candidates of a chunk packed on the host before they are written in order (adapters
+    /// whose mapped memory is not the host's own, or that map nothing).
     host_candidates: Vec<Candidate>,
+    /// A mapped output copied out in order before its rows are gathered (see `read_back_rows`).
+    host_values: Vec<f32>,
     /// For a kernel that writes its outputs in its own order of the items (ln Ψ: the tiled
     /// order), the row of that order each item of the request lands in; kept between calls.
     output_rows: Vec<u32>,
@@ -295,6 +307,8 @@ impl GpuContext {
         let shares_memory = matches!(adapter.get_info().device_type, wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu);
         let mapped =
             shares_memory && !options.staging_only && adapter.features().contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS);
+        let mapped_is_host_memory =
+            mapped && adapter.get_info().device_type == wgpu::DeviceType::Cpu && !options.in_order_mapping;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("permap"),
             required_features: if mapped { wgpu::Features::MAPPABLE_PRIMARY_BUFFERS } else { wgpu::Features::empty() },
@@ -364,9 +378,11 @@ impl GpuContext {
             max_buffer: limits.max_buffer_size,
             max_groups,
             mapped,
+            mapped_is_host_memory,
             scratch: CoherentScratch::default(),
             reach_masks: ReachMasks::default(),
             host_candidates: Vec::new(),
+            host_values: Vec::new(),
             output_rows: Vec::new(),
             clock: None,
         })
@@ -691,17 +707,25 @@ impl GpuContext {
     /// `out` (request order) from them, row `r` from the kernel's row `output_rows[r]`, in
     /// parallel. (Gathering into `out` in order took lavapipe 8 ms for 10⁶ rows of 10, scattering
     /// the kernel's rows 13-14 ms.)
-    fn read_back_rows(&self, slot: Slot, first_row: usize, rows: usize, per_row: usize, out: &mut [f32]) -> Result<()> {
+    fn read_back_rows(&mut self, slot: Slot, first_row: usize, rows: usize, per_row: usize, out: &mut [f32]) -> Result<()> {
         use rayon::prelude::*;
         if rows == 0 || per_row == 0 {
             return Ok(());
         }
+        // A mapped output that may be uncached memory is copied out in order first.
+        let copy_first = self.mapped && !self.mapped_is_host_memory;
+        let mut host = std::mem::take(&mut self.host_values);
         let buffer = self.buffer(slot);
         let slice = buffer.slice(0..(rows * per_row * 4) as u64);
         self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
         {
             let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
-            let values: &[f32] = bytemuck::cast_slice(&view[..]);
+            let mut values: &[f32] = bytemuck::cast_slice(&view[..]);
+            if copy_first {
+                host.clear();
+                host.extend_from_slice(values);
+                values = &host;
+            }
             let from = &self.output_rows[first_row..first_row + rows];
             let out = &mut out[first_row * per_row..(first_row + rows) * per_row];
             out.par_chunks_mut(per_row * 4096).zip(from.par_chunks(4096)).for_each(|(out, from)| {
@@ -712,6 +736,7 @@ impl GpuContext {
             });
         }
         buffer.unmap();
+        self.host_values = host;
         Ok(())
     }
 
@@ -853,24 +878,26 @@ impl GpuContext {
     }
 
     /// Writes `n` candidates into the candidate buffer through `fill`, which must write every
-    /// slot it is given: straight into the mapped buffer where the adapter maps it, otherwise
-    /// into host memory and then through the staging buffer (scattered writes into a staging
-    /// buffer, which may be write-combined memory, would be slow).
+    /// slot it is given: straight into the mapped buffer where that is host memory, otherwise
+    /// into host memory and then in order into the mapped or the staging buffer (scattered writes
+    /// into memory that may be write-combined would be slow).
     fn write_candidates_with(&mut self, n: usize, fill: impl FnOnce(&DisjointSlots<Candidate>)) -> Result<()> {
         let bytes = (n * size_of::<Candidate>()) as u64;
         if bytes == 0 {
             fill(&DisjointSlots::new(&mut []));
             return Ok(());
         }
-        if !self.mapped {
+        if !self.mapped_is_host_memory {
             let mut host = std::mem::take(&mut self.host_candidates);
             if host.len() < n {
                 host.resize(n, bytemuck::Zeroable::zeroed());
             }
             fill(&DisjointSlots::new(&mut host[..n]));
-            let staged = self.stage(Slot::Candidates, &[bytemuck::cast_slice(&host[..n])]);
+            let bytes: &[u8] = bytemuck::cast_slice(&host[..n]);
+            let written =
+                if self.mapped { self.write_mapped(Slot::Candidates, &[bytes]) } else { self.stage(Slot::Candidates, &[bytes]) };
             self.host_candidates = host;
-            return staged;
+            return written;
         }
         let buffer = self.buffer(Slot::Candidates);
         let slice = buffer.slice(0..bytes);
