@@ -133,12 +133,29 @@ impl Evaluator {
 
     /// `ln Ψ` at every cell of `grid` (x fastest), for one target or reduced over targets.
     pub fn log_psi_grid(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection) -> Result<Vec<f32>> {
-        let packed = PackedScene::new(scene)?;
-        packed.check_selection(sel)?;
-        match &mut self.gpu {
-            Some(g) => on_gpu(g, |g| g.log_psi_grid(&packed, grid, sel)),
-            None => Ok(fast::psi_grid(&packed, grid, sel)),
+        let mut values = crate::bigvec::with_capacity_f32(grid.cell_count());
+        self.log_psi_grid_into(scene, grid, sel, &mut values)?;
+        Ok(values)
+    }
+
+    /// [`Evaluator::log_psi_grid`] into `values`, which then holds just those values (empty after
+    /// an error) and keeps its memory: a loop that passes the same vector touches no new pages
+    /// (67 MB for 256³ cells).
+    pub fn log_psi_grid_into(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection, values: &mut Vec<f32>) -> Result<()> {
+        let run = PackedScene::new(scene).and_then(|packed| {
+            packed.check_selection(sel)?;
+            match &mut self.gpu {
+                Some(g) => on_gpu(g, |g| g.log_psi_grid_into(&packed, grid, sel, values)),
+                None => {
+                    fast::psi_grid_into(&packed, grid, sel, values);
+                    Ok(())
+                }
+            }
+        });
+        if run.is_err() {
+            values.clear();
         }
+        run
     }
 
     /// `ln Ψ_k(q)` for every (candidate, target) pair, candidate-major (`[c * n_targets + k]`).

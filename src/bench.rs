@@ -380,8 +380,11 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         let evals = (cells * factors_per_pair(scene)) as f64;
         let sel = TargetSelection::Target(0);
         for &path in &config.paths {
-            let grid_psi = |ev: &mut Evaluator| {
-                std::hint::black_box(ev.log_psi_grid(scene, &grid, sel)?);
+            // Into one vector kept across the calls, as for ln Ψ of candidate sets.
+            let mut values = Vec::new();
+            let mut grid_psi = |ev: &mut Evaluator| {
+                ev.log_psi_grid_into(scene, &grid, sel, &mut values)?;
+                std::hint::black_box(&values);
                 Ok(())
             };
             let (seconds, phases) = match path {
@@ -398,7 +401,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                 Path::Cpu => (median_seconds(repeats, || grid_psi(&mut cpu))?, None),
                 Path::Gpu => match gpu.as_mut() {
                     None => continue,
-                    Some(g) => (median_seconds(repeats, || grid_psi(g))?, median_phases(g, repeats, grid_psi)?),
+                    Some(g) => (median_seconds(repeats, || grid_psi(g))?, median_phases(g, repeats, &mut grid_psi)?),
                 },
             };
             push(&mut rows, &mut log, path, workload, cells, seconds, evals, phases);

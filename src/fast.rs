@@ -429,15 +429,21 @@ macro_rules! with_dims {
 
 /// Twin of the `psi_grid` kernel: ln Ψ at every cell of `grid` (x fastest) for `sel`.
 pub fn psi_grid(scene: &PackedScene, grid: &Grid, sel: TargetSelection) -> Vec<f32> {
+    let mut out = crate::bigvec::zeroed_f32(grid.cell_count());
+    psi_grid_into(scene, grid, sel, &mut out);
+    out
+}
+
+/// [`psi_grid`] into `out`, which then holds just those values and keeps its memory.
+pub fn psi_grid_into(scene: &PackedScene, grid: &Grid, sel: TargetSelection, out: &mut Vec<f32>) {
     let params = scene.grid_params(grid, sel);
     let n = grid.cell_count();
-    let mut out = crate::bigvec::zeroed_f32(n);
+    crate::bigvec::resize_f32(out, n);
     let (nx, rows) = (grid.nx, n / grid.nx.max(1));
     let band = TILE_ROWS.min(rows.max(1)) * nx;
     out.par_chunks_mut(band).enumerate().for_each_init(Reach::default, |reach, (t, band_out)| {
         with_dims!(scene, D3, with_best_isa!(psi_grid_band::<D3>(scene, reach, &params, t * TILE_ROWS, band_out)))
     });
-    out
 }
 
 /// Rows (of x) and columns of the grid tiles that [`psi_grid`] culls the factors for.

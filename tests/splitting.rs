@@ -162,8 +162,8 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
     let _ = Task::Metric;
 }
 
-/// `log_psi_candidates_into` a vector reused across calls of other lengths (and holding stale
-/// values) gives the values of a fresh call, on the fast CPU path and on the GPU (mapped, staged
+/// `log_psi_candidates_into` (and `log_psi_grid_into`) a vector reused across calls of other
+/// lengths (and holding stale values) gives the values of a fresh call, on the fast CPU path and on the GPU (mapped, staged
 /// in chunks, and mapped but used in order, in chunks), and leaves the vector empty after an error.
 #[test]
 fn psi_into_a_reused_vector_equals_a_fresh_call() {
@@ -186,6 +186,16 @@ fn psi_into_a_reused_vector_equals_a_fresh_call() {
             assert_eq!(out.len(), n * scene.targets.len());
             assert!(out.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()), "{}: {n} candidates", ev.describe());
         }
+        // Grids likewise, into the same vector (of another length).
+        for (nx, ny) in [(90, 40), (30, 20), (90, 40)] {
+            let grid = Grid::new(scene.dims, scene.bounds, nx, ny, 3).unwrap();
+            for sel in [TargetSelection::Target(1), TargetSelection::Reduce(Reduction::Max)] {
+                ev.log_psi_grid_into(&scene, &grid, sel, &mut out).unwrap();
+                let fresh = ev.log_psi_grid(&scene, &grid, sel).unwrap();
+                assert_eq!(out.len(), grid.cell_count());
+                assert!(out.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()), "{}: grid {nx} x {ny}", ev.describe());
+            }
+        }
     }
     // An error leaves nothing half-written: a scene with more factors than 4 KiB bindings hold.
     let (mut big, _, _, _) = verify::workload(5, 0);
@@ -194,6 +204,13 @@ fn psi_into_a_reused_vector_equals_a_fresh_call() {
     let mut out = vec![1.0f32; 50];
     assert!(split.log_psi_candidates_into(&big, &verify::random_candidates(&big, 10, 1), &mut out).is_err());
     assert!(out.is_empty(), "a failed call leaves the vector empty");
+    let grid = Grid::new(big.dims, big.bounds, 20, 20, 3).unwrap();
+    out.push(1.0);
+    assert!(split.log_psi_grid_into(&big, &grid, TargetSelection::Target(0), &mut out).is_err());
+    assert!(out.is_empty(), "a failed grid leaves the vector empty");
+    out.push(1.0);
+    assert!(mapped.log_psi_grid_into(&scene, &grid, TargetSelection::Target(99), &mut out).is_err(), "no target 99");
+    assert!(out.is_empty(), "a refused grid leaves the vector empty");
 }
 
 #[test]

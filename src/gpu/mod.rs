@@ -770,9 +770,10 @@ impl GpuContext {
         let values = (total * out_per_item) as usize;
         if permuted {
             crate::bigvec::resize_f32(out, values);
+        } else if out.capacity() < values {
+            *out = crate::bigvec::with_capacity_f32(values);
         } else {
             out.clear();
-            out.reserve(values);
         }
         self.output_rows.clear();
         let mut start = 0;
@@ -810,6 +811,21 @@ impl GpuContext {
 
     /// `ln Ψ` at every cell of `grid` (x fastest) for `sel`; see [`crate::fast::psi_grid`].
     pub fn log_psi_grid(&mut self, scene: &PackedScene, grid: &Grid, sel: TargetSelection) -> Result<Vec<f32>> {
+        let mut values = crate::bigvec::with_capacity_f32(grid.cell_count());
+        self.log_psi_grid_into(scene, grid, sel, &mut values)?;
+        Ok(values)
+    }
+
+    /// [`GpuContext::log_psi_grid`] into `values`, which then holds just those values (empty
+    /// after an error) and keeps its memory between calls.
+    pub fn log_psi_grid_into(
+        &mut self,
+        scene: &PackedScene,
+        grid: &Grid,
+        sel: TargetSelection,
+        values: &mut Vec<f32>,
+    ) -> Result<()> {
+        values.clear();
         scene.check_selection(sel)?;
         let total = grid.cell_count() as u64;
         if total > u32::MAX as u64 {
@@ -828,8 +844,7 @@ impl GpuContext {
         let mask_bytes = ReachMasks::layout(scene).1 as u64 * 4;
         let most_blocks = (self.max_groups as u64).pow(2).min((self.max_binding / mask_bytes).max(1));
         let mut masks = std::mem::take(&mut self.reach_masks);
-        let mut values = crate::bigvec::with_capacity_f32(total as usize);
-        let run = self.run_chunked(Kernel::PsiGrid, (total, chunk, 1), false, &mut values, |ctx, start, most| {
+        let run = self.run_chunked(Kernel::PsiGrid, (total, chunk, 1), false, values, |ctx, start, most| {
             let blocks = |n: u64| {
                 let (first, counts) = chunk_blocks(&base, start, n);
                 (first, counts, counts.iter().map(|&c| c as u64).product::<u64>())
@@ -862,7 +877,11 @@ impl GpuContext {
             Ok((fits, params))
         });
         self.reach_masks = masks;
-        run.map(|()| values)
+        if run.is_err() {
+            // Nothing half-written.
+            values.clear();
+        }
+        run
     }
 
     /// Uploads `cands` into the candidate buffer and the `side` parts one after the other (the
