@@ -3,7 +3,9 @@
 //! The workload (seeded): a 10 m × 10 m (× 3 m in 3D) room with 10 targets, 10 occluders,
 //! 2 lights (one point, one directional) and 50 previous poses, every factor family on. Each path
 //! (the `f64` reference, the fast CPU path, the GPU path) is timed end to end on the same inputs:
-//! for the GPU that includes the upload of the candidates and the readback of the result.
+//! for the GPU that includes the upload of the candidates and the readback of the result. The fast
+//! and GPU paths write ln Ψ (of candidate sets and of grids) into one output vector kept across
+//! the timed calls, as a planning loop would; the reference returns a fresh one each time.
 
 use std::time::Instant;
 
