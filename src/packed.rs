@@ -11,7 +11,7 @@ use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
 use crate::reach::{Ball, TileGrid, widen};
-use crate::scatter::{DisjointSlots, SortScratch, counting_sort, counting_sort_with};
+use crate::scatter::{DisjointSlots, SortScratch, counting_sort_with};
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
 /// Invocations per workgroup of every kernel (injected into the WGSL as `WORKGROUP_SIZE`).
@@ -527,37 +527,61 @@ impl PackedScene {
                 }
             },
         );
-        (0..n_groups)
-            .map(|g| {
-                // (A part that holds none of the group's slots has an empty box: +inf..-inf.)
-                let (lo, hi) = boxes.iter().fold(empty, |(lo, hi), part| {
-                    let (plo, phi) = part[g];
-                    (std::array::from_fn(|j| lo[j].min(plo[j])), std::array::from_fn(|j| hi[j].max(phi[j])))
-                });
-                Ball::around_box(lo, hi)
-            })
-            .collect()
+        merged_balls(&boxes, n_groups)
     }
 
     /// Packs the candidates into `scratch` in a coherent order that puts similar views next to
-    /// each other (`scratch.packed`, and `scratch.pitches`, empty in 2D): a counting sort by (cell
-    /// of a 32 x 32 (x 8) grid over the scene's bounds, heading in 32 bins (x pitch in 4)).
-    /// Neighbouring candidates then see the same targets, so the utility kernel's per-target work
-    /// is uniform across a SIMD batch or warp and skips the targets none of them sees. Every
-    /// candidate is still evaluated and keeps its request index ([`Candidate::index`]); only the
-    /// order changes. The sort ([`counting_sort`]) runs in parallel, reading the request in order;
-    /// the scratch keeps its memory, so repeated calls at one size allocate nothing.
+    /// each other (`scratch.packed`, and `scratch.pitches`, empty in 2D); see
+    /// [`PackedScene::candidates_coherent_into`]. The scratch keeps its memory, so repeated calls
+    /// at one size allocate nothing.
     pub fn candidates_coherent(&self, cands: &[Viewpoint], scratch: &mut CoherentScratch) {
-        use rayon::prelude::*;
+        let n = cands.len();
+        let mut packed = std::mem::take(&mut scratch.packed);
+        packed.clear();
+        packed.reserve(n);
+        let slots = DisjointSlots::uninit(&mut packed.spare_capacity_mut()[..n]);
+        self.candidates_coherent_into(cands, &slots, None, None, scratch);
+        // SAFETY: the sort wrote every one of the n slots.
+        unsafe { packed.set_len(n) };
+        scratch.packed = packed;
+    }
+
+    /// Packs the candidates into the slots of `out` in a coherent order that puts similar views
+    /// next to each other: a counting sort by (cell of a 32 x 32 (x 8) grid over the scene's
+    /// bounds, heading in 32 bins (x pitch in 4)). Neighbouring candidates then see the same
+    /// targets, so the utility kernel's per-target work is uniform across a SIMD batch or warp and
+    /// skips the targets none of them sees. Every candidate is still evaluated and keeps its
+    /// request index ([`Candidate::index`]); only the order changes. `scratch.pitches` (3D: one
+    /// per candidate; 2D: none) receives each slot's pitch (`scratch.packed` is left alone); with
+    /// `rows`, `rows[i]` receives candidate `i`'s slot; with `group`, the balls around each `group`
+    /// consecutive slots' positions come back (otherwise none). One parallel sort reading the
+    /// request in order writes them all, so `out` can be the mapped buffer the kernel reads.
+    pub fn candidates_coherent_into(
+        &self,
+        cands: &[Viewpoint],
+        out: &DisjointSlots<Candidate>,
+        rows: Option<&mut [u32]>,
+        group: Option<usize>,
+        scratch: &mut CoherentScratch,
+    ) -> Vec<Ball> {
         use std::f64::consts::{FRAC_PI_2, PI, TAU};
         const CELLS: usize = 32;
         const HEADINGS: usize = 32;
+        let n = cands.len();
         let (nz, pitch_bins) = if self.dims == 3 { (8, 4) } else { (1, 1) };
+        assert!(out.len() == n && rows.as_ref().is_none_or(|r| r.len() == n), "one slot and one row per candidate");
+        let CoherentScratch { sort, starts, pitches, .. } = scratch;
+        pitches.clear();
+        pitches.resize(if self.dims == 3 { n } else { 0 }, 0.0);
         let n_keys = CELLS * CELLS * nz * HEADINGS * pitch_bins;
         let extent = (self.bounds_max - self.bounds_min).map(|e| e.max(1e-12));
-        // Bin `v` of the range from `lo` over `e` into `n` bins (the division hoisted).
-        let bins = |lo: f64, e: f64, n: usize| (lo, n as f64 / e, n as isize - 1);
-        let bin = |v: f64, (lo, scale, last): (f64, f64, isize)| (((v - lo) * scale) as isize).clamp(0, last) as usize;
+        // Bin `v` of the range from `lo` over `e` into `n` bins (the division hoisted), clamped in
+        // `f64` (NaN to bin 0) and truncated, as `TileGrid::tile_of`.
+        let bins = |lo: f64, e: f64, n: usize| (lo, n as f64 / e, (n - 1) as f64);
+        let bin = |v: f64, (lo, scale, last): (f64, f64, f64)| {
+            // SAFETY: clamped to 0..=last (at most 31), so the conversion is exact.
+            unsafe { ((v - lo) * scale).max(0.0).min(last).to_int_unchecked::<u32>() as usize }
+        };
         let (bx, by) = (bins(self.bounds_min.x, extent.x, CELLS), bins(self.bounds_min.y, extent.y, CELLS));
         let (bz, bh, bp) = (bins(self.bounds_min.z, extent.z, nz), bins(0.0, TAU, HEADINGS), bins(-FRAC_PI_2, PI, pitch_bins));
         let key = |c: &Viewpoint| {
@@ -567,13 +591,52 @@ impl PackedScene {
             let ip = bin(c.pitch, bp);
             ((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32
         };
-        let CoherentScratch { sort, starts, packed, pitches } = scratch;
-        counting_sort(cands.len(), n_keys, |i| key(&cands[i]), |i| self.candidate(i, &cands[i]), sort, packed, starts);
-        pitches.clear();
-        if self.dims == 3 {
-            pitches.par_extend(packed.par_iter().with_min_len(4096).map(|c| cands[c.index as usize].pitch as f32));
-        }
+        let n_groups = group.map_or(0, |g| n.div_ceil(g));
+        let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let pitch_slots = DisjointSlots::new(pitches);
+        let row_slots = rows.map(DisjointSlots::new);
+        let boxes = counting_sort_with(
+            n,
+            n_keys,
+            |i| key(&cands[i]),
+            sort,
+            starts,
+            || vec![empty; n_groups],
+            |boxes, i, slot| {
+                let c = self.candidate(i, &cands[i]);
+                if let Some(g) = group {
+                    let (lo, hi) = &mut boxes[slot / g];
+                    widen(lo, hi, c.relative_position());
+                }
+                // SAFETY: the sort hands every slot to exactly one call, and each i to one.
+                unsafe {
+                    out.write(slot, c);
+                    if !pitch_slots.is_empty() {
+                        pitch_slots.write(slot, cands[i].pitch as f32);
+                    }
+                    if let Some(rows) = &row_slots {
+                        rows.write(i, slot as u32);
+                    }
+                }
+            },
+        );
+        merged_balls(&boxes, n_groups)
     }
+}
+
+/// The ball around each group's box, the boxes of the sort's parts merged (a part that holds none
+/// of a group's slots has an empty box: +inf..-inf).
+fn merged_balls(parts: &[Vec<([f64; 3], [f64; 3])>], n_groups: usize) -> Vec<Ball> {
+    let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    (0..n_groups)
+        .map(|g| {
+            let (lo, hi) = parts.iter().fold(empty, |(lo, hi), part| {
+                let (plo, phi) = part[g];
+                (std::array::from_fn(|j| lo[j].min(plo[j])), std::array::from_fn(|j| hi[j].max(phi[j])))
+            });
+            Ball::around_box(lo, hi)
+        })
+        .collect()
 }
 
 /// The host memory of [`PackedScene::candidates_coherent`] (and of the sort of

@@ -57,7 +57,7 @@ fn candidate_sets_match(ev: &mut Evaluator, path: &str) {
         let c = verify::check_candidates(ev, &scene, &cands).unwrap();
         assert!(c.passed(), "{path} {dims}D: {}", c.summary());
         for task in verify::tasks_of(&scene) {
-            let c = verify::check_utilities(ev, &scene, &cands[..2000], task, None).unwrap();
+            let c = verify::check_utilities(ev, &scene, &cands, task, None).unwrap();
             assert!(c.passed(), "{path} {dims}D {task:?} utilities: {}", c.summary());
         }
     }

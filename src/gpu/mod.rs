@@ -1112,8 +1112,23 @@ impl GpuContext {
         self.ensure(Slot::Readback, rb_bytes)?;
         // A coherent order (similar views side by side): the kernel's per-target branch then skips
         // the targets no candidate of a SIMD batch (warp) sees. The kernel reports request indices.
+        // One chunk on a CPU adapter: the sort writes straight into the mapped candidate buffer,
+        // with each candidate's slot and the workgroups' balls; otherwise into host memory, then
+        // chunk by chunk into the buffers.
         let mut scratch = std::mem::take(&mut self.scratch);
-        scene.candidates_coherent(cands, &mut scratch);
+        let group = UTILITY_ITEMS_PER_WORKGROUP as usize;
+        let direct = chunk >= total && self.mapped_is_host_memory;
+        let mut rows = std::mem::take(&mut self.output_rows);
+        let mut balls = Vec::new();
+        if direct {
+            scratch.packed.clear();
+            rows.resize(cands.len(), 0);
+            self.write_candidates_with(cands.len(), |slots| {
+                balls = scene.candidates_coherent_into(cands, slots, Some(&mut rows), Some(group), &mut scratch);
+            })?;
+        } else {
+            scene.candidates_coherent(cands, &mut scratch);
+        }
         self.clock_mark(Phase::Pack)?;
         let (packed, pitches): (_, &[u8]) = (&scratch.packed, bytemuck::cast_slice(&scratch.pitches));
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
@@ -1125,9 +1140,15 @@ impl GpuContext {
             let (s, e) = (start as usize, (start + n) as usize);
             // The side input: the chunk's pitches (3D), then its workgroups' reach masks.
             let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
-            masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), UTILITY_ITEMS_PER_WORKGROUP as usize);
-            self.clock_mark(Phase::Pack)?;
-            self.upload_candidates(&packed[s..e], &[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
+            if direct {
+                masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+                self.clock_mark(Phase::Pack)?;
+                self.upload_side(&[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
+            } else {
+                masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), group);
+                self.clock_mark(Phase::Pack)?;
+                self.upload_candidates(&packed[s..e], &[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
+            }
             self.clock_mark(Phase::Upload)?;
             let params = Params {
                 n_items: n as u32,
@@ -1162,8 +1183,14 @@ impl GpuContext {
         self.clock_mark(Phase::Readback)?;
         // The utilities come back in the coherent order: put each at its request index.
         let mut utilities = crate::bigvec::zeroed_f32(if write_all { total as usize } else { 0 });
-        for (j, &w) in words[..utilities.len()].iter().enumerate() {
-            utilities[packed[j].index as usize] = f32::from_bits(w);
+        if direct {
+            for (i, u) in utilities.iter_mut().enumerate() {
+                *u = f32::from_bits(words[rows[i] as usize]);
+            }
+        } else {
+            for (j, &w) in words[..utilities.len()].iter().enumerate() {
+                utilities[packed[j].index as usize] = f32::from_bits(w);
+            }
         }
         let results: &[ArgmaxPartial] = bytemuck::cast_slice(&words[results_at as usize / 4..]);
         let mut best: Option<Best> = None;
@@ -1177,6 +1204,7 @@ impl GpuContext {
         }
         self.scratch = scratch;
         self.reach_masks = masks;
+        self.output_rows = rows;
         Ok((utilities, best))
     }
 }
