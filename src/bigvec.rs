@@ -16,8 +16,8 @@ pub fn zeroed_f32(n: usize) -> Vec<f32> {
 }
 
 /// `v` made `n` values long for a caller that overwrites all of them: a vector too small is
-/// replaced by [`zeroed_f32`] (on huge pages; the scattered writes of a permuted result into 4 KiB
-/// pages missed the TLB: 12 ms instead of 6 for 40 MB here), otherwise it keeps its memory.
+/// replaced by [`zeroed_f32`] (on huge pages, so its first fill takes few page faults), otherwise
+/// it keeps its memory.
 pub fn resize_f32(v: &mut Vec<f32>, n: usize) {
     if v.capacity() < n {
         *v = zeroed_f32(n);

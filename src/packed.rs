@@ -481,12 +481,12 @@ impl PackedScene {
     /// into tiles of about [`GPU_POINTS_PER_TILE`] nearby candidates ([`TileGrid`]; tile by tile x
     /// fastest, in request order within a tile), each keeping its request index, and sets
     /// `rows[i]` to `first_index` plus candidate `i`'s slot (its row in the tiled order of the
-    /// whole request, whose chunks are consecutive). Returns the ball around each `group` consecutive slots'
-    /// positions ([`Candidate::relative_position`]): the GPU's `ln Ψ` visits, for each workgroup of
-    /// consecutive candidates, only the factors that reach their ball
+    /// whole request, whose chunks are consecutive). Returns the ball around each `group`
+    /// consecutive slots' positions ([`Candidate::relative_position`]): the GPU's `ln Ψ` visits,
+    /// for each workgroup of consecutive candidates, only the factors that reach their ball
     /// ([`crate::reach::ReachMasks`]), and compact tiles keep those balls small. No pitches (`ln Ψ`
-    /// does not depend on the orientation). One parallel counting sort reading the request in order
-    /// writes the candidates, their indices and the balls' boxes, so `out` can be the mapped
+    /// does not depend on the orientation). One parallel counting sort reading the request in
+    /// order writes the candidates, their rows and the balls' boxes, so `out` can be the mapped
     /// buffer the kernel reads; the scratch keeps its memory between calls.
     pub fn candidates_tiled(
         &self,

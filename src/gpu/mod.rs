@@ -42,7 +42,8 @@ pub struct GpuOptions {
     /// Where the buffers are mapped directly, write and read them only in order, as on an
     /// integrated GPU (whose mapped memory may be uncached or write-combined, where scattered
     /// writes and gathered reads are slow); tests of that path on lavapipe. A CPU adapter's
-    /// mapped memory is the host's own, which the tiled ln Ψ fills and reads out of order.
+    /// mapped memory is the host's own, which the sorts of ln Ψ and of the utility fill out of
+    /// order, and ln Ψ's readback reads out of order.
     pub in_order_mapping: bool,
 }
 
@@ -228,9 +229,9 @@ pub struct GpuContext {
     /// and output buffers directly: one copy each way instead of two (through staging buffers).
     mapped: bool,
     /// The mapped buffers are ordinary host memory (a CPU adapter, unless
-    /// [`GpuOptions::in_order_mapping`]): the tiled ln Ψ scatters its candidates into the mapped
-    /// candidate buffer and gathers its rows out of the mapped output; otherwise it packs and
-    /// gathers in host memory and copies in order.
+    /// [`GpuOptions::in_order_mapping`]): ln Ψ and the utility (of one chunk) sort their
+    /// candidates straight into the mapped candidate buffer, and ln Ψ gathers its rows out of the
+    /// mapped output; otherwise they pack and gather in host memory and copy in order.
     mapped_is_host_memory: bool,
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
