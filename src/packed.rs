@@ -532,8 +532,8 @@ impl PackedScene {
 
     /// Packs the candidates into `scratch` in a coherent order that puts similar views next to
     /// each other (`scratch.packed`, and `scratch.pitches`, empty in 2D); see
-    /// [`PackedScene::candidates_coherent_into`]. The scratch keeps its memory, so repeated calls
-    /// at one size allocate nothing.
+    /// [`PackedScene::candidates_coherent_into`]. The scratch keeps its memory between calls (the
+    /// candidates, pitches and the sort's keys; only the sort's per-thread parts are new each call).
     pub fn candidates_coherent(&self, cands: &[Viewpoint], scratch: &mut CoherentScratch) {
         let n = cands.len();
         let mut packed = std::mem::take(&mut scratch.packed);
