@@ -56,21 +56,6 @@ impl<'a, T> DisjointSlots<'a, T> {
         // SAFETY: in bounds (asserted); exclusive by the caller's promise.
         unsafe { self.ptr.add(i).write(value) };
     }
-
-    /// Copies `values` into slots `at .. at + values.len()`.
-    ///
-    /// # Safety
-    /// No other task may read or write those slots while the output is shared.
-    #[inline(always)]
-    pub unsafe fn write_slice(&self, at: usize, values: &[T])
-    where
-        T: Copy,
-    {
-        assert!(at + values.len() <= self.len, "slots {at}..{} of {}", at + values.len(), self.len);
-        // SAFETY: in bounds (asserted); exclusive by the caller's promise; `values` is another
-        // allocation (the output is mutably borrowed).
-        unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), self.ptr.add(at), values.len()) };
-    }
 }
 
 /// The memory of [`counting_sort`], kept between calls.
