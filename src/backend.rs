@@ -133,7 +133,8 @@ impl Evaluator {
 
     /// `ln Ψ` at every cell of `grid` (x fastest), for one target or reduced over targets.
     pub fn log_psi_grid(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection) -> Result<Vec<f32>> {
-        let mut values = crate::bigvec::with_capacity_f32(grid.cell_count());
+        // (Zeroed lazily by the system: the CPU path overwrites it in place, the GPU path refills it.)
+        let mut values = crate::bigvec::zeroed_f32(grid.cell_count());
         self.log_psi_grid_into(scene, grid, sel, &mut values)?;
         Ok(values)
     }
@@ -169,7 +170,7 @@ impl Evaluator {
     /// after an error). A loop that passes the same vector each time reuses its memory: for 10⁶
     /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md).
     pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
-        let run = PackedScene::new(scene).and_then(|packed| match &mut self.gpu {
+        let run = check_planar(scene, cands).and_then(|()| PackedScene::new(scene)).and_then(|packed| match &mut self.gpu {
             Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
             None => {
                 fast::psi_candidates_into(&packed, cands, out);
@@ -184,6 +185,7 @@ impl Evaluator {
 
     /// The utility `U(q)` of every candidate (MODEL.md: the sum of the gains of the visible targets).
     pub fn utilities(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Vec<f32>> {
+        check_planar(scene, cands)?;
         let packed = PackedScene::new(scene)?;
         packed.check_task(task)?;
         match self.gpu_for(cands.len()) {
@@ -195,6 +197,7 @@ impl Evaluator {
     /// The candidate with the largest utility (ties: the lowest index). Only the best comes back
     /// from the GPU.
     pub fn best(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Best> {
+        check_planar(scene, cands)?;
         let packed = PackedScene::new(scene)?;
         packed.check_task(task)?;
         if cands.is_empty() {
@@ -213,6 +216,30 @@ impl Evaluator {
             return None;
         }
         Some(gpu)
+    }
+}
+
+/// A 2D scene's viewpoints are `x, y, heading` (SCENE.md): one with a z other than 0 is refused,
+/// naming it (the fast and GPU paths evaluate 2D scenes in the plane, the reference in space, so
+/// they would disagree on it).
+fn check_planar(scene: &Scene, cands: &[Viewpoint]) -> Result<()> {
+    use rayon::prelude::*;
+    if scene.dims != 2 {
+        return Ok(());
+    }
+    // Parts of 16 384 candidates scanned by a plain loop (a per-candidate parallel search cost
+    // 10-15 ms for 10⁶; this, a few).
+    const PART: usize = 1 << 14;
+    let off_plane = |c: &Viewpoint| c.position.z != 0.0;
+    match cands.par_chunks(PART).position_first(|part| part.iter().any(off_plane)) {
+        None => Ok(()),
+        Some(p) => {
+            let i = p * PART + cands[p * PART..].iter().position(off_plane).expect("the part holds one");
+            Err(PermapError::InvalidRequest(format!(
+                "candidate {i} has z = {} in a 2D scene (2D viewpoints are x, y and a heading; z must be 0)",
+                cands[i].position.z
+            )))
+        }
     }
 }
 

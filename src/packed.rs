@@ -492,7 +492,7 @@ impl PackedScene {
         &self,
         cands: &[Viewpoint],
         first_index: usize,
-        out: &DisjointSlots<Candidate>,
+        out: &mut DisjointSlots<Candidate>,
         rows: &mut [u32],
         group: usize,
         scratch: &mut CoherentScratch,
@@ -539,8 +539,8 @@ impl PackedScene {
         let mut packed = std::mem::take(&mut scratch.packed);
         packed.clear();
         packed.reserve(n);
-        let slots = DisjointSlots::uninit(&mut packed.spare_capacity_mut()[..n]);
-        self.candidates_coherent_into(cands, &slots, None, None, scratch);
+        let mut slots = DisjointSlots::uninit(&mut packed.spare_capacity_mut()[..n]);
+        self.candidates_coherent_into(cands, &mut slots, None, None, scratch);
         // SAFETY: the sort wrote every one of the n slots.
         unsafe { packed.set_len(n) };
         scratch.packed = packed;
@@ -559,7 +559,7 @@ impl PackedScene {
     pub fn candidates_coherent_into(
         &self,
         cands: &[Viewpoint],
-        out: &DisjointSlots<Candidate>,
+        out: &mut DisjointSlots<Candidate>,
         rows: Option<&mut [u32]>,
         group: Option<usize>,
         scratch: &mut CoherentScratch,
@@ -783,8 +783,14 @@ mod tests {
             let cands = crate::bench::standard_candidates(&scene, n, 9);
             let (mut out, mut rows) = (vec![Candidate::zeroed(); n], vec![u32::MAX; n]);
             let group = 512;
-            let balls =
-                packed.candidates_tiled(&cands, first, &DisjointSlots::new(&mut out), &mut rows, group, &mut Default::default());
+            let balls = packed.candidates_tiled(
+                &cands,
+                first,
+                &mut DisjointSlots::new(&mut out),
+                &mut rows,
+                group,
+                &mut Default::default(),
+            );
             assert_eq!(balls.len(), n.div_ceil(group));
             let mut seen = vec![false; n];
             for (slot, c) in out.iter().enumerate() {

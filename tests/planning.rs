@@ -506,3 +506,30 @@ fn plan_from_pose_samples_with_the_options() {
     let cands = nbv::sample_candidates(&s, &pose, 2.0, 300, 4);
     assert_eq!(plan.view, cands[plan.index]);
 }
+
+#[test]
+fn a_2d_candidate_off_the_plane_is_refused_by_name() {
+    let s = scene(json!({"dims": 2, "targets": [{"position": [1.0, 0.0]}]}));
+    let mut cands: Vec<Viewpoint> = (0..10).map(|i| Viewpoint::planar(0.1 * i as f64, 0.0, 0.0)).collect();
+    cands[7].position.z = 0.5;
+    let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
+    let mut out = vec![1.0f32; 3];
+    let errors = [
+        ev.log_psi_candidates_into(&s, &cands, &mut out).unwrap_err(),
+        ev.utilities(&s, &cands, Task::Metric).unwrap_err(),
+        ev.best(&s, &cands, Task::Metric).unwrap_err(),
+    ];
+    for err in errors {
+        assert!(matches!(err, PermapError::InvalidRequest(_)), "{err}");
+        assert!(err.to_string().contains("candidate 7") && err.to_string().contains("z = 0.5"), "{err}");
+    }
+    assert!(out.is_empty(), "nothing half-written");
+    cands[7].position.z = 0.0;
+    assert_eq!(ev.log_psi_candidates(&s, &cands).unwrap().len(), 10);
+    // The first one off the plane is named, beyond the first part of the search too.
+    let mut many: Vec<Viewpoint> = (0..40_000).map(|i| Viewpoint::planar(1e-4 * i as f64, 0.0, 0.0)).collect();
+    many[39_000].position.z = -2.0;
+    many[17_001].position.z = f64::NAN;
+    let err = ev.best(&s, &many, Task::Metric).unwrap_err();
+    assert!(err.to_string().contains("candidate 17001 has z = NaN"), "{err}");
+}

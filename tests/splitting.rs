@@ -153,6 +153,7 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
     scene.occluders.clear();
     let t = scene.targets[0].clone();
     scene.targets = (0..1100).map(|_| t.clone()).collect();
+    let cands = verify::random_candidates(&scene, 10, 1);
     match split.log_psi_candidates(&scene, &cands) {
         Err(PermapError::DoesNotFit(msg)) => {
             assert!(msg.contains("binding limit"), "the message says why: {msg}")

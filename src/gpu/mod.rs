@@ -231,7 +231,9 @@ pub struct GpuContext {
     /// The mapped buffers are ordinary host memory (a CPU adapter, unless
     /// [`GpuOptions::in_order_mapping`]): ln Ψ and the utility (of one chunk) sort their
     /// candidates straight into the mapped candidate buffer, and ln Ψ gathers its rows out of the
-    /// mapped output; otherwise they pack and gather in host memory and copy in order.
+    /// mapped output. Otherwise the candidates are packed in host memory and copied in order, and
+    /// ln Ψ's rows are gathered out of the staging readback buffer (discrete GPUs) or out of a
+    /// copy of the mapped output taken in order (integrated GPUs).
     mapped_is_host_memory: bool,
     /// Host memory of the candidate packing and of the reach masks, kept between calls.
     scratch: CoherentScratch,
@@ -242,7 +244,8 @@ pub struct GpuContext {
     /// A mapped output copied out in order before its rows are gathered (see `read_back_rows`).
     host_values: Vec<f32>,
     /// For a kernel that writes its outputs in its own order of the items (ln Ψ: the tiled
-    /// order), the row of that order each item of the request lands in; kept between calls.
+    /// order; the utility: the coherent order), the row of that order each item of the request
+    /// lands in; kept between calls.
     output_rows: Vec<u32>,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
@@ -695,12 +698,12 @@ impl GpuContext {
         let buffer = self.buffer(slot);
         let slice = buffer.slice(0..bytes);
         self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
-        {
-            let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
-            out.extend_from_slice(bytemuck::cast_slice(&view[..]));
-        }
+        let read = slice
+            .get_mapped_range()
+            .map(|view| out.extend_from_slice(bytemuck::cast_slice(&view[..])))
+            .map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")));
         buffer.unmap();
-        Ok(())
+        read
     }
 
     /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`]),
@@ -719,8 +722,7 @@ impl GpuContext {
         let buffer = self.buffer(slot);
         let slice = buffer.slice(0..(rows * per_row * 4) as u64);
         self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
-        {
-            let view = slice.get_mapped_range().map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))?;
+        let read = slice.get_mapped_range().map(|view| {
             let mut values: &[f32] = bytemuck::cast_slice(&view[..]);
             if copy_first {
                 host.clear();
@@ -735,10 +737,10 @@ impl GpuContext {
                     row.copy_from_slice(&values[at..at + per_row]);
                 }
             });
-        }
+        });
         buffer.unmap();
         self.host_values = host;
-        Ok(())
+        read.map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))
     }
 
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
@@ -901,10 +903,10 @@ impl GpuContext {
     /// slot it is given: straight into the mapped buffer where that is host memory, otherwise
     /// into host memory and then in order into the mapped or the staging buffer (scattered writes
     /// into memory that may be write-combined would be slow).
-    fn write_candidates_with(&mut self, n: usize, fill: impl FnOnce(&DisjointSlots<Candidate>)) -> Result<()> {
+    fn write_candidates_with(&mut self, n: usize, fill: impl FnOnce(&mut DisjointSlots<Candidate>)) -> Result<()> {
         let bytes = (n * size_of::<Candidate>()) as u64;
         if bytes == 0 {
-            fill(&DisjointSlots::new(&mut []));
+            fill(&mut DisjointSlots::new(&mut []));
             return Ok(());
         }
         if !self.mapped_is_host_memory {
@@ -912,7 +914,7 @@ impl GpuContext {
             if host.len() < n {
                 host.resize(n, bytemuck::Zeroable::zeroed());
             }
-            fill(&DisjointSlots::new(&mut host[..n]));
+            fill(&mut DisjointSlots::new(&mut host[..n]));
             let bytes: &[u8] = bytemuck::cast_slice(&host[..n]);
             let written =
                 if self.mapped { self.write_mapped(Slot::Candidates, &[bytes]) } else { self.stage(Slot::Candidates, &[bytes]) };
@@ -932,7 +934,7 @@ impl GpuContext {
                 }
                 // SAFETY: the view maps `n` candidates' bytes, aligned (checked), written only
                 // through the slots while the view lives.
-                fill(&unsafe { DisjointSlots::from_raw(ptr, n) });
+                fill(&mut unsafe { DisjointSlots::from_raw(ptr, n) });
                 Ok(())
             });
         buffer.unmap();
@@ -976,17 +978,15 @@ impl GpuContext {
         let buffer = self.buffer(slot);
         let slice = buffer.slice(0..total);
         self.map(slice, wgpu::MapMode::Write, &format!("{slot:?}"))?;
-        {
-            let mut view =
-                slice.get_mapped_range_mut().map_err(|e| PermapError::Gpu(format!("writing the {slot:?} buffer: {e}")))?;
+        let written = slice.get_mapped_range_mut().map(|mut view| {
             let mut at = 0;
             for bytes in parts {
                 view.slice(at..at + bytes.len()).copy_from_slice(bytes);
                 at += bytes.len();
             }
-        }
+        });
         buffer.unmap();
-        Ok(())
+        written.map_err(|e| PermapError::Gpu(format!("writing the {slot:?} buffer: {e}")))
     }
 
     /// Maps `slice` for `mode` and waits until it is mapped (`which` names the buffer in errors).
@@ -1027,13 +1027,13 @@ impl GpuContext {
         Ok(out)
     }
 
-    /// [`GpuContext::log_psi_candidates`] into `out`, which then holds just those values and keeps
-    /// its memory between calls.
+    /// [`GpuContext::log_psi_candidates`] into `out`, which then holds just those values (empty
+    /// after an error) and keeps its memory between calls.
     pub fn log_psi_candidates_into(&mut self, scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
+        out.clear();
         let n_targets = scene.targets.len() as u64;
         let total = cands.len() as u64;
         if total == 0 || n_targets == 0 {
-            out.clear();
             return Ok(());
         }
         self.clock_start();
