@@ -13,7 +13,8 @@ cargo build --release --bins
 cp target/release/permap .gl/bin/
 for t in gpu_equivalence splitting culling; do
     exe=$(cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
-        | grep -o "\"executable\":\"[^\"]*/deps/$t-[^\"]*\"" | tail -1 | cut -d'"' -f4)
+        | grep -o "\"executable\":\"[^\"]*/deps/$t-[^\"]*\"" | tail -1 | cut -d'"' -f4 || true)
+    [ -n "$exe" ] || { echo "no test binary for $t (cargo test --release --no-run --test $t failed?)" >&2; exit 1; }
     cp "$exe" ".gl/bin/$t"
 done
 strip .gl/bin/* 2>/dev/null || true
