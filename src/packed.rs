@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::backend::Task;
 use crate::error::{PermapError, Result};
 use crate::grid::{Grid, Reduction, TargetSelection};
-use crate::reach::{Ball, TileGrid, widen};
+use crate::reach::{Ball, EMPTY_BOX, TileGrid, merge_boxes, widen};
 use crate::scatter::{DisjointSlots, SortScratch, counting_sort_with};
 use crate::scene::{Light, Profile, Scene, Vec3, Viewpoint};
 
@@ -506,7 +506,6 @@ impl PackedScene {
         let grid = TileGrid::over(n, &rel, GPU_POINTS_PER_TILE);
         let CoherentScratch { sort, starts, .. } = scratch;
         let n_groups = n.div_ceil(group);
-        let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         let rows = DisjointSlots::new(rows);
         let tile = |i: usize| grid.tile_of(rel(i));
         let boxes = counting_sort_with(
@@ -515,7 +514,7 @@ impl PackedScene {
             tile,
             sort,
             starts,
-            || vec![empty; n_groups],
+            || vec![EMPTY_BOX; n_groups],
             |boxes, i, slot| {
                 let c = self.candidate(first_index + i, &cands[i]);
                 let (lo, hi) = &mut boxes[slot / group];
@@ -592,7 +591,6 @@ impl PackedScene {
             ((((ix * CELLS + iy) * nz + iz) * HEADINGS + ih) * pitch_bins + ip) as u32
         };
         let n_groups = group.map_or(0, |g| n.div_ceil(g));
-        let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
         let pitch_slots = DisjointSlots::new(pitches);
         let row_slots = rows.map(DisjointSlots::new);
         let boxes = counting_sort_with(
@@ -601,7 +599,7 @@ impl PackedScene {
             |i| key(&cands[i]),
             sort,
             starts,
-            || vec![empty; n_groups],
+            || vec![EMPTY_BOX; n_groups],
             |boxes, i, slot| {
                 let c = self.candidate(i, &cands[i]);
                 if let Some(g) = group {
@@ -627,13 +625,9 @@ impl PackedScene {
 /// The ball around each group's box, the boxes of the sort's parts merged (a part that holds none
 /// of a group's slots has an empty box: +inf..-inf).
 fn merged_balls(parts: &[Vec<([f64; 3], [f64; 3])>], n_groups: usize) -> Vec<Ball> {
-    let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     (0..n_groups)
         .map(|g| {
-            let (lo, hi) = parts.iter().fold(empty, |(lo, hi), part| {
-                let (plo, phi) = part[g];
-                (std::array::from_fn(|j| lo[j].min(plo[j])), std::array::from_fn(|j| hi[j].max(phi[j])))
-            });
+            let (lo, hi) = parts.iter().fold(EMPTY_BOX, |merged, part| merge_boxes(merged, part[g]));
             Ball::around_box(lo, hi)
         })
         .collect()

@@ -266,18 +266,17 @@ impl TileGrid {
 /// reduction of one box per point took 9 ms for 10⁶ points, this one 1 ms.)
 fn bounding_box(n: usize, point: &(impl Fn(usize) -> [f64; 3] + Sync)) -> ([f64; 3], [f64; 3]) {
     use rayon::prelude::*;
-    let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     let part = n.div_ceil(4 * rayon::current_num_threads()).max(4096);
     (0..n.div_ceil(part))
         .into_par_iter()
         .map(|c| {
-            let (mut lo, mut hi) = empty;
+            let (mut lo, mut hi) = EMPTY_BOX;
             for i in c * part..((c + 1) * part).min(n) {
                 widen(&mut lo, &mut hi, point(i));
             }
             (lo, hi)
         })
-        .reduce(|| empty, |(lo, hi), (l, h)| (std::array::from_fn(|j| lo[j].min(l[j])), std::array::from_fn(|j| hi[j].max(h[j]))))
+        .reduce(|| EMPTY_BOX, merge_boxes)
 }
 
 /// The ball around the points of a tile.
@@ -287,11 +286,19 @@ pub fn ball_around(tile: &[TiledPoint]) -> Ball {
 
 /// The ball around some points (that of their bounding box).
 pub fn ball_around_points(points: impl Iterator<Item = [f64; 3]>) -> Ball {
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let (mut lo, mut hi) = EMPTY_BOX;
     for p in points {
         widen(&mut lo, &mut hi, p);
     }
     Ball::around_box(lo, hi)
+}
+
+/// The box that holds nothing (`+inf..-inf`): widening it by a point gives that point's box.
+pub const EMPTY_BOX: ([f64; 3], [f64; 3]) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+
+/// The smallest box holding the boxes `a` and `b` (either may be [`EMPTY_BOX`]).
+pub fn merge_boxes(a: ([f64; 3], [f64; 3]), b: ([f64; 3], [f64; 3])) -> ([f64; 3], [f64; 3]) {
+    (std::array::from_fn(|j| a.0[j].min(b.0[j])), std::array::from_fn(|j| a.1[j].max(b.1[j])))
 }
 
 /// Widens the box `lo..=hi` to hold `p`, by compare and select (vectorises, unlike `f64::min`).

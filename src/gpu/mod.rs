@@ -695,15 +695,40 @@ impl GpuContext {
         if bytes == 0 {
             return Ok(());
         }
+        self.with_mapped_read(slot, bytes, |view| out.extend_from_slice(bytemuck::cast_slice(view)))
+    }
+
+    /// Maps the first `bytes` of the buffer of `slot` for reading, hands them to `read`, and
+    /// unmaps the buffer again whatever happens.
+    fn with_mapped_read<R>(&self, slot: Slot, bytes: u64, read: impl FnOnce(&[u8]) -> R) -> Result<R> {
         let buffer = self.buffer(slot);
         let slice = buffer.slice(0..bytes);
         self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
-        let read = slice
+        let result = slice
             .get_mapped_range()
-            .map(|view| out.extend_from_slice(bytemuck::cast_slice(&view[..])))
+            .map(|view| read(&view[..]))
             .map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")));
         buffer.unmap();
-        read
+        result
+    }
+
+    /// Maps the first `bytes` of the buffer of `slot` for writing, hands the view to `write`, and
+    /// unmaps the buffer again whatever happens.
+    fn with_mapped_write<R>(
+        &self,
+        slot: Slot,
+        bytes: u64,
+        write: impl FnOnce(&mut wgpu::BufferViewMut) -> Result<R>,
+    ) -> Result<R> {
+        let buffer = self.buffer(slot);
+        let slice = buffer.slice(0..bytes);
+        self.map(slice, wgpu::MapMode::Write, &format!("{slot:?}"))?;
+        let result = slice
+            .get_mapped_range_mut()
+            .map_err(|e| PermapError::Gpu(format!("writing the {slot:?} buffer: {e}")))
+            .and_then(|mut view| write(&mut view));
+        buffer.unmap();
+        result
     }
 
     /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`]),
@@ -719,11 +744,8 @@ impl GpuContext {
         // A mapped output that may be uncached memory is copied out in order first.
         let copy_first = self.mapped && !self.mapped_is_host_memory;
         let mut host = std::mem::take(&mut self.host_values);
-        let buffer = self.buffer(slot);
-        let slice = buffer.slice(0..(rows * per_row * 4) as u64);
-        self.map(slice, wgpu::MapMode::Read, &format!("{slot:?}"))?;
-        let read = slice.get_mapped_range().map(|view| {
-            let mut values: &[f32] = bytemuck::cast_slice(&view[..]);
+        let read = self.with_mapped_read(slot, (rows * per_row * 4) as u64, |view| {
+            let mut values: &[f32] = bytemuck::cast_slice(view);
             if copy_first {
                 host.clear();
                 host.extend_from_slice(values);
@@ -738,9 +760,8 @@ impl GpuContext {
                 }
             });
         });
-        buffer.unmap();
         self.host_values = host;
-        read.map_err(|e| PermapError::Gpu(format!("reading the {slot:?} buffer: {e}")))
+        read
     }
 
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
@@ -890,12 +911,7 @@ impl GpuContext {
     /// Uploads `cands` into the candidate buffer and the `side` parts one after the other (the
     /// chunk's side input: its pitches, then its reach masks) into the side buffer.
     fn upload_candidates(&mut self, cands: &[Candidate], side: &[&[u8]]) -> Result<()> {
-        if self.mapped {
-            // Straight into the buffer the kernels read.
-            self.write_mapped(Slot::Candidates, &[bytemuck::cast_slice(cands)])?;
-        } else {
-            self.stage(Slot::Candidates, &[bytemuck::cast_slice(cands)])?;
-        }
+        self.write_in_order(Slot::Candidates, &[bytemuck::cast_slice(cands)])?;
         self.upload_side(side)
     }
 
@@ -915,30 +931,26 @@ impl GpuContext {
                 host.resize(n, bytemuck::Zeroable::zeroed());
             }
             fill(&mut DisjointSlots::new(&mut host[..n]));
-            let bytes: &[u8] = bytemuck::cast_slice(&host[..n]);
-            let written =
-                if self.mapped { self.write_mapped(Slot::Candidates, &[bytes]) } else { self.stage(Slot::Candidates, &[bytes]) };
+            let written = self.write_in_order(Slot::Candidates, &[bytemuck::cast_slice(&host[..n])]);
             self.host_candidates = host;
             return written;
         }
-        let buffer = self.buffer(Slot::Candidates);
-        let slice = buffer.slice(0..bytes);
-        self.map(slice, wgpu::MapMode::Write, "Candidates")?;
-        let written = slice
-            .get_mapped_range_mut()
-            .map_err(|e| PermapError::Gpu(format!("writing the Candidates buffer: {e}")))
-            .and_then(|mut view| {
-                let ptr = view.slice(..).as_raw_element_ptr().as_ptr().cast::<Candidate>();
-                if !ptr.is_aligned() {
-                    return Err(PermapError::Gpu("the mapped Candidates buffer is not aligned for candidates".into()));
-                }
-                // SAFETY: the view maps `n` candidates' bytes, aligned (checked), written only
-                // through the slots while the view lives.
-                fill(&mut unsafe { DisjointSlots::from_raw(ptr, n) });
-                Ok(())
-            });
-        buffer.unmap();
-        written
+        self.with_mapped_write(Slot::Candidates, bytes, |view| {
+            let ptr = view.slice(..).as_raw_element_ptr().as_ptr().cast::<Candidate>();
+            if !ptr.is_aligned() {
+                return Err(PermapError::Gpu("the mapped Candidates buffer is not aligned for candidates".into()));
+            }
+            // SAFETY: the view maps `n` candidates' bytes, aligned (checked), written only through
+            // the slots while the view lives.
+            fill(&mut unsafe { DisjointSlots::from_raw(ptr, n) });
+            Ok(())
+        })
+    }
+
+    /// Writes `parts` one after the other at the start of the buffer of `slot`, in order: into
+    /// the buffer itself where it is mapped, otherwise through the staging buffer.
+    fn write_in_order(&mut self, slot: Slot, parts: &[&[u8]]) -> Result<()> {
+        if self.mapped { self.write_mapped(slot, parts) } else { self.stage(slot, parts) }
     }
 
     /// Uploads the `side` parts one after the other into the side buffer (sized for them here).
@@ -948,7 +960,7 @@ impl GpuContext {
         let side_bytes = side.iter().map(|p| p.len() as u64).sum::<u64>();
         self.check_binding("a chunk's side input (pitches and reach masks)", side_bytes)?;
         self.ensure(Slot::Side, side_bytes)?;
-        if self.mapped { self.write_mapped(Slot::Side, side) } else { self.stage(Slot::Side, side) }
+        self.write_in_order(Slot::Side, side)
     }
 
     /// Writes `parts` one after the other into the staging buffer this context keeps and copies
@@ -975,18 +987,14 @@ impl GpuContext {
         if total == 0 {
             return Ok(());
         }
-        let buffer = self.buffer(slot);
-        let slice = buffer.slice(0..total);
-        self.map(slice, wgpu::MapMode::Write, &format!("{slot:?}"))?;
-        let written = slice.get_mapped_range_mut().map(|mut view| {
+        self.with_mapped_write(slot, total, |view| {
             let mut at = 0;
             for bytes in parts {
                 view.slice(at..at + bytes.len()).copy_from_slice(bytes);
                 at += bytes.len();
             }
-        });
-        buffer.unmap();
-        written.map_err(|e| PermapError::Gpu(format!("writing the {slot:?} buffer: {e}")))
+            Ok(())
+        })
     }
 
     /// Maps `slice` for `mode` and waits until it is mapped (`which` names the buffer in errors).
@@ -1059,7 +1067,7 @@ impl GpuContext {
             masks.fill_balls(scene, balls.len(), |g| balls[g], None);
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
-            Ok((n, Params { n_items: n as u32, item_offset: start as u32, reach_words: masks.words_per_target as u32, ..base }))
+            Ok((n, Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base }))
         });
         self.scratch = scratch;
         self.reach_masks = masks;
