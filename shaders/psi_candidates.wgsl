@@ -29,16 +29,14 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let c4 = min(c + 4u, params.n_items - 1u);
     let qa = candidate_points(c);
     let qb = candidate_points(c4);
-    // Rows c .. c + 7 of the chunk's output.
-    let ia = vec4<u32>(c) + vec4<u32>(0u, 1u, 2u, 3u);
-    let ib = ia + vec4<u32>(4u);
     let at = group_masks(workgroup_index(wg));
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
         let v = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
-        store_rows(c, ia, params.n_targets, k, v.a);
-        store_rows(c + 4u, ib, params.n_targets, k, v.b);
+        // Rows c .. c + 7 of the chunk's output.
+        store_points(c, params.n_targets, k, v.a);
+        store_points(c + 4u, params.n_targets, k, v.b);
         continuing {
             k = k + 1u;
             break if k >= params.n_targets;

@@ -6,9 +6,9 @@
 // CPU twins: fast::utility, fast::argmax_reduce.
 
 // The task and the scene's dimension are constants of each utility pipeline (UTILITY_TASK, and
-// PLANAR as for every kernel, prepended by src/gpu/shaders.rs): lavapipe runs both sides of every branch, so a
-// branch on a uniform parameter would cost the metric gain, the semantic gain and the 2D and 3D
-// variants of both on every (candidate, target) pair.
+// PLANAR as for every kernel, prepended by src/gpu/shaders.rs): lavapipe runs both sides of every
+// branch, so a branch on a uniform parameter would cost the metric gain, the semantic gain and the
+// 2D and 3D variants of both on every (candidate, target) pair.
 
 // The lowest value an argmax slot holds (empty lanes; NaN utilities are mapped to it).
 const NO_UTILITY: f32 = -3.0e38;

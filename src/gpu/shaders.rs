@@ -115,8 +115,9 @@ impl Module {
 }
 
 /// `const PLANAR`, which every kernel takes: a 2D scene's kernels drop the z terms of the factors
-/// (as the CPU twins' `D3 = false` do; 2D positions have no z). In the 2D ln Ψ kernel they were
-/// 12% of the instructions (callgrind, 10⁶ candidates of the standard workload: 1029 → 908 M).
+/// (as the CPU twins' `D3 = false` do; 2D positions have no z, and the evaluator refuses a 2D
+/// candidate with one). In the 2D ln Ψ kernel they were 12% of the instructions (callgrind, 10⁶
+/// candidates of the standard workload: 1029 → 908 M).
 fn planar_constant(dims: u32) -> String {
     format!("const PLANAR: bool = {};\n", dims == 2)
 }
