@@ -247,23 +247,19 @@ fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
 
 // Writes v[j] to output[(first + j) * stride + offset] for the points that exist (first + j < n_items).
 fn store_points(first: u32, stride: u32, offset: u32, v: vec4<f32>) {
-    store_rows(first, vec4<u32>(first) + vec4<u32>(0u, 1u, 2u, 3u), stride, offset, v);
-}
-
-// Writes v[j] to output[rows[j] * stride + offset] for the points first + j that exist.
-fn store_rows(first: u32, rows: vec4<u32>, stride: u32, offset: u32, v: vec4<f32>) {
     let n = params.n_items;
+    let at = first * stride + offset;
     if (first < n) {
-        output[rows.x * stride + offset] = v.x;
+        output[at] = v.x;
     }
     if (first + 1u < n) {
-        output[rows.y * stride + offset] = v.y;
+        output[at + stride] = v.y;
     }
     if (first + 2u < n) {
-        output[rows.z * stride + offset] = v.z;
+        output[at + 2u * stride] = v.z;
     }
     if (first + 3u < n) {
-        output[rows.w * stride + offset] = v.w;
+        output[at + 3u * stride] = v.w;
     }
 }
 
