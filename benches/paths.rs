@@ -7,10 +7,10 @@
 //! GPU adapter is found the GPU benchmarks say so and are skipped.
 
 use criterion::{BenchmarkId, Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
-use permap::backend::{BackendChoice, Evaluator, Task};
-use permap::bench::{STANDARD_SEED, factors_per_pair, standard_candidates, standard_scene};
-use permap::gpu::Phases;
-use permap::grid::{Grid, TargetSelection};
+use permap::testkit::Phases;
+use permap::testkit::workloads::{STANDARD_SEED, factors_per_pair, standard_candidates, standard_scene};
+use permap::{BackendChoice, Evaluator, Task};
+use permap::{Grid, TargetSelection};
 use std::time::Duration;
 
 fn evaluators() -> Vec<(&'static str, Evaluator)> {
@@ -35,7 +35,7 @@ fn candidates(c: &mut Criterion) {
         group.throughput(Throughput::Elements(evals));
         group.sample_size(10);
         if n <= 100_000 {
-            group.bench_function("reference", |b| b.iter(|| permap::reference::log_psi_candidates(&scene, &cands)));
+            group.bench_function("reference", |b| b.iter(|| permap::model::factors::log_psi_candidates(&scene, &cands)));
         }
         for (name, ev) in evs.iter_mut() {
             group.bench_function(BenchmarkId::new(*name, n), |b| b.iter(|| ev.log_psi_candidates(&scene, &cands).unwrap()));
@@ -52,7 +52,7 @@ fn candidates(c: &mut Criterion) {
         group.sample_size(10);
         if n <= 100_000 {
             group.bench_function("reference", |b| {
-                b.iter(|| permap::gain::best(&permap::gain::utilities(&scene, &cands, Task::Metric)))
+                b.iter(|| permap::model::gain::best(&permap::model::gain::utilities(&scene, &cands, Task::Metric)))
             });
         }
         for (name, ev) in evs.iter_mut() {
@@ -73,7 +73,7 @@ fn grids(c: &mut Criterion) {
         group.sample_size(10);
         if cells <= 512 * 512 {
             group.bench_function("reference", |b| {
-                b.iter(|| permap::reference::log_psi_grid(&scene, &grid, TargetSelection::Target(0)))
+                b.iter(|| permap::model::factors::log_psi_grid(&scene, &grid, TargetSelection::Target(0)))
             });
         }
         for (name, ev) in evs.iter_mut() {

@@ -3,34 +3,47 @@
 //! Perceptual factors (occlusion, back-lighting, redundant nearby viewpoints) are functions
 //! `f(p) ≥ 1` of a viewpoint; their product `Ψ(p)` inflates an EKF's measurement covariance
 //! (`R·Ψ`) or tempers a categorical fusion (`α = 1/Ψ`), and a next-best-view planner uses it.
-//! The maths is in `MODEL.md` of the design; this crate evaluates it three ways:
-//! [`mod@reference`] (`f64`, the truth), [`fast`] (all CPU cores, `f32`) and [`gpu`] (WGSL compute).
+//! The maths is in `MODEL.md` of the design.
+//!
+//! The data path, one folder each: a [`Scene`] (JSON, candidates, grids) → the [`model`] (the
+//! `f64` contract: factors, sensor, gains, estimators) → the [`Evaluator`] (the fast CPU path or
+//! the GPU, checked against the model) → the [`planner`] → the simulated experiments ([`sim`]).
+//!
+//! ```
+//! use permap::{BackendChoice, Evaluator, Scene, Task, Viewpoint};
+//!
+//! let scene = Scene::from_json_str(
+//!     r#"{"dims": 2, "bounds": {"min": [0, 0], "max": [10, 10]},
+//!         "targets": [{"position": [5, 5], "radius": 0.3, "covariance": [[0.5, 0], [0, 0.5]]}],
+//!         "occluders": [{"position": [3, 5], "radius": 0.5}]}"#,
+//!     "<example>",
+//! )?;
+//! let mut ev = Evaluator::new(BackendChoice::Cpu)?;
+//! let candidates = [Viewpoint::planar(1.0, 5.0, 0.0), Viewpoint::planar(5.0, 1.0, std::f64::consts::FRAC_PI_2)];
+//! let log_psi = ev.log_psi_candidates(&scene, &candidates)?;
+//! // Behind the occluder, Ψ is larger than from the side.
+//! assert!(log_psi[0] > log_psi[1]);
+//! let best = ev.best(&scene, &candidates, Task::Metric)?;
+//! assert_eq!(best.index, 1);
+//! # Ok::<(), permap::PermapError>(())
+//! ```
 
-pub mod backend;
-pub mod bench;
-pub mod bigvec;
-pub mod candidates;
-pub mod categorical;
-pub mod ekf;
 pub mod error;
-pub mod fast;
-pub mod gain;
-pub mod gpu;
-pub mod grid;
-pub mod nbv;
-pub mod packed;
-#[cfg(feature = "cli")]
-pub mod plot_style;
-pub mod reach;
-pub mod reference;
-pub mod scatter;
+pub mod geometry;
+pub mod model;
+pub mod planner;
 pub mod scene;
-pub mod sensor;
 pub mod sim;
-pub mod verify;
+pub mod vocab;
 
-pub use backend::Task;
-pub use backend::{BackendChoice, Evaluator};
+pub(crate) mod eval;
+
+#[cfg(any(test, feature = "testkit"))]
+pub mod testkit;
+
 pub use error::{PermapError, Result};
-pub use grid::{Grid, Reduction, TargetSelection};
-pub use scene::{Scene, Viewpoint};
+pub use eval::gpu::{AdapterSummary, GpuOptions, list_adapters};
+pub use eval::{AUTO_GPU_MIN_CANDIDATES, Evaluator};
+pub use planner::{Plan, PlanOptions};
+pub use scene::{Bounds, Grid, Scene, Vec3, Viewpoint};
+pub use vocab::{BackendChoice, Best, Reduction, TargetSelection, Task};

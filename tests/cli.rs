@@ -7,8 +7,9 @@ use std::process::Output;
 
 use common::s;
 
-use permap::grid::{Grid, Reduction, TargetSelection};
-use permap::{Scene, reference};
+use permap::Scene;
+use permap::model::factors as reference;
+use permap::{Grid, Reduction, TargetSelection};
 
 fn examples(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join("scenes").join(name)
@@ -213,8 +214,9 @@ fn map_of_the_utility_with_and_without_a_heading() {
         let mut q = grid.cell_centre(i);
         q.z = 0.0;
         let view = permap::Viewpoint { position: q, yaw: 0.785, pitch: 0.0 };
-        let want = permap::gain::utility(&scene, &view, permap::backend::Task::Metric);
-        let margin_ok = scene.targets.iter().all(|t| permap::sensor::visibility_margin(&scene, &view, &t.position).abs() > 1e-5);
+        let want = permap::model::gain::utility(&scene, &view, permap::Task::Metric);
+        let margin_ok =
+            scene.targets.iter().all(|t| permap::model::sensor::visibility_margin(&scene, &view, &t.position).abs() > 1e-5);
         if margin_ok {
             assert!((u1[i] - want).abs() <= 1e-4 * want.abs().max(1.0), "cell {i}: {} vs reference {want}", u1[i]);
         }
@@ -240,7 +242,7 @@ fn eval_writes_psi_for_every_candidate_and_target() {
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("candidate,target,psi,log_psi"));
     let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect();
-    let vps = permap::candidates::load(&cands, 2).unwrap();
+    let vps = permap::scene::candidates::load(&cands, 2).unwrap();
     assert_eq!(rows.len(), vps.len() * scene.targets.len());
     for (i, r) in rows.iter().enumerate() {
         let (c, k) = (i / scene.targets.len(), i % scene.targets.len());
@@ -541,7 +543,7 @@ fn map_eval_and_plan_on_the_gpu_backend() {
     std::fs::write(&cands, "x,y,heading\n1,1,0\n5.5,5.5,1.0\n8,2,3.0\n").unwrap();
     let csv = dir.path().join("psi.csv");
     ok_with_env(&["eval", "--scene", s(&scene_path), "--candidates", s(&cands), "--out", s(&csv), "--backend", "gpu"], &env);
-    let vps = permap::candidates::load(&cands, 2).unwrap();
+    let vps = permap::scene::candidates::load(&cands, 2).unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(text.lines().count(), 1 + vps.len() * scene.targets.len(), "one row per (candidate, target)");
     for (i, line) in text.lines().skip(1).enumerate() {
@@ -616,7 +618,7 @@ fn gpu_without_an_adapter_is_an_error_and_auto_falls_back() {
 
 #[test]
 fn every_cpu_instruction_set_passes_verify() {
-    use permap::fast::{Isa, detected_isa};
+    use permap::testkit::{Isa, detected_isa};
     let detected = detected_isa();
     for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
         let args = ["verify", "--backend", "cpu", "--scenes", "32", "--seed", "5"];

@@ -1,6 +1,6 @@
 //! The fast paths skip factors that cannot reach their points: the CPU path culls per tile of
 //! candidates or grid cells (`permap::reach`); every GPU kernel visits the factors the host marks
-//! for each workgroup (`permap::reach::ReachMasks`: a tile of candidates, a block of grid cells).
+//! for each workgroup (`permap::testkit::ReachMasks`: a tile of candidates, a block of grid cells).
 //! On the dense standard scene, and on one crowded with 34
 //! parabolas a target (two mask words), with candidates clustered, spread and far outside the
 //! room, and on grids whose sizes are not multiples of the tile, both still match the `f64`
@@ -8,9 +8,10 @@
 
 mod common;
 
-use permap::backend::Evaluator;
+use permap::Evaluator;
 use permap::scene::{Occluder, Scene, Vec3, Viewpoint};
-use permap::{Grid, Reduction, TargetSelection, bench, verify};
+use permap::testkit::{verify, workloads};
+use permap::{Grid, Reduction, TargetSelection};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -39,7 +40,7 @@ fn mixed_candidates(dims: usize, n: usize, seed: u64) -> Vec<Viewpoint> {
 /// The standard scene, and the same crowded with 22 more occluders (more parabolas a target than
 /// one 32-bit mask holds).
 fn scenes(dims: usize) -> [Scene; 2] {
-    let scene = bench::standard_scene(dims, 2024);
+    let scene = workloads::standard_scene(dims, 2024);
     let mut crowded = scene.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(40);
     for _ in 0..22 {

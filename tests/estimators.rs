@@ -1,9 +1,9 @@
 //! The estimators: the EKF with `R·Ψ` and the categorical fusion with `α = 1/Ψ`.
 
 use nalgebra::{DMatrix, DVector, Matrix3};
-use permap::categorical::{entropy, fuse};
-use permap::ekf::{Ekf, RangeBearing, is_spd, jacobian, measure};
 use permap::error::PermapError;
+use permap::model::categorical::{entropy, fuse};
+use permap::model::ekf::{Ekf, RangeBearing, is_spd, jacobian, measure};
 use permap::scene::{SensorConfig, Vec3, Viewpoint};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};

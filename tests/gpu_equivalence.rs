@@ -3,7 +3,9 @@
 
 mod common;
 
-use permap::{Task, gain, reference, verify};
+use permap::Task;
+use permap::model::{factors as reference, gain};
+use permap::testkit::{verify, workloads};
 
 #[test]
 fn fast_cpu_matches_reference() {
@@ -62,7 +64,7 @@ fn gpu_and_cpu_pick_the_same_views_on_larger_sets() {
     let mut gpu = gpu;
     for i in 0..4 {
         let (scene, _, _, _) = verify::workload(21, i);
-        let cands = verify::random_candidates(&scene, 5000, 99 + i as u64);
+        let cands = workloads::random_candidates(&scene, 5000, 99 + i as u64);
         for task in verify::tasks_of(&scene) {
             let reference = gain::utilities(&scene, &cands, task);
             let mut evs: Vec<&mut permap::Evaluator> = vec![&mut cpu];
@@ -89,7 +91,7 @@ fn a_million_candidates_on_both_paths() {
     let mut gpu = common::gpu::shared_gpu("a_million_candidates_on_both_paths");
     for (i, task) in [(0usize, Task::Metric), (1, Task::Semantic)] {
         let (scene, _, _, _) = verify::workload(31, i * 3 + 1);
-        let cands = verify::random_candidates(&scene, 1_000_000, 1234 + i as u64);
+        let cands = workloads::random_candidates(&scene, 1_000_000, 1234 + i as u64);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42 + i as u64);
         let subset: Vec<usize> = (0..10_000).map(|_| rng.random_range(0..cands.len())).collect();
         let mut evs: Vec<&mut permap::Evaluator> = vec![&mut cpu];
@@ -101,7 +103,7 @@ fn a_million_candidates_on_both_paths() {
             assert!(c.passed(), "{} {task:?} ({}D): {}", ev.describe(), scene.dims, c.summary());
             let u = ev.utilities(&scene, &cands, task).unwrap();
             let best = ev.best(&scene, &cands, task).unwrap();
-            assert_eq!(best.index, permap::fast::argmax_reduce(&u).unwrap().index, "best is the argmax of utilities");
+            assert_eq!(best.index, permap::vocab::argmax(&u).unwrap().index, "best is the argmax of utilities");
             let margin = 1e-3 * best.utility.abs().max(1.0);
             let near: Vec<usize> = (0..u.len()).filter(|&j| u[j] as f64 >= best.utility - margin).collect();
             assert!(near.len() < 5000, "{} candidates near the maximum", near.len());

@@ -3,8 +3,8 @@
 
 use std::mem::{offset_of, size_of};
 
-use permap::gpu::shaders::common_source;
-use permap::packed::{ArgmaxPartial, Candidate, ClassBelief, Parabola, Params, Pose, Target};
+use permap::testkit::layout::{ArgmaxPartial, Candidate, ClassBelief, Parabola, Params, Pose, Target};
+use permap::testkit::shaders::common_source;
 
 /// (name, size, [(member, offset)]) of a Rust struct, padding members left out.
 macro_rules! rust_layout {

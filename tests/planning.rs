@@ -2,12 +2,12 @@
 //! behaviour of the next-best-view selector in scenes built so that each factor's effect is plain.
 
 use nalgebra::Matrix3;
-use permap::backend::{BackendChoice, Evaluator, Task};
-use permap::ekf::{Ekf, measure};
 use permap::error::PermapError;
-use permap::gain;
-use permap::nbv::{self, PlanOptions};
+use permap::model::ekf::{Ekf, measure};
+use permap::model::gain;
+use permap::planner::{self, PlanOptions};
 use permap::scene::{Scene, Vec3, Viewpoint};
+use permap::{BackendChoice, Evaluator, Task};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed, TestRunner};
 use serde_json::{Value, json};
@@ -71,7 +71,7 @@ fn metric_closed_form_equals_general_form_and_the_ekf() {
             let q = t + Vec3::new(r * el.cos() * az.cos(), r * el.cos() * az.sin(), r * el.sin());
             let view = looking_at(q, t, dyaw, if three_d { dpitch } else { 0.0 });
             let view = Viewpoint { pitch: if three_d { view.pitch } else { 0.0 }, ..view };
-            prop_assume!(permap::sensor::is_visible(&s, &view, &t));
+            prop_assume!(permap::model::sensor::is_visible(&s, &view, &t));
             let psi = 10f64.powf(log_psi);
             let general = gain::metric_gain(&s, 0, &view, psi);
             let closed = gain::metric_gain_closed_form_at(&s, 0, &view, psi);
@@ -221,7 +221,7 @@ fn invisible_targets_add_exactly_zero() {
 #[test]
 fn utilities_match_utility_and_best_takes_lowest_index() {
     let s = scene(random_scene_json(2, 5));
-    let cands = nbv::sample_candidates(&s, &Viewpoint::planar(0.0, 0.0, 0.0), 3.0, 500, 9);
+    let cands = planner::sample_candidates(&s, &Viewpoint::planar(0.0, 0.0, 0.0), 3.0, 500, 9);
     let u = gain::utilities(&s, &cands, Task::Metric);
     for (c, &uc) in cands.iter().zip(&u) {
         assert_eq!(uc, gain::utility(&s, c, Task::Metric));
@@ -250,16 +250,16 @@ fn sampling_is_deterministic_per_seed() {
     for dims in [2, 3] {
         let s = sampling_scene(dims);
         let pose = Viewpoint { position: Vec3::new(0.2, 0.1, if dims == 3 { 0.1 } else { 0.0 }), yaw: 0.0, pitch: 0.0 };
-        let a = nbv::sample_candidates(&s, &pose, 2.0, 10_000, 42);
-        let b = nbv::sample_candidates(&s, &pose, 2.0, 10_000, 42);
-        let c = nbv::sample_candidates(&s, &pose, 2.0, 10_000, 43);
+        let a = planner::sample_candidates(&s, &pose, 2.0, 10_000, 42);
+        let b = planner::sample_candidates(&s, &pose, 2.0, 10_000, 42);
+        let c = planner::sample_candidates(&s, &pose, 2.0, 10_000, 43);
         assert_eq!(a, b);
         assert_eq!(a.len(), 10_000);
         assert_eq!(c.len(), 10_000);
         assert!(a.iter().zip(&c).filter(|(x, y)| x == y).count() == 0);
         // The same on a one-thread pool: the output does not depend on the thread count.
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let d = pool.install(|| nbv::sample_candidates(&s, &pose, 2.0, 10_000, 42));
+        let d = pool.install(|| planner::sample_candidates(&s, &pose, 2.0, 10_000, 42));
         assert_eq!(a, d);
     }
 }
@@ -272,7 +272,7 @@ fn samples_respect_budget_bounds_and_occluders() {
         // Near a corner and next to the occluders, so that every constraint rejects something.
         let pose = Viewpoint { position: Vec3::new(-2.0, 0.2, if dims == 3 { 0.3 } else { 0.0 }), yaw: 0.0, pitch: 0.0 };
         let budget = 2.5;
-        let cands = nbv::sample_candidates(&s, &pose, budget, 50_000, 1);
+        let cands = planner::sample_candidates(&s, &pose, budget, 50_000, 1);
         assert_eq!(cands.len(), 50_000);
         for c in &cands {
             assert!((c.position - pose.position).norm() <= budget + 1e-12);
@@ -305,7 +305,7 @@ fn samples_are_uniform() {
         let pose = Viewpoint { position: Vec3::zeros(), yaw: 0.0, pitch: 0.0 };
         let n = 200_000;
         let b = 2.0;
-        let cands = nbv::sample_candidates(&s, &pose, b, n, 3);
+        let cands = planner::sample_candidates(&s, &pose, b, n, 3);
         let mean = |f: &dyn Fn(&Viewpoint) -> f64| cands.iter().map(f).sum::<f64>() / n as f64;
         let r2 = mean(&|c| c.position.norm_squared());
         let expected = if dims == 2 { b * b / 2.0 } else { 3.0 * b * b / 5.0 };
@@ -325,10 +325,10 @@ fn a_million_candidates() {
     let s = sampling_scene(3);
     let pose = Viewpoint { position: Vec3::new(0.0, -1.5, 0.0), yaw: 0.0, pitch: 0.0 };
     let start = std::time::Instant::now();
-    let cands = nbv::sample_candidates(&s, &pose, 2.0, 1_000_000, 8);
+    let cands = planner::sample_candidates(&s, &pose, 2.0, 1_000_000, 8);
     eprintln!("sampled 1e6 candidates in {:?}", start.elapsed());
     assert_eq!(cands.len(), 1_000_000);
-    assert!(cands.iter().all(|c| nbv::is_feasible(&s, &c.position)));
+    assert!(cands.iter().all(|c| planner::is_feasible(&s, &c.position)));
 }
 
 #[test]
@@ -337,10 +337,10 @@ fn an_empty_feasible_region_gives_fewer_candidates_and_the_checked_form_an_error
     let s = scene(json!({"dims": 2, "bounds": {"min": [-5.0, -5.0], "max": [5.0, 5.0]},
         "targets": [{"position": [4.0, 4.0]}], "occluders": [{"position": [0.0, 0.0], "radius": 2.0}]}));
     let pose = Viewpoint::planar(0.0, 0.0, 0.0);
-    assert!(nbv::sample_candidates(&s, &pose, 1.0, 100, 0).is_empty());
-    let err = nbv::sample_candidates_checked(&s, &pose, 1.0, 100, 0).unwrap_err();
+    assert!(planner::sample_candidates(&s, &pose, 1.0, 100, 0).is_empty());
+    let err = planner::sample_candidates_checked(&s, &pose, 1.0, 100, 0).unwrap_err();
     assert!(matches!(err, PermapError::InvalidRequest(_)), "{err}");
-    assert_eq!(nbv::sample_candidates_checked(&s, &pose, 3.0, 100, 0).unwrap().len(), 100);
+    assert_eq!(planner::sample_candidates_checked(&s, &pose, 3.0, 100, 0).unwrap().len(), 100);
 }
 
 #[test]
@@ -363,7 +363,7 @@ const REGION_SAMPLES: usize = 1500;
 
 fn regions(s: &Scene, seed: u64) -> Vec<Viewpoint> {
     let centre = Vec3::new(3.5, 0.0, 0.0);
-    let a = nbv::sample_candidates(s, &Viewpoint { position: centre, yaw: 0.0, pitch: 0.0 }, 0.5, REGION_SAMPLES, seed);
+    let a = planner::sample_candidates(s, &Viewpoint { position: centre, yaw: 0.0, pitch: 0.0 }, 0.5, REGION_SAMPLES, seed);
     assert_eq!(a.len(), REGION_SAMPLES);
     let b: Vec<Viewpoint> = a
         .iter()
@@ -449,7 +449,7 @@ fn selector_avoids_previous_poses_only_when_redundancy_is_on() {
     check_behaviour(3, "redundancy");
 }
 
-/// The same choices through the evaluator's fast CPU path and `nbv::plan`.
+/// The same choices through the evaluator's fast CPU path and `planner::plan`.
 #[test]
 fn plan_with_the_cpu_evaluator_makes_the_same_choices() {
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
@@ -459,7 +459,7 @@ fn plan_with_the_cpu_evaluator_makes_the_same_choices() {
                 for enabled in [false, true] {
                     let s = behaviour_scene(dims, family, enabled);
                     let cands = regions(&s, 17 + dims as u64);
-                    let plan = nbv::plan(&mut ev, &s, &cands, task).unwrap();
+                    let plan = planner::plan(&mut ev, &s, &cands, task).unwrap();
                     let what = format!("{dims}D {family} {enabled} {task:?}");
                     assert_eq!(plan.index >= REGION_SAMPLES, enabled, "{what}");
                     assert_eq!(plan.view, cands[plan.index]);
@@ -484,13 +484,13 @@ fn plan_with_the_cpu_evaluator_makes_the_same_choices() {
 fn plan_rejects_empty_candidates_and_semantic_without_beliefs() {
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
     let s = scene(json!({"dims": 2, "targets": [{"position": [1.0, 0.0]}]}));
-    let err = nbv::plan(&mut ev, &s, &[], Task::Metric).unwrap_err();
+    let err = planner::plan(&mut ev, &s, &[], Task::Metric).unwrap_err();
     assert!(matches!(err, PermapError::InvalidRequest(_)), "{err}");
     let cands = [Viewpoint::planar(0.0, 0.0, 0.0)];
-    let err = nbv::plan(&mut ev, &s, &cands, Task::Semantic).unwrap_err();
+    let err = planner::plan(&mut ev, &s, &cands, Task::Semantic).unwrap_err();
     assert!(matches!(err, PermapError::InvalidRequest(_)), "{err}");
     assert!(err.to_string().contains("class_probs"), "{err}");
-    let plan = nbv::plan(&mut ev, &s, &cands, Task::Metric).unwrap();
+    let plan = planner::plan(&mut ev, &s, &cands, Task::Metric).unwrap();
     assert_eq!(plan.index, 0);
     assert!(plan.utility > 0.0);
 }
@@ -501,9 +501,9 @@ fn plan_from_pose_samples_with_the_options() {
     let s = scene(random_scene_json(2, 12));
     let pose = Viewpoint::planar(0.0, 0.0, 0.0);
     let options = PlanOptions { samples: 300, budget: 2.0, seed: 4 };
-    let plan = nbv::plan_from_pose(&mut ev, &s, &pose, &options, Task::Metric).unwrap();
+    let plan = planner::plan_from_pose(&mut ev, &s, &pose, &options, Task::Metric).unwrap();
     assert_eq!(plan.candidates, 300);
-    let cands = nbv::sample_candidates(&s, &pose, 2.0, 300, 4);
+    let cands = planner::sample_candidates(&s, &pose, 2.0, 300, 4);
     assert_eq!(plan.view, cands[plan.index]);
 }
 

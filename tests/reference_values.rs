@@ -5,7 +5,7 @@
 //! A point at distance `a` along the axis and `c` off it is inside when c² < a (since w² = 1).
 
 use approx::assert_relative_eq;
-use permap::reference::{log_psi, parabola_factor, psi};
+use permap::model::factors::{log_psi, parabola_factor, psi};
 use permap::scene::{Profile, Scene, Vec3};
 
 fn scene(json: &str) -> Scene {

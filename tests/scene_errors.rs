@@ -334,7 +334,8 @@ fn csv_cases() -> Vec<CsvCase> {
 #[test]
 fn every_bad_candidate_file_names_row_and_column_through_the_library() {
     for c in csv_cases() {
-        let err = permap::candidates::parse(c.text, 2, "cands.csv").err().unwrap_or_else(|| panic!("{}: accepted", c.name));
+        let err =
+            permap::scene::candidates::parse(c.text, 2, "cands.csv").err().unwrap_or_else(|| panic!("{}: accepted", c.name));
         let msg = err.to_string();
         assert!(msg.starts_with("cands.csv: "), "{}: {msg}", c.name);
         for n in c.names {

@@ -1,7 +1,7 @@
 //! Every shader of `shaders/`, as the crate assembles it, is parsed and validated by naga; all
 //! failures are reported together.
 
-use permap::gpu::shaders::{Module, Profiles, SceneArrays, common_source};
+use permap::testkit::shaders::{Module, Profiles, SceneArrays, common_source};
 
 fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
     let module =
@@ -57,16 +57,16 @@ fn constants_are_injected_from_rust() {
     // The workgroup sizes naga sees are the Rust constants (one source of truth).
     let module = validate("psi_grid.wgsl", &Module::PsiGrid.source()).unwrap();
     let ep = module.entry_points.iter().find(|e| e.name == "psi_grid").unwrap();
-    assert_eq!(ep.workgroup_size, [permap::packed::WORKGROUP_SIZE, 1, 1]);
+    assert_eq!(ep.workgroup_size, [permap::testkit::layout::WORKGROUP_SIZE, 1, 1]);
     let module = validate("utility.wgsl", &Module::Utility.source()).unwrap();
     let ep = module.entry_points.iter().find(|e| e.name == "argmax_reduce").unwrap();
-    assert_eq!(ep.workgroup_size, [permap::packed::REDUCE_SIZE, 1, 1]);
+    assert_eq!(ep.workgroup_size, [permap::testkit::layout::REDUCE_SIZE, 1, 1]);
     // A shader file never hard-codes what the constants define.
     for (name, text) in [
-        ("common.wgsl", permap::gpu::shaders::COMMON),
-        ("psi_grid.wgsl", permap::gpu::shaders::PSI_GRID),
-        ("psi_candidates.wgsl", permap::gpu::shaders::PSI_CANDIDATES),
-        ("utility.wgsl", permap::gpu::shaders::UTILITY),
+        ("common.wgsl", permap::testkit::shaders::COMMON),
+        ("psi_grid.wgsl", permap::testkit::shaders::PSI_GRID),
+        ("psi_candidates.wgsl", permap::testkit::shaders::PSI_CANDIDATES),
+        ("utility.wgsl", permap::testkit::shaders::UTILITY),
     ] {
         for c in ["const WORKGROUP_SIZE", "const REDUCE_SIZE", "const FOLD_THRESHOLD", "const REDUNDANCY_CUTOFF"] {
             assert!(!text.contains(c), "{name} defines {c} itself; it must come from src/packed.rs");

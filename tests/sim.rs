@@ -4,7 +4,7 @@
 use std::f64::consts::PI;
 
 use nalgebra::Matrix3;
-use permap::ekf::{Ekf, RangeBearing};
+use permap::model::ekf::{Ekf, RangeBearing};
 use permap::scene::{Bounds, Occluder, SensorConfig, Vec3, Viewpoint};
 use permap::sim::stats::nees_interval;
 use permap::sim::truth::{Detection, TruthModel, conditions, occlusion_fractions};
@@ -199,7 +199,7 @@ fn a_short_experiment_runs_end_to_end_and_writes_every_file() {
     let interval = json["metric"]["nees_interval"].as_array().unwrap();
     assert!(interval[0].as_f64().unwrap() < 2.0 && interval[1].as_f64().unwrap() > 2.0);
     assert_eq!(json["config"]["envs"], 2);
-    assert!(summary.task(permap::backend::Task::Metric).is_some());
+    assert!(summary.task(permap::Task::Metric).is_some());
 
     #[cfg(feature = "cli")]
     for name in [

@@ -4,12 +4,13 @@
 
 mod common;
 
-use permap::gpu::GpuOptions;
-use permap::{Grid, PermapError, Reduction, TargetSelection, Task, verify};
+use permap::GpuOptions;
+use permap::testkit::{verify, workloads};
+use permap::{Grid, PermapError, Reduction, TargetSelection, Task};
 
 fn tiny() -> GpuOptions {
     // 4 KiB bindings (1024 floats) and 3 workgroups per dimension: many chunks, 2D dispatches.
-    GpuOptions { max_binding_bytes: Some(4096), max_workgroups_per_dim: Some(3), ..common::gpu::test_options() }
+    common::gpu::test_options().max_binding_bytes(4096).max_workgroups_per_dim(3)
 }
 
 #[test]
@@ -31,7 +32,7 @@ fn split_runs_equal_the_unsplit_run() {
             assert_eq!(a.len(), grid.cell_count());
             assert_eq!(a, b, "grid {sel:?} of scene {i}: the split run differs");
         }
-        let cands = verify::random_candidates(&scene, 3001, 17);
+        let cands = workloads::random_candidates(&scene, 3001, 17);
         let a = whole.log_psi_candidates(&scene, &cands).unwrap();
         let b = split.log_psi_candidates(&scene, &cands).unwrap();
         assert_eq!(a.len(), cands.len() * scene.targets.len());
@@ -43,7 +44,7 @@ fn split_runs_equal_the_unsplit_run() {
             let best_a = whole.best(&scene, &cands, task).unwrap();
             let best_b = split.best(&scene, &cands, task).unwrap();
             assert_eq!(best_a, best_b, "best {task:?} of scene {i}");
-            let fast = permap::fast::argmax_reduce(&a).unwrap();
+            let fast = permap::vocab::argmax(&a).unwrap();
             assert_eq!(best_a.index, fast.index, "the GPU argmax is the argmax of its utilities");
         }
     }
@@ -57,16 +58,16 @@ fn staged_and_mapped_transfers_agree() {
     let Some(mut mapped) = common::gpu::shared_gpu("staged_and_mapped_transfers_agree") else {
         return;
     };
-    let staging = GpuOptions { staging_only: true, ..common::gpu::test_options() };
+    let staging = common::gpu::test_options().staging_only();
     let Some(mut staged) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", staging) else {
         return;
     };
     let Some(mut staged_split) =
-        common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", GpuOptions { staging_only: true, ..tiny() })
+        common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", tiny().staging_only())
     else {
         return;
     };
-    let in_order = GpuOptions { in_order_mapping: true, ..common::gpu::test_options() };
+    let in_order = common::gpu::test_options().in_order_mapping();
     let Some(mut in_order) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", in_order) else {
         return;
     };
@@ -78,7 +79,7 @@ fn staged_and_mapped_transfers_agree() {
         let (scene, _, _, _) = verify::workload(5, i);
         let grid = Grid::new(scene.dims, scene.bounds, 100, 30, 3).unwrap();
         let a = mapped.log_psi_grid(&scene, &grid, TargetSelection::Target(0)).unwrap();
-        let cands = verify::random_candidates(&scene, 3001, 17);
+        let cands = workloads::random_candidates(&scene, 3001, 17);
         let b = mapped.log_psi_candidates(&scene, &cands).unwrap();
         let task = verify::tasks_of(&scene)[0];
         let c = mapped.utilities(&scene, &cands, task).unwrap();
@@ -99,7 +100,7 @@ fn grid_chunks_shrink_to_fit_their_masks() {
         return;
     };
     // 4 KiB bindings, but the adapter's workgroup limit: the masks, not the dispatch, bound the chunks.
-    let options = GpuOptions { max_binding_bytes: Some(4096), ..common::gpu::test_options() };
+    let options = common::gpu::test_options().max_binding_bytes(4096);
     let Some(mut split) = common::gpu::gpu_evaluator_with("grid_chunks_shrink_to_fit_their_masks", options) else {
         return;
     };
@@ -141,7 +142,7 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
             radius: 0.1,
         });
     }
-    let cands = verify::random_candidates(&scene, 10, 1);
+    let cands = workloads::random_candidates(&scene, 10, 1);
     match split.log_psi_candidates(&scene, &cands) {
         Err(PermapError::DoesNotFit(msg)) => {
             assert!(msg.contains("binding"), "the message says why: {msg}")
@@ -153,7 +154,7 @@ fn a_request_that_cannot_fit_is_does_not_fit() {
     scene.occluders.clear();
     let t = scene.targets[0].clone();
     scene.targets = (0..1100).map(|_| t.clone()).collect();
-    let cands = verify::random_candidates(&scene, 10, 1);
+    let cands = workloads::random_candidates(&scene, 10, 1);
     match split.log_psi_candidates(&scene, &cands) {
         Err(PermapError::DoesNotFit(msg)) => {
             assert!(msg.contains("binding limit"), "the message says why: {msg}")
@@ -171,8 +172,8 @@ fn psi_into_a_reused_vector_equals_a_fresh_call() {
     let name = "psi_into_a_reused_vector_equals_a_fresh_call";
     let (Some(mut mapped), Some(mut split), Some(mut in_order)) = (
         common::gpu::gpu_evaluator_with(name, common::gpu::test_options()),
-        common::gpu::gpu_evaluator_with(name, GpuOptions { staging_only: true, ..tiny() }),
-        common::gpu::gpu_evaluator_with(name, GpuOptions { in_order_mapping: true, ..tiny() }),
+        common::gpu::gpu_evaluator_with(name, tiny().staging_only()),
+        common::gpu::gpu_evaluator_with(name, tiny().in_order_mapping()),
     ) else {
         return;
     };
@@ -181,7 +182,7 @@ fn psi_into_a_reused_vector_equals_a_fresh_call() {
     for ev in [&mut cpu, &mut mapped, &mut split, &mut in_order] {
         let mut out = vec![f32::NAN; 17];
         for (n, seed) in [(3000, 1), (700, 2), (3000, 3), (0, 4), (1200, 5)] {
-            let cands = verify::random_candidates(&scene, n, seed);
+            let cands = workloads::random_candidates(&scene, n, seed);
             ev.log_psi_candidates_into(&scene, &cands, &mut out).unwrap();
             let fresh = ev.log_psi_candidates(&scene, &cands).unwrap();
             assert_eq!(out.len(), n * scene.targets.len());
@@ -203,7 +204,7 @@ fn psi_into_a_reused_vector_equals_a_fresh_call() {
     let t = big.targets[0].clone();
     big.targets = (0..1100).map(|_| t.clone()).collect();
     let mut out = vec![1.0f32; 50];
-    assert!(split.log_psi_candidates_into(&big, &verify::random_candidates(&big, 10, 1), &mut out).is_err());
+    assert!(split.log_psi_candidates_into(&big, &workloads::random_candidates(&big, 10, 1), &mut out).is_err());
     assert!(out.is_empty(), "a failed call leaves the vector empty");
     let grid = Grid::new(big.dims, big.bounds, 20, 20, 3).unwrap();
     out.push(1.0);
@@ -223,7 +224,7 @@ fn a_planning_loop_creates_nothing_new_after_the_first_call() {
     };
     let (scene, _, _, _) = verify::workload(8, 2);
     let task = verify::tasks_of(&scene)[0];
-    let sets: Vec<Vec<permap::Viewpoint>> = (0..8).map(|s| verify::random_candidates(&scene, 100, s)).collect();
+    let sets: Vec<Vec<permap::Viewpoint>> = (0..8).map(|s| workloads::random_candidates(&scene, 100, s)).collect();
     let first = gpu.best(&scene, &sets[0], task).unwrap();
     let _ = gpu.utilities(&scene, &sets[0], task).unwrap();
     let _ = gpu.log_psi_candidates(&scene, &sets[0]).unwrap();
@@ -245,7 +246,7 @@ fn a_planning_loop_creates_nothing_new_after_the_first_call() {
     // And the loop's answers are real: the same set gives the same best.
     assert_eq!(gpu.best(&scene, &sets[1999 % sets.len()], task).unwrap(), last);
     // A larger request grows the buffers (once), and the same size again creates nothing new.
-    let big = verify::random_candidates(&scene, 5000, 77);
+    let big = workloads::random_candidates(&scene, 5000, 77);
     let _ = gpu.best(&scene, &big, task).unwrap();
     let grown = gpu.gpu().unwrap().buffers_created();
     assert!(grown > created, "a larger request must grow the candidate buffer");
@@ -256,7 +257,7 @@ fn a_planning_loop_creates_nothing_new_after_the_first_call() {
 
 #[test]
 fn auto_and_cpu_choices_route_as_documented() {
-    use permap::backend::{AUTO_GPU_MIN_CANDIDATES, BackendChoice, Evaluator};
+    use permap::{AUTO_GPU_MIN_CANDIDATES, BackendChoice, Evaluator};
     assert_eq!("GPU".parse::<BackendChoice>().unwrap(), BackendChoice::Gpu);
     assert_eq!("semantic".parse::<Task>().unwrap(), Task::Semantic);
     assert!("fast".parse::<BackendChoice>().is_err());
@@ -276,11 +277,11 @@ fn auto_and_cpu_choices_route_as_documented() {
     }
     // The routing changes no result beyond the tolerance: auto and gpu agree on the best view.
     let (scene, _, _, _) = verify::workload(3, 4);
-    let cands = verify::random_candidates(&scene, 500, 3);
+    let cands = workloads::random_candidates(&scene, 500, 3);
     let mut auto = auto;
     let mut gpu =
         common::gpu::gpu_evaluator_with("auto_and_cpu_choices_route_as_documented", common::gpu::test_options()).unwrap();
-    let reference = permap::gain::utilities(&scene, &cands, Task::Metric);
+    let reference = permap::model::gain::utilities(&scene, &cands, Task::Metric);
     for ev in [&mut auto, &mut gpu] {
         let c = verify::check_best(ev, &scene, &cands, Task::Metric, &reference).unwrap();
         assert!(c.passed(), "{}: {}", ev.describe(), c.summary());
@@ -298,14 +299,14 @@ fn a_scene_larger_than_the_uniform_arrays_takes_the_storage_kernels() {
         return;
     };
     let mut cpu = common::gpu::cpu_evaluator();
-    let mut scene = permap::bench::standard_scene(2, 9);
+    let mut scene = permap::testkit::workloads::standard_scene(2, 9);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let point = |rng: &mut rand_chacha::ChaCha8Rng| Vec3::new(rng.random_range(0.5..9.5), rng.random_range(0.5..9.5), 0.0);
     scene.previous_poses = (0..5000).map(|_| Viewpoint { position: point(&mut rng), yaw: 0.0, pitch: 0.0 }).collect();
     scene.factors.redundancy.sigma = 0.3;
     scene.validate("<large scene>").unwrap();
     let grid = Grid::new(2, scene.bounds, 40, 40, 1).unwrap();
-    let cands = verify::random_candidates(&scene, 300, 4);
+    let cands = workloads::random_candidates(&scene, 300, 4);
     for ev in [&mut *gpu, &mut cpu] {
         let g = verify::check_grid(ev, &scene, &grid, TargetSelection::Target(0)).unwrap();
         assert!(g.passed(), "{}: grid: {}", ev.describe(), g.summary());
@@ -325,10 +326,10 @@ fn phase_timing_splits_a_call_and_changes_no_result() {
     else {
         return;
     };
-    let scene = permap::bench::standard_scene(2, 5);
-    let cands = permap::bench::standard_candidates(&scene, 50_000, 5);
+    let scene = permap::testkit::workloads::standard_scene(2, 5);
+    let cands = permap::testkit::workloads::standard_candidates(&scene, 50_000, 5);
     let untimed = gpu.best(&scene, &cands, Task::Metric).unwrap();
-    assert_eq!(gpu.gpu().unwrap().phases(), permap::gpu::Phases::default(), "no phases while timing is off");
+    assert_eq!(gpu.gpu().unwrap().phases(), permap::testkit::Phases::default(), "no phases while timing is off");
     gpu.gpu_mut().unwrap().set_phase_timing(true);
     let timed = gpu.best(&scene, &cands, Task::Metric).unwrap();
     let p = gpu.gpu().unwrap().phases();

@@ -1,14 +1,15 @@
 //! The next-best-view comparison is shown to fail: a wrong choice, a right choice with a wrong
 //! utility, and a NaN utility are all caught; the right answer passes.
 
-use permap::backend::{Best, Task};
-use permap::{gain, verify};
+use permap::model::gain;
+use permap::testkit::{verify, workloads};
+use permap::{Best, Task};
 
 #[test]
 fn compare_best_catches_a_wrong_choice() {
     for (i, task) in [(0usize, Task::Metric), (1, Task::Semantic), (2, Task::Metric), (3, Task::Semantic)] {
         let (scene, _, _, _) = verify::workload(5, i);
-        let cands = verify::random_candidates(&scene, 500, 77 + i as u64);
+        let cands = workloads::random_candidates(&scene, 500, 77 + i as u64);
         let reference = gain::utilities(&scene, &cands, task);
         let (best, u_best) = gain::best(&reference).expect("candidates");
         assert!(u_best > 0.0, "the test needs a scene where some candidate sees a target");

@@ -1,79 +1,19 @@
-//! Arguments and helpers shared by the subcommands: backend and task choices, input loading.
+//! Helpers shared by the subcommands: the evaluator `--backend` names, the task check, input loading.
 
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use clap::ValueEnum;
-use permap::backend::{BackendChoice, Evaluator, Task};
 use permap::scene::{Scene, Viewpoint};
+use permap::{BackendChoice, Evaluator, Task};
 
-/// `--backend auto|gpu|cpu`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Default)]
-pub enum BackendArg {
-    /// A GPU adapter when there is one, the fast CPU path otherwise.
-    #[default]
-    Auto,
-    /// The GPU path; an error when there is no adapter.
-    Gpu,
-    /// The fast CPU path (all cores).
-    Cpu,
+/// Opens the evaluator `--backend` names.
+pub fn evaluator(choice: BackendChoice) -> Result<Evaluator> {
+    Evaluator::new(choice).with_context(|| format!("--backend {choice}"))
 }
 
-impl BackendArg {
-    pub fn choice(self) -> BackendChoice {
-        match self {
-            BackendArg::Auto => BackendChoice::Auto,
-            BackendArg::Gpu => BackendChoice::Gpu,
-            BackendArg::Cpu => BackendChoice::Cpu,
-        }
-    }
-
-    /// Opens the evaluator this choice names.
-    pub fn evaluator(self) -> Result<Evaluator> {
-        Evaluator::new(self.choice()).with_context(|| format!("--backend {}", self.name()))
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            BackendArg::Auto => "auto",
-            BackendArg::Gpu => "gpu",
-            BackendArg::Cpu => "cpu",
-        }
-    }
-}
-
-/// `--task metric|semantic`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Default)]
-pub enum TaskArg {
-    /// The metric (EKF) information gain.
-    #[default]
-    Metric,
-    /// The semantic (categorical) information gain; needs `class_probs` on every target.
-    Semantic,
-}
-
-impl TaskArg {
-    pub fn task(self) -> Task {
-        match self {
-            TaskArg::Metric => Task::Metric,
-            TaskArg::Semantic => Task::Semantic,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            TaskArg::Metric => "metric",
-            TaskArg::Semantic => "semantic",
-        }
-    }
-
-    /// Checks that the scene (named `source`) carries what the task needs.
-    pub fn check_scene(self, scene: &Scene, source: &Path) -> Result<()> {
-        if self == TaskArg::Semantic && scene.class_count().is_none() {
-            bail!("{}: targets: the semantic task needs \"class_probs\" on every target", source.display());
-        }
-        Ok(())
-    }
+/// Checks that the scene (named `source`) carries what `task` needs.
+pub fn check_task(task: Task, scene: &Scene, source: &Path) -> Result<()> {
+    scene.check_task(task).with_context(|| source.display().to_string())
 }
 
 /// Loads and validates a scene file (the error names the file and the JSON path).
@@ -83,7 +23,7 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
 
 /// Loads a candidate CSV for a scene of `dims` dimensions.
 pub fn load_candidates(path: &Path, dims: usize) -> Result<Vec<Viewpoint>> {
-    let cands = permap::candidates::load(path, dims)?;
+    let cands = permap::scene::candidates::load(path, dims)?;
     if cands.is_empty() {
         bail!("{}: has no candidate rows", path.display());
     }

@@ -5,15 +5,17 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use permap::backend::Evaluator;
-use permap::grid::{Reduction, TargetSelection};
-use permap::nbv;
+
+use crate::cli::common::evaluator;
+use permap::Evaluator;
+use permap::planner;
 use permap::scene::{Scene, Viewpoint};
 use permap::sim::{ExperimentConfig, TaskSelection};
+use permap::{Reduction, TargetSelection};
 
-use crate::cli::common::{BackendArg, TaskArg};
 use crate::cli::map::{MapRequest, Quantity, View3d, render};
 use crate::cli::{experiment, output, plan};
+use permap::{BackendChoice, Task};
 
 /// The example scenes, embedded so that the demo runs from any folder.
 pub const EXAMPLES: [(&str, &str); 3] = [
@@ -29,8 +31,8 @@ pub struct DemoArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Which evaluator computes the maps.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
 }
 
 struct Written {
@@ -73,7 +75,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .iter()
         .map(|(name, text)| Ok((*name, Scene::from_json_str(text, &format!("examples/scenes/{name}.json"))?)))
         .collect::<Result<_>>()?;
-    let ev = args.backend.evaluator()?;
+    let ev = evaluator(args.backend)?;
     println!("backend: {}{}", ev.describe(), if ev.uses_gpu() { "" } else { " (no GPU adapter used)" });
     let mut demo = Demo { out: &args.out, ev, written: Vec::new() };
     let (res2, res3, res_u) = (400, 120, 160);
@@ -96,13 +98,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 
     // The next best view from the teaser's last pose, on its utility map; then the same for the
     // semantic task in the multi-target scene.
-    for (name, task, pose) in [
-        ("teaser", TaskArg::Metric, Viewpoint::planar(3.8, 3.7, 0.8)),
-        ("multi", TaskArg::Semantic, Viewpoint::planar(5.0, 5.0, 2.3)),
-    ] {
+    for (name, task, pose) in
+        [("teaser", Task::Metric, Viewpoint::planar(3.8, 3.7, 0.8)), ("multi", Task::Semantic, Viewpoint::planar(5.0, 5.0, 2.3))]
+    {
         let scene = &scenes.iter().find(|(n, _)| *n == name).context("example scene")?.1;
-        let cands = nbv::sample_candidates_checked(scene, &pose, nbv::DEFAULT_BUDGET, nbv::DEFAULT_SAMPLES, 0)?;
-        let best = nbv::plan(&mut demo.ev, scene, &cands, task.task())?;
+        let cands = planner::sample_candidates_checked(scene, &pose, planner::DEFAULT_BUDGET, planner::DEFAULT_SAMPLES, 0)?;
+        let best = planner::plan(&mut demo.ev, scene, &cands, task)?;
         let json = serde_json::to_string_pretty(&plan::plan_json(&best, scene.dims, task))? + "\n";
         let json_path = args.out.join(format!("{name}_plan_{}.json", task.name()));
         output::write_text(&json_path, &json)?;
@@ -116,7 +117,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             ),
         });
         let file =
-            if task == TaskArg::Metric { format!("{name}_utility.png") } else { format!("{name}_utility_{}.png", task.name()) };
+            if task == Task::Metric { format!("{name}_utility.png") } else { format!("{name}_utility_{}.png", task.name()) };
         let req = MapRequest {
             quantity: Quantity::Utility { task, heading: None, headings: 16 },
             resolution: res_u,

@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use crate::cli::common::{BackendArg, load_candidates, load_scene};
+use crate::cli::common::{evaluator, load_candidates, load_scene};
 use crate::cli::output;
+use permap::BackendChoice;
 
 /// Arguments of `permap eval`.
 #[derive(Args, Debug)]
@@ -22,8 +23,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Which evaluator computes Ψ.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
 }
 
 /// The CSV of SCENE.md from candidate-major `ln Ψ` values (`[c * targets + k]`).
@@ -42,7 +43,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let scene = load_scene(&args.scene)?;
     let cands = load_candidates(&args.candidates, scene.dims)?;
     output::check_output_file(&args.out, "--out", &[])?;
-    let mut ev = args.backend.evaluator()?;
+    let mut ev = evaluator(args.backend)?;
     let values = ev.log_psi_candidates(&scene, &cands)?;
     output::write_text(&args.out, &to_csv(&values, scene.targets.len()))?;
     println!("{}: Ψ for {} candidates × {} targets ({})", args.out.display(), cands.len(), scene.targets.len(), ev.describe());

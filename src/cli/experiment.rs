@@ -121,7 +121,7 @@ pub fn summary_table(summary: &Summary) -> String {
         // The heading, and the names and final values of the task's two metrics.
         type Finals = fn(&MethodSummary) -> [Option<f64>; 2];
         let (heading, names, finals): (String, [&str; 2], Finals) = match t.task {
-            permap::backend::Task::Metric => (
+            permap::Task::Metric => (
                 format!(
                     "metric{}",
                     t.nees_interval.map(|(lo, hi)| format!(" (95% NEES interval [{lo:.3}, {hi:.3}])")).unwrap_or_default()
@@ -129,9 +129,7 @@ pub fn summary_table(summary: &Summary) -> String {
                 ["NEES", "RMSE"],
                 |m| [m.final_nees, m.final_rmse],
             ),
-            permap::backend::Task::Semantic => {
-                ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy])
-            }
+            permap::Task::Semantic => ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy]),
         };
         let [a, b] = names;
         s.push_str(&format!("{heading}\n  {:<14} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));

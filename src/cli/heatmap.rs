@@ -2,8 +2,8 @@
 //! ticks, axes in metres, and the scene drawn on top (targets, occluders, lights, previous poses).
 
 use anyhow::{Result, anyhow};
-use permap::plot_style::{FONT_FAMILY, register_fonts};
 use permap::scene::{Light, Scene, Vec3, Viewpoint};
+use permap::sim::plot_style::{FONT_FAMILY, register_fonts};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

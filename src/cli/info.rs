@@ -1,8 +1,8 @@
 //! `permap info`: the adapters wgpu sees, the one `--backend auto` picks, and its limits.
 
 use anyhow::Result;
-use permap::backend::{BackendChoice, Evaluator};
-use permap::gpu::{AdapterSummary, list_adapters};
+use permap::{AdapterSummary, list_adapters};
+use permap::{BackendChoice, Evaluator};
 
 fn limits(a: &AdapterSummary) -> String {
     format!(

@@ -3,23 +3,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
-use clap::{Args, ValueEnum};
-use permap::backend::Evaluator;
-use permap::grid::{Grid, Reduction, TargetSelection};
+use clap::Args;
+use permap::Evaluator;
 use permap::scene::{Scene, Viewpoint};
+use permap::{Grid, Reduction, TargetSelection};
 
-use crate::cli::common::{BackendArg, TaskArg, load_scene};
+use crate::cli::common::{check_task, evaluator, load_scene};
 use crate::cli::heatmap::{Field, Heatmap, render_png};
 use crate::cli::{npy, output};
-
-/// `--reduce min|max|mean`: how the targets are combined.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ReduceArg {
-    Min,
-    Max,
-    /// The mean of Ψ over targets (ln of the mean with --log).
-    Mean,
-}
+use permap::{BackendChoice, Task};
 
 /// Arguments of `permap map`.
 #[derive(Args, Debug)]
@@ -35,7 +27,7 @@ pub struct MapArgs {
     pub target: Option<usize>,
     /// Combine the targets: min, max or mean of Ψ.
     #[arg(long, value_enum)]
-    pub reduce: Option<ReduceArg>,
+    pub reduce: Option<Reduction>,
     /// Cells along the longest side of the bounds (default 400 in 2D, 160 in 3D, 160 for --utility).
     #[arg(long)]
     pub resolution: Option<usize>,
@@ -63,11 +55,11 @@ pub struct MapArgs {
     #[arg(long, default_value_t = 16, requires = "utility")]
     pub headings: usize,
     /// With --utility: the planning task.
-    #[arg(long, value_enum, default_value_t = TaskArg::Metric, requires = "utility")]
-    pub task: TaskArg,
+    #[arg(long, value_enum, default_value_t = Task::Metric, requires = "utility")]
+    pub task: Task,
     /// Which evaluator computes the map.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
 }
 
 /// What the map shows.
@@ -76,7 +68,7 @@ pub enum Quantity {
     /// Ψ (or ln Ψ when `log`) for a target selection.
     Psi { selection: TargetSelection, log: bool },
     /// The utility for a task, at one heading or the best of `headings`.
-    Utility { task: TaskArg, heading: Option<f64>, headings: usize },
+    Utility { task: Task, heading: Option<f64>, headings: usize },
 }
 
 /// How a 3D grid becomes a picture.
@@ -127,7 +119,7 @@ impl MapArgs {
             if self.max_projection {
                 bail!("--utility: a 3D utility map is drawn on a slice (--slice-z), not as a maximum projection");
             }
-            self.task.check_scene(scene, &self.scene)?;
+            check_task(self.task, scene, &self.scene)?;
             if let Some(h) = self.heading.filter(|h| !h.is_finite()) {
                 bail!("--heading {h}: not a finite number");
             }
@@ -138,11 +130,7 @@ impl MapArgs {
         } else {
             let selection = match (self.target, self.reduce) {
                 (Some(k), _) => TargetSelection::Target(k),
-                (None, Some(r)) => TargetSelection::Reduce(match r {
-                    ReduceArg::Min => Reduction::Min,
-                    ReduceArg::Max => Reduction::Max,
-                    ReduceArg::Mean => Reduction::Mean,
-                }),
+                (None, Some(r)) => TargetSelection::Reduce(r),
                 (None, None) if scene.targets.len() == 1 => TargetSelection::Target(0),
                 (None, None) => TargetSelection::Reduce(Reduction::Mean),
             };
@@ -208,7 +196,7 @@ pub fn run(args: &MapArgs) -> Result<()> {
     if let Some(v) = &args.values {
         output::check_output_file(v, "--values", &["npy"])?;
     }
-    let mut ev = args.backend.evaluator()?;
+    let mut ev = evaluator(args.backend)?;
     let name = file_label(&args.scene);
     let map = render(&scene, &name, &request, &mut ev)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(&args.out, &map.png)];
@@ -302,7 +290,7 @@ fn utility_field(
     scene: &Scene,
     req: &MapRequest,
     ev: &mut Evaluator,
-    task: TaskArg,
+    task: Task,
     heading: Option<f64>,
     headings: usize,
 ) -> Result<FieldParts> {
@@ -325,7 +313,7 @@ fn utility_field(
             cands.push(Viewpoint { position: p, yaw: a, pitch: 0.0 });
         }
     }
-    let u = ev.utilities(scene, &cands, task.task())?;
+    let u = ev.utilities(scene, &cands, task)?;
     let values: Vec<f64> = (0..cells)
         .map(|c| u[c * angles.len()..(c + 1) * angles.len()].iter().map(|&v| v as f64).fold(f64::NEG_INFINITY, f64::max))
         .collect();

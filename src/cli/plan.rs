@@ -5,12 +5,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::Args;
-use permap::nbv::{self, Plan};
+use permap::planner::{self, Plan};
 use permap::scene::{Scene, Viewpoint};
 use serde_json::json;
 
-use crate::cli::common::{BackendArg, TaskArg, load_candidates, load_scene, parse_pose};
+use crate::cli::common::{check_task, evaluator, load_candidates, load_scene, parse_pose};
 use crate::cli::output;
+use permap::{BackendChoice, Task};
 
 /// Arguments of `permap plan`.
 #[derive(Args, Debug)]
@@ -25,17 +26,17 @@ pub struct PlanArgs {
     #[arg(long, conflicts_with_all = ["samples", "budget", "seed"])]
     pub candidates: Option<PathBuf>,
     /// How many candidates to draw within --budget of the pose.
-    #[arg(long, default_value_t = nbv::DEFAULT_SAMPLES)]
+    #[arg(long, default_value_t = planner::DEFAULT_SAMPLES)]
     pub samples: usize,
     /// The travel budget: candidates lie within this distance of the pose (metres).
-    #[arg(long, default_value_t = nbv::DEFAULT_BUDGET)]
+    #[arg(long, default_value_t = planner::DEFAULT_BUDGET)]
     pub budget: f64,
     /// The seed of the candidate sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// The planning task.
-    #[arg(long, value_enum, default_value_t = TaskArg::Metric)]
-    pub task: TaskArg,
+    #[arg(long, value_enum, default_value_t = Task::Metric)]
+    pub task: Task,
     /// Write the chosen view as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -43,12 +44,12 @@ pub struct PlanArgs {
     #[arg(long)]
     pub utilities: Option<PathBuf>,
     /// Which evaluator computes the utilities.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
 }
 
 /// The JSON of a plan (the format `permap plan --out` writes).
-pub fn plan_json(plan: &Plan, dims: usize, task: TaskArg) -> serde_json::Value {
+pub fn plan_json(plan: &Plan, dims: usize, task: Task) -> serde_json::Value {
     let v = &plan.view;
     let mut best = json!({
         "index": plan.index,
@@ -83,7 +84,7 @@ pub fn candidates_for(args: &PlanArgs, scene: &Scene, pose: &Viewpoint) -> Resul
             if args.samples == 0 {
                 bail!("--samples must be at least 1");
             }
-            Ok(nbv::sample_candidates_checked(scene, pose, args.budget, args.samples, args.seed)?)
+            Ok(planner::sample_candidates_checked(scene, pose, args.budget, args.samples, args.seed)?)
         }
     }
 }
@@ -95,7 +96,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     if !scene.bounds.contains(&pose.position, scene.dims) {
         bail!("--pose {}: outside the scene's bounds", args.pose);
     }
-    args.task.check_scene(&scene, &args.scene)?;
+    check_task(args.task, &scene, &args.scene)?;
     if let Some(p) = &args.out {
         output::check_output_file(p, "--out", &["json"])?;
     }
@@ -103,12 +104,12 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         output::check_output_file(p, "--utilities", &[])?;
     }
     let cands = candidates_for(args, &scene, &pose)?;
-    let mut ev = args.backend.evaluator()?;
+    let mut ev = evaluator(args.backend)?;
     let (plan, utilities) = if args.utilities.is_some() {
-        let (plan, u) = nbv::plan_with_utilities(&mut ev, &scene, &cands, args.task.task())?;
+        let (plan, u) = planner::plan_with_utilities(&mut ev, &scene, &cands, args.task)?;
         (plan, Some(u))
     } else {
-        (nbv::plan(&mut ev, &scene, &cands, args.task.task())?, None)
+        (planner::plan(&mut ev, &scene, &cands, args.task)?, None)
     };
     println!("backend: {}", plan.backend);
     println!(

@@ -2,9 +2,9 @@
 
 use anyhow::{Result, bail};
 use clap::Args;
-use permap::backend::{BackendChoice, Evaluator};
 
-use crate::cli::common::BackendArg;
+use crate::cli::common::evaluator;
+use permap::{BackendChoice, Evaluator};
 
 /// Arguments of `permap verify`.
 #[derive(Args, Debug)]
@@ -17,8 +17,8 @@ pub struct VerifyArgs {
     pub seed: u64,
     /// Paths to check: auto = the fast CPU path and the GPU when there is one; gpu = both, the GPU
     /// required; cpu = the fast CPU path only.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    pub backend: BackendArg,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
 }
 
 /// `permap verify`.
@@ -28,9 +28,9 @@ pub fn run(args: &VerifyArgs) -> Result<()> {
     }
     let mut cpu = Evaluator::new(BackendChoice::Cpu)?;
     let mut gpu = match args.backend {
-        BackendArg::Cpu => None,
-        BackendArg::Gpu => Some(args.backend.evaluator()?),
-        BackendArg::Auto => match Evaluator::new(BackendChoice::Gpu) {
+        BackendChoice::Cpu => None,
+        BackendChoice::Gpu => Some(evaluator(args.backend)?),
+        BackendChoice::Auto => match Evaluator::new(BackendChoice::Gpu) {
             Ok(ev) => Some(ev),
             Err(e) => {
                 println!("no GPU path to check ({e}); checking the fast CPU path only");
@@ -47,7 +47,7 @@ pub fn run(args: &VerifyArgs) -> Result<()> {
         evaluators.push(g);
     }
     let start = std::time::Instant::now();
-    let report = permap::verify::run(args.scenes, args.seed, &mut evaluators)?;
+    let report = permap::testkit::verify::run(args.scenes, args.seed, &mut evaluators)?;
     println!(
         "verify: {} random scenes, seed {}, tolerance |Δ| <= 1e-4·max(1, |ref|), boundary points excluded ({:.1} s)",
         report.scenes,

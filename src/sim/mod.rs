@@ -1,18 +1,24 @@
 //! The paper's simulated experiments: random environments, the ground truth of measurement, the
-//! next-best-view loop for every method, the metrics, and their CSV/JSON/PNG outputs.
+//! next-best-view loop for every method, the metrics, and their CSV/JSON (and, with the `plots`
+//! feature, PNG) outputs.
 //!
-//! Entry point: [`run_experiment`] (or [`simulate`] to keep the results in memory).
+//! The order of the data: [`config`] → [`world`] and [`truth`] → [`experiment`] (the runs) →
+//! [`records`] (with [`stats`]) → [`output`] and `plots`. Entry point: [`run_experiment`] (or
+//! [`simulate`] to keep the results in memory).
 
+pub mod config;
 pub mod experiment;
 pub mod output;
-#[cfg(feature = "cli")]
+#[cfg(feature = "plots")]
+pub mod plot_style;
+#[cfg(feature = "plots")]
 pub mod plots;
+pub mod records;
 pub mod stats;
 pub mod truth;
 pub mod world;
 
-pub use experiment::{
-    ExperimentConfig, ExperimentResults, Method, MethodSummary, Planner, Summary, TaskSelection, TaskSummary, run_experiment,
-    simulate,
-};
+pub use config::{ExperimentConfig, Method, Planner, TaskSelection};
+pub use experiment::{Progress, run_experiment, simulate};
+pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use world::{World, WorldConfig};

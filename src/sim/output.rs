@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::error::{PermapError, Result};
-use crate::sim::experiment::{ExperimentResults, StepRecord, step_means, task_name};
+use crate::sim::records::{ExperimentResults, StepRecord, step_means};
 
 /// The header of `steps.csv`.
 pub const STEPS_HEADER: &str = "task,method,env,step,x,y,heading,utility,in_view,measured,missed,hidden,occlusion_hits,light_hits,mean_psi,mean_gamma,mean_noise_ratio,under_modelled,rejected,nees,rmse,confidence,accuracy";
@@ -27,7 +27,7 @@ pub fn steps_csv(records: &[StepRecord]) -> String {
         let _ = writeln!(
             s,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            task_name(r.task),
+            r.task.name(),
             r.method.name(),
             r.env,
             r.step,
@@ -64,8 +64,8 @@ pub fn means_csv(records: &[StepRecord]) -> String {
     let acc = step_means(records, |r| r.accuracy);
     let occ = step_means(records, |r| Some(r.occlusion_hits as f64));
     let light = step_means(records, |r| Some(r.light_hits as f64));
-    let find = |v: &[(crate::backend::Task, crate::sim::experiment::Method, usize, f64)],
-                key: &(crate::backend::Task, crate::sim::experiment::Method, usize)| {
+    let find = |v: &[(crate::vocab::Task, crate::sim::config::Method, usize, f64)],
+                key: &(crate::vocab::Task, crate::sim::config::Method, usize)| {
         v.iter().find(|(t, m, s, _)| (*t, *m, *s) == *key).map(|x| x.3)
     };
     let mut s = String::new();
@@ -76,7 +76,7 @@ pub fn means_csv(records: &[StepRecord]) -> String {
         let _ = writeln!(
             s,
             "{},{},{},{},{},{},{},{},{}",
-            task_name(*t),
+            t.name(),
             m.name(),
             step,
             opt(find(&nees, &key)),
@@ -102,7 +102,7 @@ pub fn write_all(results: &ExperimentResults, out_dir: &Path) -> Result<()> {
     let json = serde_json::to_string_pretty(&results.summary.to_json())
         .map_err(|e| PermapError::InvalidRequest(format!("summary JSON: {e}")))?;
     write(&out_dir.join("summary.json"), &(json + "\n"))?;
-    #[cfg(feature = "cli")]
+    #[cfg(feature = "plots")]
     if results.config.plots {
         crate::sim::plots::write_plots(results, out_dir)?;
     }

@@ -9,11 +9,12 @@ use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-use crate::backend::Task;
 use crate::error::{PermapError, Result};
-use crate::plot_style::{FONT_FAMILY, register_fonts};
-use crate::sim::experiment::{ExperimentResults, Method, RunTrace, StepRecord, step_means, task_name};
+use crate::sim::config::Method;
+use crate::sim::plot_style::{FONT_FAMILY, register_fonts};
+use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, step_means};
 use crate::sim::world::World;
+use crate::vocab::Task;
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> PermapError {
     PermapError::io(path, std::io::Error::other(format!("drawing the plot failed: {e}")))
@@ -92,9 +93,9 @@ pub fn write_plots(results: &ExperimentResults, out_dir: &Path) -> Result<()> {
                 )?;
             }
         }
-        hits_plot(&out_dir.join(format!("{}_hits.png", task_name(task))), results, task)?;
+        hits_plot(&out_dir.join(format!("{}_hits.png", task.name())), results, task)?;
         for trace in results.traces.iter().filter(|t| t.task == task && t.env == 0) {
-            let path = out_dir.join(format!("env_{}_{}.png", task_name(task), trace.method.name()));
+            let path = out_dir.join(format!("env_{}_{}.png", task.name(), trace.method.name()));
             environment_plot(&path, &results.worlds[0], trace)?;
         }
     }
@@ -216,7 +217,7 @@ fn hits_plot(path: &Path, results: &ExperimentResults, task: Task) -> Result<()>
         if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() { names[i as usize].to_string() } else { String::new() }
     };
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("Perceptual factors hit ({})", task_name(task)), font(24))
+        .caption(format!("Perceptual factors hit ({})", task.name()), font(24))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -312,7 +313,7 @@ fn draw_environment(
     let (x0, x1) = (world.bounds.min.x, world.bounds.max.x);
     let (y0, y1) = (world.bounds.min.y, world.bounds.max.y);
     let mut chart = ChartBuilder::on(root)
-        .caption(format!("{} task, {} — environment {}", task_name(trace.task), trace.method.name(), trace.env), font(22))
+        .caption(format!("{} task, {} — environment {}", trace.task.name(), trace.method.name(), trace.env), font(22))
         .margin(12)
         .x_label_area_size(35)
         .y_label_area_size(45)

@@ -7,14 +7,16 @@
 
 use std::sync::{Mutex, OnceLock};
 
-use permap::backend::{BackendChoice, Evaluator};
-use permap::gpu::GpuOptions;
+use permap::GpuOptions;
+use permap::{BackendChoice, Evaluator};
 
 /// The options of every GPU test: the fallback adapter (the preferred one under
 /// `PERMAP_TEST_REAL_GPU=1`).
 pub fn test_options() -> GpuOptions {
     let real = std::env::var("PERMAP_TEST_REAL_GPU").is_ok_and(|v| v == "1");
-    GpuOptions { force_fallback: !real, ..GpuOptions::default() }
+    let mut options = GpuOptions::default();
+    options.force_fallback = !real;
+    options
 }
 
 fn require_gpu() -> bool {

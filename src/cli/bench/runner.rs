@@ -1,0 +1,373 @@
+//! The runner behind `permap bench`: the standard workload on every path, timed.
+//!
+//! The workload (seeded): a 10 m × 10 m (× 3 m in 3D) room with 10 targets, 10 occluders,
+//! 2 lights (one point, one directional) and 50 previous poses, every factor family on. Each path
+//! (the `f64` reference, the fast CPU path, the GPU path) is timed end to end on the same inputs:
+//! for the GPU that includes the upload of the candidates and the readback of the result. The fast
+//! and GPU paths write ln Ψ (of candidate sets and of grids) into one output vector kept across
+//! the timed calls, as a planning loop would; the reference returns a fresh one each time.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use permap::model::factors::{log_psi_candidates, log_psi_grid};
+use permap::model::gain::{best, utilities};
+use permap::testkit::Phases;
+use permap::testkit::workloads::{STANDARD_SEED, factors_per_pair, standard_candidates, standard_scene};
+use permap::{BackendChoice, Evaluator, Grid, PermapError, Result, Scene, TargetSelection, Task};
+
+/// A computing path of the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Path {
+    Reference,
+    Cpu,
+    Gpu,
+}
+
+/// A benchmark workload.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Workload {
+    /// `ln Ψ` for every (candidate, target) pair, left in memory.
+    Psi,
+    /// The full metric utility of every candidate and the argmax (only the best comes back).
+    Utility,
+    /// `ln Ψ` of one target on a 2D grid of `size` cells.
+    Grid2d,
+    /// `ln Ψ` of one target on a 3D grid of `size` cells.
+    Grid3d,
+}
+
+impl std::str::FromStr for Workload {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "psi" => Ok(Workload::Psi),
+            "utility" => Ok(Workload::Utility),
+            "grid2d" => Ok(Workload::Grid2d),
+            "grid3d" => Ok(Workload::Grid3d),
+            _ => Err(PermapError::InvalidRequest(format!("unknown workload `{s}`; expected psi, utility, grid2d or grid3d"))),
+        }
+    }
+}
+
+impl std::str::FromStr for Path {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "reference" => Ok(Path::Reference),
+            "cpu" => Ok(Path::Cpu),
+            "gpu" => Ok(Path::Gpu),
+            _ => Err(PermapError::InvalidRequest(format!("unknown path `{s}`; expected reference, cpu or gpu"))),
+        }
+    }
+}
+
+/// One measurement: the median of `repeats` timed runs after a warm-up.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub path: Path,
+    pub workload: Workload,
+    pub size: usize,
+    pub seconds: f64,
+    pub factor_evals_per_s: f64,
+    pub items_per_s: f64,
+    pub repeats: usize,
+    /// GPU rows: the median of each phase over `repeats` further calls with phase timing on
+    /// (those calls wait for the device between phases, so the phases may sum to more than
+    /// `seconds`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phases: Option<Phases>,
+}
+
+/// The whole report, as written by `permap bench --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub machine: String,
+    pub adapter: String,
+    pub date: String,
+    pub rows: Vec<Row>,
+}
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    pub candidate_sizes: Vec<usize>,
+    pub grid2d_sides: Vec<usize>,
+    pub grid3d_sides: Vec<usize>,
+    pub paths: Vec<Path>,
+    pub workloads: Vec<Workload>,
+    pub repeats: usize,
+    /// The reference is slow: it runs only up to this many (candidate, target) pairs or cells.
+    pub reference_limit: usize,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        BenchConfig {
+            candidate_sizes: vec![1_000, 10_000, 100_000, 1_000_000],
+            grid2d_sides: vec![512, 2048],
+            grid3d_sides: vec![128, 256],
+            paths: vec![Path::Reference, Path::Cpu, Path::Gpu],
+            workloads: vec![Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d],
+            repeats: 5,
+            reference_limit: 1_000_000,
+        }
+    }
+}
+
+/// A short description of this machine: CPU model and core count.
+pub fn machine_description() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{model}, {cores} cores")
+}
+
+/// The median of `repeats` runs of `f` after one warm-up run.
+fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut times = Vec::with_capacity(repeats);
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        f()?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    Ok(times[times.len() / 2])
+}
+
+/// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
+/// for an evaluator without a GPU.
+fn median_phases(ev: &mut Evaluator, repeats: usize, mut f: impl FnMut(&mut Evaluator) -> Result<()>) -> Result<Option<Phases>> {
+    if ev.gpu().is_none() {
+        return Ok(None);
+    }
+    let mut runs = Vec::with_capacity(repeats.max(1));
+    for _ in 0..repeats.max(1) {
+        ev.gpu_mut().expect("checked above").set_phase_timing(true);
+        let result = f(ev);
+        runs.push(ev.gpu().expect("checked above").phases());
+        ev.gpu_mut().expect("checked above").set_phase_timing(false);
+        result?;
+    }
+    let median = |get: fn(&Phases) -> f64| {
+        let mut v: Vec<f64> = runs.iter().map(get).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    Ok(Some(Phases {
+        pack: median(|p| p.pack),
+        upload: median(|p| p.upload),
+        kernels: median(|p| p.kernels),
+        readback: median(|p| p.readback),
+    }))
+}
+
+/// Runs the benchmark; `log` receives each row as it is measured. Paths that are not available
+/// (no GPU adapter) are skipped with a message to `log`.
+pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
+    let scene2 = standard_scene(2, STANDARD_SEED);
+    let scene3 = standard_scene(3, STANDARD_SEED);
+    let mut cpu = Evaluator::new(BackendChoice::Cpu)?;
+    let mut gpu = if config.paths.contains(&Path::Gpu) {
+        match Evaluator::new(BackendChoice::Gpu) {
+            Ok(ev) => Some(ev),
+            Err(e) => {
+                log(&format!("gpu path skipped: {e}"));
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let adapter = gpu.as_ref().map(|g| g.describe()).unwrap_or_else(|| "none".to_string());
+    let mut rows = Vec::new();
+    let repeats = config.repeats;
+    let per_pair = factors_per_pair(&scene2);
+    let n_targets = scene2.targets.len();
+
+    let push = |rows: &mut Vec<Row>,
+                log: &mut dyn FnMut(&str),
+                path,
+                workload,
+                size: usize,
+                seconds: f64,
+                evals: f64,
+                phases: Option<Phases>| {
+        let row = Row {
+            path,
+            workload,
+            size,
+            seconds,
+            factor_evals_per_s: evals / seconds,
+            items_per_s: size as f64 / seconds,
+            repeats,
+            phases,
+        };
+        log(&format!(
+            "{:<9} {:<8} {:>10} {:>10.3} ms {:>12.3e} items/s {:>12.3e} factor evals/s",
+            format!("{:?}", path).to_lowercase(),
+            format!("{:?}", workload).to_lowercase(),
+            size,
+            seconds * 1e3,
+            row.items_per_s,
+            row.factor_evals_per_s
+        ));
+        if let Some(p) = phases {
+            log(&format!(
+                "          phases: pack {:.3} ms, upload {:.3} ms, kernels {:.3} ms, readback {:.3} ms",
+                p.pack * 1e3,
+                p.upload * 1e3,
+                p.kernels * 1e3,
+                p.readback * 1e3
+            ));
+        }
+        rows.push(row);
+    };
+
+    let want_psi = config.workloads.contains(&Workload::Psi);
+    let want_utility = config.workloads.contains(&Workload::Utility);
+    for &n in &config.candidate_sizes {
+        let cands = standard_candidates(&scene2, n, STANDARD_SEED);
+        let evals = (n * n_targets * per_pair) as f64;
+        for &path in &config.paths {
+            if path == Path::Reference && n * n_targets > config.reference_limit {
+                continue;
+            }
+            let ev: Option<&mut Evaluator> = match path {
+                Path::Reference => None,
+                Path::Cpu => Some(&mut cpu),
+                Path::Gpu => match gpu.as_mut() {
+                    Some(g) => Some(g),
+                    None => continue,
+                },
+            };
+            match ev {
+                None => {
+                    if want_psi {
+                        let s = median_seconds(repeats, || {
+                            std::hint::black_box(log_psi_candidates(&scene2, &cands));
+                            Ok(())
+                        })?;
+                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, None);
+                    }
+                    if want_utility {
+                        let s = median_seconds(repeats, || {
+                            let u = utilities(&scene2, &cands, Task::Metric);
+                            std::hint::black_box(best(&u));
+                            Ok(())
+                        })?;
+                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, None);
+                    }
+                }
+                Some(ev) => {
+                    if want_psi {
+                        // Into one output vector kept across the calls, as a planning loop would:
+                        // a fresh 40 MB result a call adds its page faults (≈ 6 ms for 10⁶
+                        // candidates here; BENCHMARKS.md) to what is timed.
+                        let mut out = Vec::new();
+                        let mut psi = |ev: &mut Evaluator| {
+                            ev.log_psi_candidates_into(&scene2, &cands, &mut out)?;
+                            std::hint::black_box(&out);
+                            Ok(())
+                        };
+                        let s = median_seconds(repeats, || psi(ev))?;
+                        let phases = median_phases(ev, repeats, &mut psi)?;
+                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, phases);
+                    }
+                    if want_utility {
+                        let utility = |ev: &mut Evaluator| {
+                            std::hint::black_box(ev.best(&scene2, &cands, Task::Metric)?);
+                            Ok(())
+                        };
+                        let s = median_seconds(repeats, || utility(ev))?;
+                        let phases = median_phases(ev, repeats, utility)?;
+                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, phases);
+                    }
+                }
+            }
+        }
+    }
+
+    let grids: Vec<(Workload, &Scene, Grid)> = config
+        .grid2d_sides
+        .iter()
+        .map(|&s| (Workload::Grid2d, &scene2, Grid::new(2, scene2.bounds, s, s, 1)))
+        .chain(config.grid3d_sides.iter().map(|&s| (Workload::Grid3d, &scene3, Grid::new(3, scene3.bounds, s, s, s))))
+        .filter(|(w, _, _)| config.workloads.contains(w))
+        .map(|(w, sc, g)| g.map(|g| (w, sc, g)))
+        .collect::<Result<_>>()?;
+    for (workload, scene, grid) in grids {
+        let cells = grid.cell_count();
+        let evals = (cells * factors_per_pair(scene)) as f64;
+        let sel = TargetSelection::Target(0);
+        for &path in &config.paths {
+            // Into one vector kept across the calls, as for ln Ψ of candidate sets.
+            let mut values = Vec::new();
+            let mut grid_psi = |ev: &mut Evaluator| {
+                ev.log_psi_grid_into(scene, &grid, sel, &mut values)?;
+                std::hint::black_box(&values);
+                Ok(())
+            };
+            let (seconds, phases) = match path {
+                Path::Reference => {
+                    if cells > config.reference_limit {
+                        continue;
+                    }
+                    let s = median_seconds(repeats, || {
+                        std::hint::black_box(log_psi_grid(scene, &grid, sel));
+                        Ok(())
+                    })?;
+                    (s, None)
+                }
+                Path::Cpu => (median_seconds(repeats, || grid_psi(&mut cpu))?, None),
+                Path::Gpu => match gpu.as_mut() {
+                    None => continue,
+                    Some(g) => (median_seconds(repeats, || grid_psi(g))?, median_phases(g, repeats, &mut grid_psi)?),
+                },
+            };
+            push(&mut rows, &mut log, path, workload, cells, seconds, evals, phases);
+        }
+    }
+
+    Ok(Report { machine: machine_description(), adapter, date: today(), rows })
+}
+
+/// Ratios between paths measured in the same run: for each (workload, size), `reference / cpu`,
+/// `cpu / gpu` and `reference / gpu` where both are present.
+pub fn ratios(report: &Report) -> Vec<(Workload, usize, &'static str, f64)> {
+    let mut out = Vec::new();
+    let find = |p: Path, w: Workload, n: usize| {
+        report.rows.iter().find(|r| r.path == p && r.workload == w && r.size == n).map(|r| r.seconds)
+    };
+    let mut keys: Vec<(Workload, usize)> = Vec::new();
+    for r in &report.rows {
+        if !keys.contains(&(r.workload, r.size)) {
+            keys.push((r.workload, r.size));
+        }
+    }
+    for (w, n) in keys {
+        for (a, b, name) in [
+            (Path::Reference, Path::Cpu, "reference/cpu"),
+            (Path::Cpu, Path::Gpu, "cpu/gpu"),
+            (Path::Reference, Path::Gpu, "reference/gpu"),
+        ] {
+            if let (Some(x), Some(y)) = (find(a, w, n), find(b, w, n)) {
+                out.push((w, n, name, x / y));
+            }
+        }
+    }
+    out
+}
+
+/// Today's date (UTC) as `YYYY-MM-DD`.
+fn today() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()[..10].to_string()
+}

@@ -1,0 +1,126 @@
+//! ln Ψ on the GPU: of (candidate, target) pairs in tiles of nearby candidates, and over dense
+//! grids by blocks of cells, each workgroup visiting only the factors its reach masks mark.
+
+use super::GpuContext;
+use super::pipelines::Kernel;
+use super::timing::Phase;
+use crate::error::{PermapError, Result};
+use crate::eval::blocks::chunk_blocks;
+use crate::eval::culling::ReachMasks;
+use crate::eval::layout::{PSI_ITEMS_PER_WORKGROUP, Params};
+use crate::eval::packing::PackedScene;
+use crate::scene::{Grid, Viewpoint};
+use crate::vocab::TargetSelection;
+
+impl GpuContext {
+    /// [`GpuContext::log_psi_grid`] into `values`, which then holds just those values (empty
+    /// after an error) and keeps its memory between calls.
+    pub fn log_psi_grid_into(
+        &mut self,
+        scene: &PackedScene,
+        grid: &Grid,
+        sel: TargetSelection,
+        values: &mut Vec<f32>,
+    ) -> Result<()> {
+        values.clear();
+        scene.check_selection(sel)?;
+        let total = grid.cell_count() as u64;
+        if total > u32::MAX as u64 {
+            return Err(PermapError::DoesNotFit(format!("a grid of {total} cells exceeds the 2^32 cells one request can index")));
+        }
+        self.clock_start();
+        self.upload_scene(scene)?;
+        let chunk = self.chunk_items(&[(4, "one grid cell's value")])?;
+        let base = scene.grid_params(grid, sel);
+        let only_target = match sel {
+            TargetSelection::Target(k) => Some(k),
+            TargetSelection::Reduce(_) => None,
+        };
+        // A chunk's workgroups are the blocks its cells touch: as many cells as fit one dispatch,
+        // with masks that fit one binding.
+        let mask_bytes = ReachMasks::layout(scene).1 as u64 * 4;
+        let most_blocks = (self.max_groups as u64).pow(2).min((self.max_binding / mask_bytes).max(1));
+        let mut masks = std::mem::take(&mut self.reach_masks);
+        let run = self.run_chunked(Kernel::PsiGrid, (total, chunk, 1), false, values, |ctx, start, most| {
+            let blocks = |n: u64| {
+                let (first, counts) = chunk_blocks(&base, start, n);
+                (first, counts, counts.iter().map(|&c| c as u64).product::<u64>())
+            };
+            // The longest chunk whose blocks fit (they grow with its length; one cell is one block).
+            let (mut fits, mut over) = (1, most + 1);
+            while over - fits > 1 {
+                let mid = fits + (over - fits) / 2;
+                if blocks(mid).2 <= most_blocks { fits = mid } else { over = mid }
+            }
+            let (block_first, block_counts, n_blocks) = blocks(fits);
+            // Workgroup g's block, x fastest (as psi_grid.wgsl numbers them).
+            let [cx, cy, _] = block_counts;
+            let block = |g: usize| {
+                let g = g as u32;
+                [block_first[0] + g % cx, block_first[1] + (g / cx) % cy, block_first[2] + g / (cx * cy)]
+            };
+            masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
+            ctx.clock_mark(Phase::Pack)?;
+            ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
+            let params = Params {
+                n_items: fits as u32,
+                item_offset: start as u32,
+                block_first,
+                block_counts,
+                n_blocks: n_blocks as u32,
+                reach_words: masks.words_per_target as u32,
+                ..base
+            };
+            Ok((fits, params))
+        });
+        self.reach_masks = masks;
+        if run.is_err() {
+            // Nothing half-written.
+            values.clear();
+        }
+        run
+    }
+
+    /// [`GpuContext::log_psi_candidates`] into `out`, which then holds just those values (empty
+    /// after an error) and keeps its memory between calls.
+    pub fn log_psi_candidates_into(&mut self, scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
+        out.clear();
+        let n_targets = scene.targets.len() as u64;
+        let total = cands.len() as u64;
+        if total == 0 || n_targets == 0 {
+            return Ok(());
+        }
+        self.clock_start();
+        self.upload_scene(scene)?;
+        let chunk = self.candidate_chunk(total, n_targets)?;
+        self.clock_mark(Phase::Upload)?;
+        let base = scene.params;
+        // Each chunk (consecutive request indices) sorted into tiles of nearby candidates; the
+        // kernel writes the chunk's rows in that order, and the readback puts each row back at
+        // its candidate's place in the request.
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let mut masks = std::mem::take(&mut self.reach_masks);
+        let group = PSI_ITEMS_PER_WORKGROUP as usize;
+        let run = self.run_chunked(Kernel::PsiCandidates, (total, chunk, n_targets), true, out, |ctx, start, n| {
+            let (s, e) = (start as usize, (start + n) as usize);
+            let mut rows = std::mem::take(&mut ctx.output_rows);
+            rows.resize(e, 0);
+            let mut balls = Vec::new();
+            ctx.write_candidates_with(e - s, |slots| {
+                balls = scene.candidates_tiled(&cands[s..e], s, slots, &mut rows[s..e], group, &mut scratch);
+            })?;
+            ctx.output_rows = rows;
+            masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+            ctx.clock_mark(Phase::Pack)?;
+            ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
+            Ok((n, Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base }))
+        });
+        self.scratch = scratch;
+        self.reach_masks = masks;
+        if run.is_err() {
+            // Nothing half-written.
+            out.clear();
+        }
+        run
+    }
+}

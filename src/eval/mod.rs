@@ -1,0 +1,222 @@
+//! The evaluator: one entry point that runs the perceptual map and the utility on the GPU or on
+//! the fast CPU path, chosen by [`BackendChoice`], over the `f32` scene both share.
+//!
+//! The shared parts come first: the `#[repr(C)]` [`layout`] the kernels read, the [`packing`] of a
+//! scene into it, the candidate [`ordering`]s, the [`tiling`] and [`culling`] that skip factors
+//! that cannot reach a region, and the grid kernel's [`blocks`]; then the two paths, [`cpu`] (one
+//! file per shader twin) and [`gpu`].
+
+pub mod bigvec;
+pub mod blocks;
+pub mod cpu;
+pub mod culling;
+pub mod env;
+pub mod gpu;
+pub mod layout;
+pub mod ordering;
+pub mod packing;
+pub mod scatter;
+pub mod tiling;
+
+use crate::error::{PermapError, Result};
+use crate::scene::{Grid, Scene, Viewpoint};
+use crate::vocab::{BackendChoice, Best, TargetSelection, Task};
+use gpu::{AdapterSummary, GpuContext, GpuOptions};
+use packing::PackedScene;
+
+/// Under [`BackendChoice::Auto`] with a real GPU, candidate sets smaller than this go to the fast
+/// CPU path for [`Evaluator::utilities`] and [`Evaluator::best`]; a software adapter sends every
+/// candidate set there (BENCHMARKS.md#the-auto-policy-small-candidate-sets-and-software-adapters-on-the-cpu).
+pub const AUTO_GPU_MIN_CANDIDATES: usize = 4096;
+
+/// Runs the perceptual map and the utility on the GPU or on the fast CPU path.
+pub struct Evaluator {
+    choice: BackendChoice,
+    gpu: Option<GpuContext>,
+}
+
+impl Evaluator {
+    /// An evaluator for `choice`; [`BackendChoice::Gpu`] without an adapter is
+    /// [`PermapError::NoAdapter`].
+    pub fn new(choice: BackendChoice) -> Result<Evaluator> {
+        Evaluator::with_options(choice, GpuOptions::from_env())
+    }
+
+    /// An evaluator with explicit GPU options (adapter choice, binding-size limit).
+    pub fn with_options(choice: BackendChoice, options: GpuOptions) -> Result<Evaluator> {
+        let gpu = match choice {
+            BackendChoice::Cpu => None,
+            BackendChoice::Gpu => Some(GpuContext::new(options)?),
+            BackendChoice::Auto => GpuContext::new(options).ok(),
+        };
+        Ok(Evaluator { choice, gpu })
+    }
+
+    /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path (avx2), 2 threads`.
+    pub fn describe(&self) -> String {
+        match &self.gpu {
+            Some(g) => {
+                let mut s = format!("gpu: {}", g.describe());
+                if self.choice == BackendChoice::Auto {
+                    if g.is_software() {
+                        s.push_str("; utilities on the fast CPU path (auto: faster than a software adapter)");
+                    } else {
+                        s.push_str(&format!(
+                            "; utilities of fewer than {AUTO_GPU_MIN_CANDIDATES} candidates on the fast CPU path (auto)"
+                        ));
+                    }
+                }
+                s
+            }
+            None => format!("cpu: fast path ({}), {} threads", cpu::isa().name(), rayon::current_num_threads()),
+        }
+    }
+
+    /// The GPU adapter in use, if any.
+    pub fn adapter(&self) -> Option<&AdapterSummary> {
+        self.gpu.as_ref().map(GpuContext::adapter)
+    }
+
+    /// Whether a GPU context is in use.
+    pub fn uses_gpu(&self) -> bool {
+        self.gpu.is_some()
+    }
+
+    /// The GPU context, if any (tests and benchmarks).
+    #[cfg(any(test, feature = "testkit"))]
+    pub fn gpu(&self) -> Option<&GpuContext> {
+        self.gpu.as_ref()
+    }
+
+    /// The GPU context, mutably (e.g. to switch its phase timing on), if this evaluator has one.
+    #[cfg(any(test, feature = "testkit"))]
+    pub fn gpu_mut(&mut self) -> Option<&mut GpuContext> {
+        self.gpu.as_mut()
+    }
+
+    /// `ln Ψ` at every cell of `grid` (x fastest), for one target or reduced over targets.
+    pub fn log_psi_grid(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection) -> Result<Vec<f32>> {
+        // (Zeroed lazily by the system: the CPU path overwrites it in place, the GPU path refills it.)
+        let mut values = bigvec::zeroed_f32(grid.cell_count());
+        self.log_psi_grid_into(scene, grid, sel, &mut values)?;
+        Ok(values)
+    }
+
+    /// [`Evaluator::log_psi_grid`] into `values`, which then holds just those values (empty after
+    /// an error) and keeps its memory: a loop that passes the same vector touches no new pages
+    /// (67 MB for 256³ cells).
+    pub fn log_psi_grid_into(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection, values: &mut Vec<f32>) -> Result<()> {
+        let run = PackedScene::new(scene).and_then(|packed| {
+            packed.check_selection(sel)?;
+            match &mut self.gpu {
+                Some(g) => on_gpu(g, |g| g.log_psi_grid_into(&packed, grid, sel, values)),
+                None => {
+                    cpu::psi_grid_into(&packed, grid, sel, values);
+                    Ok(())
+                }
+            }
+        });
+        if run.is_err() {
+            values.clear();
+        }
+        run
+    }
+
+    /// `ln Ψ_k(q)` for every (candidate, target) pair, candidate-major (`[c * n_targets + k]`).
+    pub fn log_psi_candidates(&mut self, scene: &Scene, cands: &[Viewpoint]) -> Result<Vec<f32>> {
+        let mut out = bigvec::zeroed_f32(cands.len() * scene.targets.len());
+        self.log_psi_candidates_into(scene, cands, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Evaluator::log_psi_candidates`] into `out`, which then holds just those values (empty
+    /// after an error). A loop that passes the same vector each time reuses its memory: for 10⁶
+    /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md).
+    pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
+        let run = check_planar(scene, cands).and_then(|()| PackedScene::new(scene)).and_then(|packed| match &mut self.gpu {
+            Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
+            None => {
+                cpu::psi_candidates_into(&packed, cands, out);
+                Ok(())
+            }
+        });
+        if run.is_err() {
+            out.clear();
+        }
+        run
+    }
+
+    /// The utility `U(q)` of every candidate (MODEL.md: the sum of the gains of the visible targets).
+    pub fn utilities(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Vec<f32>> {
+        check_planar(scene, cands)?;
+        let packed = PackedScene::new(scene)?;
+        scene.check_task(task)?;
+        match self.gpu_for(cands.len()) {
+            Some(g) => on_gpu(g, |g| g.utilities(&packed, cands, task)),
+            None => Ok(cpu::utility(&packed, cands, task)),
+        }
+    }
+
+    /// The candidate with the largest utility (ties: the lowest index). Only the best comes back
+    /// from the GPU.
+    pub fn best(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Best> {
+        check_planar(scene, cands)?;
+        let packed = PackedScene::new(scene)?;
+        scene.check_task(task)?;
+        if cands.is_empty() {
+            return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
+        }
+        match self.gpu_for(cands.len()) {
+            Some(g) => on_gpu(g, |g| g.best(&packed, cands, task)),
+            None => cpu::best(&packed, cands, task).ok_or_else(crate::vocab::best::no_finite_utility),
+        }
+    }
+
+    /// The GPU context to use for `n` candidates: under `auto`, small sets stay on the CPU.
+    fn gpu_for(&mut self, n: usize) -> Option<&mut GpuContext> {
+        let gpu = self.gpu.as_mut()?;
+        if self.choice == BackendChoice::Auto && (gpu.is_software() || n < AUTO_GPU_MIN_CANDIDATES) {
+            return None;
+        }
+        Some(gpu)
+    }
+}
+
+/// A 2D scene's viewpoints are `x, y, heading` (SCENE.md): one with a z other than 0 is refused,
+/// naming it (the fast and GPU paths evaluate 2D scenes in the plane, the reference in space, so
+/// they would disagree on it).
+fn check_planar(scene: &Scene, cands: &[Viewpoint]) -> Result<()> {
+    use rayon::prelude::*;
+    if scene.dims != 2 {
+        return Ok(());
+    }
+    // Parts of 16 384 candidates scanned by a plain loop (a per-candidate parallel search cost
+    // 10-15 ms for 10⁶; this, a few).
+    const PART: usize = 1 << 14;
+    let off_plane = |c: &Viewpoint| c.position.z != 0.0;
+    match cands.par_chunks(PART).position_first(|part| part.iter().any(off_plane)) {
+        None => Ok(()),
+        Some(p) => {
+            let i = p * PART + cands[p * PART..].iter().position(off_plane).expect("the part holds one");
+            Err(PermapError::InvalidRequest(format!(
+                "candidate {i} has z = {} in a 2D scene (2D viewpoints are x, y and a heading; z must be 0)",
+                cands[i].position.z
+            )))
+        }
+    }
+}
+
+/// Runs `f` with wgpu's validation and out-of-memory errors captured, so that a failure on the
+/// device comes back as [`PermapError::Gpu`] instead of wgpu's default handler, which panics.
+fn on_gpu<T>(g: &mut GpuContext, f: impl FnOnce(&mut GpuContext) -> Result<T>) -> Result<T> {
+    let validation = g.device().push_error_scope(wgpu::ErrorFilter::Validation);
+    let memory = g.device().push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let out = f(g);
+    // Scopes pop in reverse order of their creation.
+    let memory = pollster::block_on(memory.pop());
+    let validation = pollster::block_on(validation.pop());
+    match memory.or(validation) {
+        Some(e) => Err(PermapError::Gpu(format!("{} ({e})", g.describe()))),
+        None => out,
+    }
+}

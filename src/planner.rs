@@ -1,0 +1,205 @@
+//! The next-best-view selector: seeded candidate sampling around the current pose, and the choice
+//! of the candidate with the largest utility (MODEL.md, horizon 1).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::error::{PermapError, Result};
+use crate::eval::Evaluator;
+use crate::model::gain;
+use crate::scene::{Scene, Vec3, Viewpoint};
+use crate::vocab::Task;
+
+/// The paper's number of candidates per step.
+pub const DEFAULT_SAMPLES: usize = 100;
+/// The paper's travel budget (m).
+pub const DEFAULT_BUDGET: f64 = 2.0;
+/// Candidates drawn per parallel chunk; chunk `i` draws from ChaCha8 stream `i` of the seed, so the
+/// output depends on the seed and `n` only, not on the number of threads.
+pub const SAMPLING_CHUNK: usize = 4096;
+/// A draw that is rejected this many times in a row ends its chunk (the feasible region is empty
+/// or nearly so).
+pub const MAX_REJECTIONS: usize = 10_000;
+
+/// How the planner samples candidates around the current pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanOptions {
+    /// `N`, the number of candidates.
+    pub samples: usize,
+    /// `B`, the radius of the disc (2D) or ball (3D) around the pose, in metres.
+    pub budget: f64,
+    pub seed: u64,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        PlanOptions { samples: DEFAULT_SAMPLES, budget: DEFAULT_BUDGET, seed: 0 }
+    }
+}
+
+/// The chosen view.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// Its index in the candidate list.
+    pub index: usize,
+    pub view: Viewpoint,
+    /// Its utility, recomputed in `f64` by [`gain::utility`] (the sum of `gains`).
+    pub utility: f64,
+    /// The gain of every target from the chosen view (`f64`, [`gain::target_gains`]).
+    pub gains: Vec<f64>,
+    /// How many candidates were compared.
+    pub candidates: usize,
+    /// The evaluator that chose it ([`Evaluator::describe`]).
+    pub backend: String,
+}
+
+/// Whether a candidate position is allowed: inside the bounds and not strictly inside an occluder
+/// or a target (at its estimated position): a camera cannot stand inside an object.
+pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {
+    let outside = |centre: &Vec3, radius: f64| (p - centre).norm_squared() >= radius * radius;
+    scene.bounds.contains(p, scene.dims)
+        && scene.occluders.iter().all(|o| outside(&o.position, o.radius))
+        && scene.targets.iter().all(|t| outside(&t.position, t.radius))
+}
+
+fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> Viewpoint {
+    use std::f64::consts::TAU;
+    if scene.dims == 2 {
+        let r = budget * rng.random::<f64>().sqrt();
+        let phi = TAU * rng.random::<f64>();
+        let heading = TAU * rng.random::<f64>();
+        let p = pose.position + Vec3::new(r * phi.cos(), r * phi.sin(), 0.0);
+        Viewpoint { position: Vec3::new(p.x, p.y, 0.0), yaw: heading, pitch: 0.0 }
+    } else {
+        let unit = |rng: &mut ChaCha8Rng| {
+            let z: f64 = 2.0 * rng.random::<f64>() - 1.0;
+            let phi = TAU * rng.random::<f64>();
+            let s = (1.0 - z * z).max(0.0).sqrt();
+            Vec3::new(s * phi.cos(), s * phi.sin(), z)
+        };
+        let r = budget * rng.random::<f64>().cbrt();
+        let p = pose.position + unit(rng) * r;
+        // A direction uniform on the sphere: yaw uniform, sin(pitch) uniform in [−1, 1].
+        let yaw = TAU * rng.random::<f64>();
+        let pitch = (2.0 * rng.random::<f64>() - 1.0).clamp(-1.0, 1.0).asin();
+        Viewpoint { position: p, yaw, pitch }
+    }
+}
+
+/// `n` candidates drawn uniformly in the disc (2D) or ball (3D) of radius `budget` around `pose`,
+/// inside `scene.bounds` and not inside an occluder or a target ([`is_feasible`]; rejected draws are redrawn), with view
+/// directions uniform (2D: heading in `[0, 2π)`; 3D: uniform on the sphere). Deterministic for a
+/// seed (and independent of the thread count); parallel, so `n` in the millions is fine.
+///
+/// If the feasible region is empty or almost so, a draw that is rejected [`MAX_REJECTIONS`] times
+/// in a row ends its chunk, and fewer than `n` candidates come back (none if the region is empty);
+/// [`sample_candidates_checked`] makes that an error.
+pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
+    let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
+    let chunks = n.div_ceil(SAMPLING_CHUNK);
+    let parts: Vec<Vec<Viewpoint>> = (0..chunks)
+        .into_par_iter()
+        .map(|chunk| {
+            let len = SAMPLING_CHUNK.min(n - chunk * SAMPLING_CHUNK);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(chunk as u64);
+            let mut out = Vec::with_capacity(len);
+            'draws: while out.len() < len {
+                for _ in 0..MAX_REJECTIONS {
+                    let v = draw(scene, pose, budget, &mut rng);
+                    if is_feasible(scene, &v.position) {
+                        out.push(v);
+                        continue 'draws;
+                    }
+                }
+                break;
+            }
+            out
+        })
+        .collect();
+    parts.concat()
+}
+
+/// [`sample_candidates`], but an `InvalidRequest` error when fewer than `n` candidates could be
+/// drawn (the disc or ball around the pose has no, or almost no, room inside the bounds and
+/// outside the occluders).
+pub fn sample_candidates_checked(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Result<Vec<Viewpoint>> {
+    if !(budget.is_finite() && budget >= 0.0) {
+        return Err(PermapError::InvalidRequest(format!("the budget {budget} is not a finite distance >= 0")));
+    }
+    let cands = sample_candidates(scene, pose, budget, n, seed);
+    if cands.len() < n {
+        return Err(PermapError::InvalidRequest(format!(
+            "could draw only {} of {n} candidates within {budget} m of {:?}: the region inside the bounds and outside the occluders is empty or too small",
+            cands.len(),
+            pose.position.iter().take(scene.dims).collect::<Vec<_>>()
+        )));
+    }
+    Ok(cands)
+}
+
+/// The best of `cands` for `task`: the index from `ev.best`, then the chosen view's per-target
+/// gains and utility in `f64` ([`gain::target_gains`]). Errors on an empty candidate set or a
+/// semantic task without `class_probs`.
+pub fn plan(ev: &mut Evaluator, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Plan> {
+    check_plan_request(scene, cands, task)?;
+    let best = ev.best(scene, cands, task)?;
+    plan_at(ev, scene, cands, task, best.index)
+}
+
+/// [`plan`], also returning every candidate's utility (input order): one evaluation serves both,
+/// and the choice is the argmax of those utilities (ties: the lowest index, as in [`plan`]).
+pub fn plan_with_utilities(ev: &mut Evaluator, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<(Plan, Vec<f32>)> {
+    check_plan_request(scene, cands, task)?;
+    let utilities = ev.utilities(scene, cands, task)?;
+    let best = crate::vocab::argmax(&utilities).ok_or_else(crate::vocab::best::no_finite_utility)?;
+    Ok((plan_at(ev, scene, cands, task, best.index)?, utilities))
+}
+
+fn check_plan_request(scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<()> {
+    if cands.is_empty() {
+        return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
+    }
+    scene.check_task(task)
+}
+
+/// The plan for the chosen candidate `index`: its per-target gains and utility in `f64`.
+fn plan_at(ev: &Evaluator, scene: &Scene, cands: &[Viewpoint], task: Task, index: usize) -> Result<Plan> {
+    let view = *cands
+        .get(index)
+        .ok_or_else(|| PermapError::InvalidRequest(format!("the evaluator chose candidate {index} of {}", cands.len())))?;
+    let gains = gain::target_gains(scene, &view, task);
+    let utility = gains.iter().sum();
+    Ok(Plan { index, view, utility, gains, candidates: cands.len(), backend: ev.describe() })
+}
+
+/// Samples candidates around `pose` with `options` ([`sample_candidates_checked`]) and plans.
+pub fn plan_from_pose(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, options: &PlanOptions, task: Task) -> Result<Plan> {
+    scene.check_task(task)?;
+    let cands = sample_candidates_checked(scene, pose, options.budget, options.samples, options.seed)?;
+    plan(ev, scene, &cands, task)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunks_are_deterministic_and_distinct() {
+        let scene = Scene::from_json_str(
+            r#"{"dims": 2, "bounds": {"min": [-10, -10], "max": [10, 10]}, "targets": [{"position": [0.0, 0.0]}]}"#,
+            "<t>",
+        )
+        .unwrap();
+        let pose = Viewpoint::planar(0.0, 0.0, 0.0);
+        let a = sample_candidates(&scene, &pose, 2.0, 2 * SAMPLING_CHUNK + 5, 7);
+        let b = sample_candidates(&scene, &pose, 2.0, 2 * SAMPLING_CHUNK + 5, 7);
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 2 * SAMPLING_CHUNK + 5);
+        assert_ne!(a[0], a[SAMPLING_CHUNK]);
+        // A prefix is stable when n grows within a chunk boundary.
+        let c = sample_candidates(&scene, &pose, 2.0, SAMPLING_CHUNK, 7);
+        assert_eq!(&a[..SAMPLING_CHUNK], &c[..]);
+    }
+}

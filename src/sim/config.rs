@@ -1,0 +1,260 @@
+//! What an experiment is configured by: the methods (the paper's ablations), the tasks, the path
+//! that computes the planner's utilities, and the experiment's settings.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::error::{PermapError, Result};
+use crate::scene::{FactorConfig, SensorConfig};
+use crate::sim::truth::TruthModel;
+use crate::sim::world::WorldConfig;
+use crate::vocab::{BackendChoice, Task};
+
+/// The paper's ablations: which factor families a method uses, in planning and in fusion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// Ψ ≡ 1.
+    Basic,
+    Occlusions,
+    Light,
+    PreviousPoses,
+    /// All three families.
+    Complete,
+}
+
+impl Method {
+    /// All methods, in the paper's order.
+    pub const ALL: [Method; 5] = [Method::Basic, Method::Occlusions, Method::Light, Method::PreviousPoses, Method::Complete];
+
+    /// The name used in files (`Basic`, `Occlusions`, `Light`, `PreviousPoses`, `Complete`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Basic => "Basic",
+            Method::Occlusions => "Occlusions",
+            Method::Light => "Light",
+            Method::PreviousPoses => "PreviousPoses",
+            Method::Complete => "Complete",
+        }
+    }
+
+    /// The method's factor switches, with the paper's parameters (δ_o = 3, δ_l = 2, w_l = 3,
+    /// δ_p = 3, σ_p = 0.1).
+    pub fn factors(self) -> FactorConfig {
+        let (o, l, p) = match self {
+            Method::Basic => (false, false, false),
+            Method::Occlusions => (true, false, false),
+            Method::Light => (false, true, false),
+            Method::PreviousPoses => (false, false, true),
+            Method::Complete => (true, true, true),
+        };
+        FactorConfig::default().with_families(o, l, p)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = PermapError;
+    /// Case-insensitive; `previous-poses`, `previous_poses` and `previousposes` all work.
+    fn from_str(s: &str) -> Result<Method> {
+        let key: String = s.chars().filter(|c| c.is_ascii_alphanumeric()).collect::<String>().to_ascii_lowercase();
+        Method::ALL.into_iter().find(|m| m.name().to_ascii_lowercase() == key).ok_or_else(|| {
+            PermapError::InvalidRequest(format!(
+                "unknown method {s:?}; expected Basic, Occlusions, Light, PreviousPoses or Complete"
+            ))
+        })
+    }
+}
+
+/// Which tasks to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum TaskSelection {
+    Metric,
+    Semantic,
+    #[default]
+    All,
+}
+
+impl TaskSelection {
+    /// The tasks selected, metric first.
+    pub fn tasks(self) -> Vec<Task> {
+        match self {
+            TaskSelection::Metric => vec![Task::Metric],
+            TaskSelection::Semantic => vec![Task::Semantic],
+            TaskSelection::All => vec![Task::Metric, Task::Semantic],
+        }
+    }
+}
+
+impl FromStr for TaskSelection {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<TaskSelection> {
+        match s.to_ascii_lowercase().as_str() {
+            "metric" => Ok(TaskSelection::Metric),
+            "semantic" => Ok(TaskSelection::Semantic),
+            "all" => Ok(TaskSelection::All),
+            other => Err(PermapError::InvalidRequest(format!("unknown task {other:?}; expected metric, semantic or all"))),
+        }
+    }
+}
+
+/// Which path computes the planner's utilities each step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Planner {
+    /// The `f64` reference ([`gain::utilities`] and [`gain::best`]).
+    Reference,
+    /// An [`Evaluator`] ([`Evaluator::best`]): under `auto` the paper's small per-step sets run on
+    /// the fast CPU path.
+    #[default]
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+impl Planner {
+    /// The backend of an evaluator-based planner for sets of `candidates` (`None` for the
+    /// reference). `auto` resolves to the fast CPU path below the evaluator's GPU crossover, so
+    /// that no GPU context is opened only to go unused.
+    pub(crate) fn backend(self, candidates: usize) -> Option<BackendChoice> {
+        match self {
+            Planner::Reference => None,
+            Planner::Auto if candidates < crate::eval::AUTO_GPU_MIN_CANDIDATES => Some(BackendChoice::Cpu),
+            Planner::Auto => Some(BackendChoice::Auto),
+            Planner::Cpu => Some(BackendChoice::Cpu),
+            Planner::Gpu => Some(BackendChoice::Gpu),
+        }
+    }
+
+    /// How the planner is named in `summary.json`.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Planner::Reference => "next best view, f64 reference utility (gain::utilities), horizon 1",
+            Planner::Auto => "next best view, Evaluator::best (auto), horizon 1",
+            Planner::Cpu => "next best view, Evaluator::best (fast CPU path), horizon 1",
+            Planner::Gpu => "next best view, Evaluator::best (GPU), horizon 1",
+        }
+    }
+}
+
+impl FromStr for Planner {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<Planner> {
+        match s.to_ascii_lowercase().as_str() {
+            "reference" => Ok(Planner::Reference),
+            "auto" => Ok(Planner::Auto),
+            "cpu" => Ok(Planner::Cpu),
+            "gpu" => Ok(Planner::Gpu),
+            other => Err(PermapError::InvalidRequest(format!(
+                "unknown planner backend {other:?}; expected auto, cpu, gpu or reference"
+            ))),
+        }
+    }
+}
+
+/// Everything an experiment depends on (defaults: the paper's setup).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExperimentConfig {
+    pub task: TaskSelection,
+    /// Number of environments (paper: 50).
+    pub envs: usize,
+    /// Planning steps per run (paper: 50).
+    pub steps: usize,
+    pub seed: u64,
+    pub methods: Vec<Method>,
+    /// Candidates per step (paper: 100).
+    pub candidates: usize,
+    /// Travel budget per step, metres (paper: 2).
+    pub budget: f64,
+    /// Stand-off: a candidate closer than this to some target's estimate is not a viewpoint the
+    /// robot may take (metres; the authors' simulator uses a 1 m minimum sensing range, the paper
+    /// is silent). Without it the planner drives onto the targets, where the bearing information
+    /// `1/(r² σ_b²)` explodes and the range-bearing EKF is inconsistent even with an exact noise
+    /// model (measured: average NEES 83 after 50 steps with γ ≡ 1 and no stand-off).
+    pub standoff: f64,
+    pub world: WorldConfig,
+    pub truth: TruthModel,
+    /// The planner's sensor model (range 5 m, 69° field of view, σ_d = 0.3, σ_b = 0.1).
+    pub sensor: SensorConfig,
+    /// Standard deviation of the metric prior, per axis, metres: the prior mean is drawn from
+    /// `N(truth, σ₀² I)` and the prior covariance is `σ₀² I` (a consistent prior).
+    pub prior_sigma: f64,
+    /// Write the PNG plots (feature `cli`).
+    pub plots: bool,
+    /// Which path computes the planner's utilities.
+    pub planner: Planner,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        ExperimentConfig {
+            task: TaskSelection::All,
+            envs: 50,
+            steps: 50,
+            seed: 0,
+            methods: Method::ALL.to_vec(),
+            candidates: 100,
+            budget: 2.0,
+            standoff: 1.0,
+            world: WorldConfig::default(),
+            truth: TruthModel::default(),
+            sensor: SensorConfig::default(),
+            prior_sigma: 0.5,
+            plots: true,
+            planner: Planner::default(),
+        }
+    }
+}
+
+impl ExperimentConfig {
+    /// Rejects configurations that cannot run.
+    pub fn check(&self) -> Result<()> {
+        let bad = |m: String| Err(PermapError::InvalidRequest(m));
+        if self.envs == 0 || self.steps == 0 || self.candidates == 0 {
+            return bad("envs, steps and candidates must be at least 1".into());
+        }
+        if self.methods.is_empty() {
+            return bad("no methods to run".into());
+        }
+        if !(self.budget.is_finite() && self.budget > 0.0) {
+            return bad(format!("the budget {} is not a positive distance", self.budget));
+        }
+        if !(self.standoff.is_finite() && self.standoff >= 0.0) {
+            return bad(format!("the stand-off {} is not a distance >= 0", self.standoff));
+        }
+        if !(self.prior_sigma.is_finite() && self.prior_sigma > 0.0) {
+            return bad(format!("the prior sigma {} is not positive", self.prior_sigma));
+        }
+        if self.world.targets == 0 {
+            return bad("an environment needs at least one target".into());
+        }
+        Ok(())
+    }
+
+    /// The configuration as JSON (the `config` member of `summary.json`).
+    pub fn to_json(&self) -> serde_json::Value {
+        let s = &self.sensor;
+        serde_json::json!({
+            "task": match self.task { TaskSelection::Metric => "metric", TaskSelection::Semantic => "semantic", TaskSelection::All => "all" },
+            "envs": self.envs,
+            "steps": self.steps,
+            "seed": self.seed,
+            "methods": self.methods.iter().map(|m| m.name()).collect::<Vec<_>>(),
+            "candidates": self.candidates,
+            "budget": self.budget,
+            "standoff": self.standoff,
+            "prior_sigma": self.prior_sigma,
+            "world": self.world,
+            "truth": self.truth,
+            "sensor": {
+                "range": s.range, "fov_deg": s.fov_deg, "sigma_range": s.sigma_range, "sigma_bearing": s.sigma_bearing,
+                "confidence_near": s.confidence_near, "confidence_far": s.confidence_far,
+            },
+            "factors": { "delta_o": 3.0, "delta_l": 2.0, "w_l": 3.0, "delta_p": 3.0, "sigma_p": 0.1, "occlusion_width": "2*(r_target + r_occluder)" },
+            "planner": self.planner.describe(),
+        })
+    }
+}

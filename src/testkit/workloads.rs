@@ -1,0 +1,233 @@
+//! Seeded synthetic workloads: the standard benchmark scene and its candidates, and the random
+//! scenes and candidates that verification runs on.
+
+use nalgebra::Matrix3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::scene::{
+    Bounds, FactorConfig, Light, LightConfig, Occluder, OcclusionConfig, Profile, RedundancyConfig, Scene, SensorConfig, Target,
+    Vec3, Viewpoint, identity_block,
+};
+
+/// Seed of the standard workload.
+pub const STANDARD_SEED: u64 = 2024;
+
+/// The standard workload's scene in `dims` dimensions (targets with a semantic belief too).
+pub fn standard_scene(dims: usize, seed: u64) -> Scene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let height = if dims == 3 { 3.0 } else { 0.0 };
+    let bounds = Bounds { min: Vec3::zeros(), max: Vec3::new(10.0, 10.0, height) };
+    let point = |rng: &mut ChaCha8Rng| {
+        Vec3::new(
+            rng.random_range(0.5..9.5),
+            rng.random_range(0.5..9.5),
+            if dims == 3 { rng.random_range(0.3..2.7) } else { 0.0 },
+        )
+    };
+    let classes = 4;
+    let targets: Vec<Target> = (0..10)
+        .map(|_| {
+            let mut probs: Vec<f64> = (0..classes).map(|_| rng.random_range(0.1..1.0)).collect();
+            let sum: f64 = probs.iter().sum();
+            probs.iter_mut().for_each(|p| *p /= sum);
+            let s = rng.random_range(0.05..0.5);
+            let mut covariance = identity_block(dims) * s;
+            covariance[(0, 1)] = 0.3 * s;
+            covariance[(1, 0)] = 0.3 * s;
+            Target { position: point(&mut rng), radius: rng.random_range(0.1..0.3), covariance, class_probs: Some(probs) }
+        })
+        .collect();
+    let occluders: Vec<Occluder> =
+        (0..10).map(|_| Occluder { position: point(&mut rng), radius: rng.random_range(0.2..0.5) }).collect();
+    let lights = vec![
+        Light::Point { position: point(&mut rng) },
+        Light::Directional { direction: Vec3::new(0.6, -0.8, if dims == 3 { -0.3 } else { 0.0 }).normalize() },
+    ];
+    let previous_poses: Vec<Viewpoint> = (0..50)
+        .map(|_| Viewpoint { position: point(&mut rng), yaw: rng.random_range(0.0..std::f64::consts::TAU), pitch: 0.0 })
+        .collect();
+    let scene = Scene {
+        dims,
+        bounds,
+        targets,
+        occluders,
+        lights,
+        previous_poses,
+        factors: FactorConfig::default(),
+        sensor: SensorConfig::default(),
+    };
+    scene.validate("<standard workload>").expect("the standard workload is a valid scene");
+    scene
+}
+
+/// `n` seeded candidates uniform in the scene's bounds with uniform headings.
+pub fn standard_candidates(scene: &Scene, n: usize, seed: u64) -> Vec<Viewpoint> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let b = scene.bounds;
+    (0..n)
+        .map(|_| {
+            let mut p = Vec3::zeros();
+            for i in 0..scene.dims {
+                p[i] = rng.random_range(b.min[i]..b.max[i]);
+            }
+            Viewpoint { position: p, yaw: rng.random_range(0.0..std::f64::consts::TAU), pitch: 0.0 }
+        })
+        .collect()
+}
+
+/// Factor evaluations per (candidate or cell, target) of a scene: occluders + lights + poses.
+pub fn factors_per_pair(scene: &Scene) -> usize {
+    scene.occluders.len() + scene.lights.len() + scene.previous_poses.len()
+}
+
+/// The three family switches of ablation `index` (0..8): bit 0 occlusion, 1 light, 2 redundancy.
+pub fn ablation(index: usize) -> (bool, bool, bool) {
+    (index & 1 != 0, index & 2 != 0, index & 4 != 0)
+}
+
+fn uniform_in(rng: &mut ChaCha8Rng, b: &Bounds, dims: usize, margin: f64) -> Vec3 {
+    let mut p = Vec3::zeros();
+    for i in 0..dims {
+        p[i] = rng.random_range(b.min[i] - margin..=b.max[i] + margin);
+    }
+    p
+}
+
+fn random_covariance(rng: &mut ChaCha8Rng, dims: usize) -> Matrix3<f64> {
+    let mut a = Matrix3::zeros();
+    for i in 0..dims {
+        for j in 0..dims {
+            a[(i, j)] = rng.random_range(-0.7..0.7);
+        }
+    }
+    let mut p = a * a.transpose();
+    for i in 0..dims {
+        p[(i, i)] += rng.random_range(0.02..0.5);
+    }
+    // exact symmetry
+    (p + p.transpose()) * 0.5
+}
+
+fn random_belief(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+    let mut x: Vec<f64> = (0..n).map(|_| if rng.random_bool(0.1) { 0.0 } else { rng.random_range(0.01..1.0) }).collect();
+    if x.iter().all(|&v| v == 0.0) {
+        x[0] = 1.0;
+    }
+    let s: f64 = x.iter().sum();
+    x.iter_mut().for_each(|v| *v /= s);
+    x
+}
+
+/// A random valid scene: `dims` 2 or 3, 1..5 targets, 0..12 occluders, 0..3 lights (point and
+/// directional), 0..60 previous poses, random widths and strengths, the given ablation (0..8) and
+/// profile, beliefs over 2..16 classes, and sometimes far from the coordinate origin.
+pub fn random_scene(seed: u64, dims: usize, ablation_index: usize, profile: Profile) -> Scene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let centre = if rng.random_bool(0.3) {
+        Vec3::new(
+            rng.random_range(-2000.0..2000.0),
+            rng.random_range(-2000.0..2000.0),
+            if dims == 3 { rng.random_range(-500.0..500.0) } else { 0.0 },
+        )
+    } else {
+        Vec3::zeros()
+    };
+    let half = rng.random_range(2.0..10.0);
+    let mut min = centre - Vec3::repeat(half);
+    let mut max = centre + Vec3::repeat(half);
+    if dims == 2 {
+        min.z = 0.0;
+        max.z = 0.0;
+    }
+    let bounds = Bounds { min, max };
+    let n_classes = rng.random_range(2..=16);
+    let n_targets = rng.random_range(1..=5);
+    let targets: Vec<Target> = (0..n_targets)
+        .map(|_| Target {
+            position: uniform_in(&mut rng, &bounds, dims, 0.0),
+            radius: rng.random_range(0.02..0.5),
+            covariance: random_covariance(&mut rng, dims),
+            class_probs: Some(random_belief(&mut rng, n_classes)),
+        })
+        .collect();
+    let far_from_targets = |p: &Vec3| targets.iter().all(|t| (t.position - p).norm() > 1e-3);
+    let mut occluders = Vec::new();
+    for _ in 0..rng.random_range(0..=12) {
+        let p = uniform_in(&mut rng, &bounds, dims, 0.0);
+        if far_from_targets(&p) {
+            occluders.push(Occluder { position: p, radius: rng.random_range(0.02..1.0) });
+        }
+    }
+    let mut lights = Vec::new();
+    for _ in 0..rng.random_range(0..=3) {
+        if rng.random_bool(0.5) {
+            let p = uniform_in(&mut rng, &bounds, dims, 3.0);
+            if far_from_targets(&p) {
+                lights.push(Light::Point { position: p });
+            }
+        } else {
+            let mut d = Vec3::zeros();
+            for i in 0..dims {
+                d[i] = rng.random_range(-1.0..1.0);
+            }
+            if d.norm() > 0.1 {
+                lights.push(Light::Directional { direction: d.normalize() });
+            }
+        }
+    }
+    let previous_poses = (0..rng.random_range(0..=60))
+        .map(|_| {
+            let p = uniform_in(&mut rng, &bounds, dims, 0.0);
+            Viewpoint { position: p, yaw: rng.random_range(0.0..6.3), pitch: 0.0 }
+        })
+        .collect();
+    let (occ, light, red) = ablation(ablation_index);
+    let factors = FactorConfig {
+        occlusion: OcclusionConfig {
+            enabled: occ,
+            delta: rng.random_range(0.5..5.0),
+            width: if rng.random_bool(0.5) { None } else { Some(rng.random_range(0.2..3.0)) },
+        },
+        light: LightConfig { enabled: light, delta: rng.random_range(0.5..5.0), width: rng.random_range(0.5..4.0) },
+        redundancy: RedundancyConfig { enabled: red, delta: rng.random_range(0.5..5.0), sigma: rng.random_range(0.05..1.0) },
+        profile,
+    };
+    let sensor = SensorConfig {
+        range: rng.random_range(2.0..12.0),
+        fov_deg: rng.random_range(40.0..360.0),
+        vfov_deg: rng.random_range(30.0..150.0),
+        sigma_range: rng.random_range(0.05..0.5),
+        sigma_bearing: rng.random_range(0.02..0.3),
+        // Above chance (1/C), as `Scene::validate` requires for a semantic scene.
+        confidence_near: rng.random_range(0.6..0.95),
+        confidence_far: rng.random_range((1.0 / n_classes as f64 + 0.02).max(0.3)..0.6),
+    };
+    let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor };
+    scene.validate("<random scene>").expect("random scenes are valid");
+    scene
+}
+
+/// `n` random candidates: half uniform in (and a little around) the bounds, half near a target
+/// (so that targets are visible), with yaw in `[0, 2π)` (3D: pitch in `[-1.2, 1.2]`).
+pub fn random_candidates(scene: &Scene, n: usize, seed: u64) -> Vec<Viewpoint> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let d = scene.dims;
+    (0..n)
+        .map(|i| {
+            let position = if i % 2 == 0 || scene.targets.is_empty() {
+                uniform_in(&mut rng, &scene.bounds, d, 1.0)
+            } else {
+                let t = &scene.targets[rng.random_range(0..scene.targets.len())].position;
+                let mut p = *t;
+                for j in 0..d {
+                    p[j] += rng.random_range(-4.0..4.0);
+                }
+                p
+            };
+            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+            let pitch = if d == 3 { rng.random_range(-1.2..1.2) } else { 0.0 };
+            Viewpoint { position, yaw, pitch }
+        })
+        .collect()
+}
