@@ -1,11 +1,11 @@
 // common.wgsl: the structs, bindings and factor functions shared by every kernel.
 //
-// Prepended at build time by the constants of `src/packed.rs` (WORKGROUP_SIZE, FOLD_THRESHOLD, ...)
+// Prepended at build time by the constants of `src/eval/layout.rs` (WORKGROUP_SIZE, FOLD_THRESHOLD, ...)
 // and appended with one kernel file. Every struct here has a Rust twin of the same name in
-// `src/packed.rs` (layout checked by tests/layout.rs); every function has a CPU twin of the same
-// name in `src/fast.rs`.
+// `src/eval/layout.rs` (layout checked by tests/layout.rs); every function has a CPU twin of the same
+// name in `src/eval/cpu/`.
 
-// Rust twin: packed::Parabola. Inside: 1 + scale * exp(-c2 / a) (paper), or
+// Rust twin: layout::Parabola. Inside: 1 + scale * exp(-c2 / a) (paper), or
 // 1 + scale * expm1(w2 - c2 / a) (smooth); outside: 1.
 struct Parabola {
     vertex: vec3<f32>, // + vertex_lo: a double-f32 position
@@ -20,13 +20,13 @@ struct Parabola {
     _pad2: u32,
 }
 
-// Rust twin: packed::Pose.
+// Rust twin: layout::Pose.
 struct Pose {
     position: vec3<f32>,
     _pad: f32,
 }
 
-// Rust twin: packed::Target.
+// Rust twin: layout::Target.
 struct Target {
     position: vec3<f32>,
     first_parabola: u32,
@@ -38,13 +38,13 @@ struct Target {
     cov_b: vec4<f32>, // p12, p22, det P, entropy of the class belief
 }
 
-// Rust twin: packed::ClassBelief.
+// Rust twin: layout::ClassBelief.
 struct ClassBelief {
     x: f32,
     x_ln_x: f32,
 }
 
-// Rust twin: packed::Candidate.
+// Rust twin: layout::Candidate.
 struct Candidate {
     position: vec3<f32>, // + position_lo: a double-f32 position
     yaw: f32,
@@ -52,13 +52,13 @@ struct Candidate {
     index: u32, // in the request (the utility kernel sees the candidates reordered)
 }
 
-// Rust twin: packed::ArgmaxPartial.
+// Rust twin: layout::ArgmaxPartial.
 struct ArgmaxPartial {
     value: f32,
     index: u32,
 }
 
-// Rust twin: packed::Params.
+// Rust twin: layout::Params.
 struct Params {
     n_targets: u32,
     n_poses: u32,
@@ -101,7 +101,7 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-// Bindings 1-3 (`targets`, `parabolas`, `poses`) are declared by `src/gpu/shaders.rs`: as uniform
+// Bindings 1-3 (`targets`, `parabolas`, `poses`) are declared by `src/eval/gpu/shaders.rs`: as uniform
 // arrays of a fixed capacity when the scene fits them (a load at a uniform address is then one
 // scalar load on lavapipe, even inside loops), else as storage arrays.
 @group(0) @binding(4) var<storage, read> classes: array<ClassBelief>;
@@ -157,7 +157,7 @@ fn candidates_points(a: Candidate, b: Candidate, d: Candidate, e: Candidate) -> 
 // Products of factors never overflow: they are multiplied in f32 and, whenever the running
 // product exceeds FOLD_THRESHOLD = 2^60 (every factor is at most 1 + delta <= 2^67), its binary
 // exponent is moved into an integer sum (exact: the product becomes its mantissa in [1, 2)).
-// The logarithm is then exponent * ln 2 + ln(product). CPU twin: fast::LogAcc.
+// The logarithm is then exponent * ln 2 + ln(product). CPU twin: eval::cpu::factors::LogAcc.
 struct LogAcc {
     product: vec4<f32>,
     exponent: vec4<i32>,
@@ -205,7 +205,7 @@ fn parabola_factor(q: Points, p: Parabola) -> vec4<f32> {
     let inside = c2 * p.inv_w2 < a;
     let arg = c2 / a;
     if (!SMOOTH_PROFILES) {
-        // A constant of the pipeline (src/gpu/shaders.rs): only paper-profile parabolas.
+        // A constant of the pipeline (src/eval/gpu/shaders.rs): only paper-profile parabolas.
         return select(vec4<f32>(1.0), 1.0 + p.scale * exp(-arg), inside);
     }
     let is_smooth = p.is_smooth != 0u;

@@ -5,8 +5,7 @@
 // The masks are the same for a whole workgroup, so the scene loads stay uniform (one scalar load
 // on lavapipe), and the visits are loops over set bits, which lavapipe leaves as soon as no lane
 // has an iteration left (it would run an `if`'s body). The loops over words test at their end
-// (`break if`): tested first, each of them ran one more pass with every lane masked off, inner
-// loops included (12% more instructions in the ln Psi kernel under callgrind).
+// (`break if`): BENCHMARKS.md#bottom-tested-loops-in-kernels-break-if.
 
 // Binding 6, the side input: the workgroups' reach masks from word params.mask_offset (the
 // utility's pitches, as f32 bits, before them in 3D). Per workgroup, reach_words words per target,

@@ -1,9 +1,8 @@
 // psi_candidates.wgsl: ln Psi_k(q) for every (candidate, target) pair, eight candidates per
 // invocation, candidate-major, each candidate's row at its place in the chunk's tiled order
 // (output[c * n_targets + k] for the chunk's candidate c); the host puts every row back at its
-// candidate's place in the request as it reads them (rows side by side cost lavapipe 47 ms for
-// 10^6 candidates, rows scattered to the request's order 66 ms: BENCHMARKS.md). CPU twin:
-// fast::psi_candidates.
+// candidate's place in the request as it reads them
+// (BENCHMARKS.md#tiled-candidate-order-and-side-by-side-rows). CPU twin: src/eval/cpu/psi_candidates.rs.
 //
 // Culling on the host: each chunk's candidates arrive sorted into tiles of about one workgroup's
 // worth of nearby points (PackedScene::candidates_tiled), and for each workgroup's candidates the

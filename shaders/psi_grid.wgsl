@@ -1,17 +1,14 @@
 // psi_grid.wgsl: ln Psi at the centre of every cell of a dense 2D or 3D grid (x fastest), for one
 // target or reduced over the targets (min, max, or mean of Psi as ln(mean Psi) by log-sum-exp).
-// CPU twin: fast::psi_grid.
+// CPU twin: eval::cpu::psi_grid.
 //
 // Each workgroup covers one block of cells (params.block_cells along x, y and z, as close to a
-// cube as the grid allows: packed::grid_block_cells), each invocation eight consecutive cells of
+// cube as the grid allows: eval::blocks::grid_block_cells), each invocation eight consecutive cells of
 // one of its rows, and visits only the factors the host marked as reaching the block's ball
-// (masks.wgsl). Testing the factors in the kernel cost more than evaluating them: per invocation
-// (the ball of its eight cells) it was 46% of the kernel's instructions under callgrind, and
-// testing them together per workgroup (one factor an invocation, marks in workgroup memory) spent
-// as much on lavapipe's barriers.
+// (masks.wgsl): BENCHMARKS.md#host-reach-masks-instead-of-in-kernel-culling.
 //
 // Whether the kernel reduces over the targets, and how, are constants of each pipeline
-// (GRID_REDUCE, GRID_REDUCTION, prepended by src/gpu/shaders.rs; params.selection and
+// (GRID_REDUCE, GRID_REDUCTION, prepended by src/eval/gpu/shaders.rs; params.selection and
 // params.reduction carry the same choice): lavapipe runs both sides of every branch.
 
 // One step of the reduction over the targets, for four points: (best, sum) with the next target's

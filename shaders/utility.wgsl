@@ -3,10 +3,10 @@
 // evaluation; with the candidates in a coherent order, none of a SIMD batch's), ln Psi, the gain
 // of the task, summed into U(q); then a per-workgroup (max, index) partial, and a second pass
 // (argmax_reduce) that reduces a chunk's partials to one. Ties go to the lowest request index.
-// CPU twins: fast::utility, fast::argmax_reduce.
+// CPU twins: eval::cpu::utility, eval::cpu::argmax_reduce.
 
 // The task and the scene's dimension are constants of each utility pipeline (UTILITY_TASK, and
-// PLANAR as for every kernel, prepended by src/gpu/shaders.rs): lavapipe runs both sides of every
+// PLANAR as for every kernel, prepended by src/eval/gpu/shaders.rs): lavapipe runs both sides of every
 // branch, so a branch on a uniform parameter would cost the metric gain, the semantic gain and the
 // 2D and 3D variants of both on every (candidate, target) pair.
 

@@ -1,4 +1,4 @@
-//! Every Rust struct shared with WGSL (`src/packed.rs`) has the size and member offsets that naga
+//! Every Rust struct shared with WGSL (`src/eval/layout.rs`) has the size and member offsets that naga
 //! reflects for its twin in `shaders/common.wgsl`.
 
 use std::mem::{offset_of, size_of};

@@ -69,7 +69,7 @@ fn constants_are_injected_from_rust() {
         ("utility.wgsl", permap::testkit::shaders::UTILITY),
     ] {
         for c in ["const WORKGROUP_SIZE", "const REDUCE_SIZE", "const FOLD_THRESHOLD", "const REDUNDANCY_CUTOFF"] {
-            assert!(!text.contains(c), "{name} defines {c} itself; it must come from src/packed.rs");
+            assert!(!text.contains(c), "{name} defines {c} itself; it must come from src/eval/layout.rs");
         }
     }
 }

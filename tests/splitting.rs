@@ -62,8 +62,7 @@ fn staged_and_mapped_transfers_agree() {
     let Some(mut staged) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", staging) else {
         return;
     };
-    let Some(mut staged_split) =
-        common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", tiny().staging_only())
+    let Some(mut staged_split) = common::gpu::gpu_evaluator_with("staged_and_mapped_transfers_agree", tiny().staging_only())
     else {
         return;
     };

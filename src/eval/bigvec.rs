@@ -2,8 +2,8 @@
 //!
 //! A fresh 40 MB result (ln Ψ of 10⁶ candidates × 10 targets) is filled through ≈ 10 000 page
 //! faults of 4 KiB; advised as huge pages before its first touch, through ≈ 20 (Linux with
-//! `transparent_hugepage` in `madvise` or `always` mode; elsewhere a plain allocation). Measured
-//! here: allocating and filling 40 MB took 21 ms plain and 11 ms advised.
+//! `transparent_hugepage` in `madvise` or `always` mode; elsewhere a plain allocation):
+//! BENCHMARKS.md#transparent-huge-pages-for-large-outputs.
 
 /// Below this a vector is allocated plainly (no whole huge page inside it).
 const ADVISE_FROM_BYTES: usize = 4 << 20;

@@ -26,7 +26,7 @@ impl Params {
         })
     }
 
-    /// The ball around grid block `b` ([`grid_block_cells`]; along x, y, z) clipped to the grid.
+    /// The ball around grid block `b` (`grid_block_cells`; along x, y, z) clipped to the grid.
     pub fn block_ball(&self, b: [u32; 3]) -> Ball {
         let dims = [self.nx, self.ny, self.nz];
         let lo: [u64; 3] = std::array::from_fn(|j| b[j] as u64 * self.block_cells[j] as u64);
@@ -35,7 +35,7 @@ impl Params {
     }
 }
 
-/// The blocks ([`grid_block_cells`]) that hold the cells `start..start + n` (x fastest) of the grid
+/// The blocks (`grid_block_cells`) that hold the cells `start..start + n` (x fastest) of the grid
 /// of `params`: the first block along x, y and z and the counts along each (every block the
 /// chunk's rows touch: whole rows of blocks once it spans two rows, whole planes once it spans two
 /// planes).

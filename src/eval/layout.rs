@@ -36,12 +36,11 @@ pub const SMOOTH_AS_PAPER_W2: f64 = 20.0;
 pub const MAX_DELTA: f64 = 1e19;
 /// The culling margin: a ball is widened by `CULL_MARGIN·(1 + distance)` before a factor is
 /// dropped, ≈ 10⁴ times the `f32` rounding of the kernels' inside-tests, so culling never changes
-/// a value (`src/reach.rs`; both paths cull on the host, in `f64`).
+/// a value (`src/eval/culling.rs`; both paths cull on the host, in `f64`).
 pub const CULL_MARGIN: f32 = 1e-3;
-/// Candidates per tile of the GPU's `ln Ψ` order ([`PackedScene::candidates_tiled`]): one
+/// Candidates per tile of the GPU's `ln Ψ` order (`PackedScene::candidates_tiled`): one
 /// workgroup's worth, so that the candidates of a workgroup (the unit of its reach masks) fill a
-/// compact region. (Tiles of 32 made a workgroup a strip of 16 tiles: 36% more instructions in the
-/// kernel under callgrind.)
+/// compact region (BENCHMARKS.md#tiled-candidate-order-and-side-by-side-rows).
 pub const GPU_POINTS_PER_TILE: usize = PSI_ITEMS_PER_WORKGROUP as usize;
 /// `selection` value of [`Params`] meaning "reduce over all targets".
 pub const SELECT_REDUCE: u32 = u32::MAX;
@@ -143,7 +142,7 @@ pub struct Candidate {
     pub yaw: f32,
     pub position_lo: [f32; 3],
     /// The candidate's index in the request (the argmax reports it; the utility kernel sees the
-    /// candidates in [`PackedScene::candidates_coherent`]).
+    /// candidates in `PackedScene::candidates_coherent`).
     pub index: u32,
 }
 const _: () = assert!(size_of::<Candidate>() == 32);
@@ -216,7 +215,7 @@ pub struct Params {
     pub confidence_near: f32,
     pub confidence_far: f32,
     /// The grid kernel: the cells of one workgroup's block along x (a multiple of 8: one row of
-    /// 8 cells an invocation), y and z ([`grid_block_cells`]).
+    /// 8 cells an invocation), y and z (`grid_block_cells`).
     pub block_cells: [u32; 3],
     /// The grid kernel: the blocks of this dispatch.
     pub n_blocks: u32,

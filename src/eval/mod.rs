@@ -190,8 +190,7 @@ fn check_planar(scene: &Scene, cands: &[Viewpoint]) -> Result<()> {
     if scene.dims != 2 {
         return Ok(());
     }
-    // Parts of 16 384 candidates scanned by a plain loop (a per-candidate parallel search cost
-    // 10-15 ms for 10⁶; this, a few).
+    // Parts of 16 384 candidates scanned by a plain loop (BENCHMARKS.md#planar-check-per-part-of-candidates).
     const PART: usize = 1 << 14;
     let off_plane = |c: &Viewpoint| c.position.z != 0.0;
     match cands.par_chunks(PART).position_first(|part| part.iter().any(off_plane)) {

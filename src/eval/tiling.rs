@@ -84,8 +84,8 @@ impl TileGrid {
     }
 
     /// The tile of point `p` (points outside the box go to the nearest tile; NaN to 0): clamped
-    /// in `f64`, then truncated (the clamp makes the unchecked conversion exact; the saturating
-    /// `as i64` casts and integer clamps took 9-12 ms for 10⁶ points here, this 5.5-6).
+    /// in `f64`, then truncated (the clamp makes the unchecked conversion exact and cheaper than
+    /// saturating casts: BENCHMARKS.md#parallel-branch-free-host-packing).
     #[inline]
     pub fn tile_of(&self, p: [f64; 3]) -> u32 {
         let c: [u32; 3] = std::array::from_fn(|j| {
@@ -99,8 +99,8 @@ impl TileGrid {
 }
 
 /// The bounding box (lo, hi) of the `n` points `point(i)`, in parallel: a plain loop over each of a
-/// few parts per thread (compare-and-select, which vectorises), then the parts' boxes merged. (A
-/// reduction of one box per point took 9 ms for 10⁶ points, this one 1 ms.)
+/// few parts per thread (compare-and-select, which vectorises), then the parts' boxes merged
+/// (BENCHMARKS.md#parallel-branch-free-host-packing).
 fn bounding_box(n: usize, point: &(impl Fn(usize) -> [f64; 3] + Sync)) -> ([f64; 3], [f64; 3]) {
     use rayon::prelude::*;
     let part = n.div_ceil(4 * rayon::current_num_threads()).max(4096);

@@ -105,9 +105,9 @@ impl FromStr for TaskSelection {
 /// Which path computes the planner's utilities each step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Planner {
-    /// The `f64` reference ([`gain::utilities`] and [`gain::best`]).
+    /// The `f64` reference ([`crate::model::gain::utilities`] and [`crate::model::gain::best`]).
     Reference,
-    /// An [`Evaluator`] ([`Evaluator::best`]): under `auto` the paper's small per-step sets run on
+    /// An [`crate::Evaluator`] ([`crate::Evaluator::best`]): under `auto` the paper's small per-step sets run on
     /// the fast CPU path.
     #[default]
     Auto,

@@ -7,7 +7,7 @@
 //! `(seed, task, e, s, k)`, so that the same measurement situation draws the same noise whatever the
 //! method. Planning uses an [`Evaluator`] (by default `auto`, which runs the paper's per-step
 //! problem of 100 candidates × 10 targets on the fast CPU path, in well under a millisecond) or,
-//! with [`Planner::Reference`], the `f64` reference ([`gain::utilities`], [`gain::best`]). Either
+//! with [`crate::sim::Planner::Reference`], the `f64` reference ([`gain::utilities`], [`gain::best`]). Either
 //! way the outputs do not depend on the thread count.
 
 use std::sync::Mutex;

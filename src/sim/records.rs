@@ -88,7 +88,7 @@ pub struct TaskSummary {
     pub nees_interval: Option<(f64, f64)>,
 }
 
-/// What [`run_experiment`] returns (and writes as `summary.json`).
+/// What [`crate::sim::run_experiment`] returns (and writes as `summary.json`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Summary {
     pub tasks: Vec<TaskSummary>,

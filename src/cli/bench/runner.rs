@@ -270,8 +270,8 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                 Some(ev) => {
                     if want_psi {
                         // Into one output vector kept across the calls, as a planning loop would:
-                        // a fresh 40 MB result a call adds its page faults (≈ 6 ms for 10⁶
-                        // candidates here; BENCHMARKS.md) to what is timed.
+                        // a fresh result a call would add its page faults to what is timed
+                        // (BENCHMARKS.md#reused-output-vectors-_into-calls).
                         let mut out = Vec::new();
                         let mut psi = |ev: &mut Evaluator| {
                             ev.log_psi_candidates_into(&scene2, &cands, &mut out)?;

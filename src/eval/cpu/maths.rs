@@ -1,8 +1,8 @@
 //! Branch-free `f32` polynomials for `exp`, `expm1`, `ln`, `log1p` and `sin`/`cos`: the fast path's
 //! maths, written so that LLVM vectorises the lane loops that call them.
 
-// The polynomial coefficients are written as published (Cephes).
-#![allow(clippy::excessive_precision, clippy::needless_range_loop)]
+// The polynomial coefficients are written as published (Cephes); max/min keep NaN handling explicit.
+#![allow(clippy::excessive_precision, clippy::needless_range_loop, clippy::manual_clamp)]
 
 use super::{F, LANES};
 
@@ -38,8 +38,8 @@ fn exp_clamped(x: f32) -> f32 {
 
 /// [`exp_f32`] on every lane of a block, bit for bit (a unit test checks it), with a
 /// compare-and-select clamp and a bit mask: LLVM vectorises this loop, but not a loop of
-/// [`exp_f32`] calls, nor [`exp_f32`] itself written this way (measured: 155 ms vs 420 ms for
-/// ln Ψ of 10⁶ candidates; BENCHMARKS.md).
+/// [`exp_f32`] calls, nor [`exp_f32`] itself written this way
+/// (BENCHMARKS.md#polynomial-expln-on-the-fast-cpu-path-built-ins-on-the-gpu).
 #[inline(always)]
 pub fn exp_lanes(x: &F) -> F {
     let mut out = [0.0f32; LANES];

@@ -162,8 +162,7 @@ impl GpuContext {
     /// Maps the first `rows · per_row` values of the buffer of `slot` (as [`GpuContext::read_back`]),
     /// rows `first_row ..` of the kernel's order, and fills rows `first_row .. first_row + rows` of
     /// `out` (request order) from them, row `r` from the kernel's row `output_rows[r]`, in
-    /// parallel. (Gathering into `out` in order took lavapipe 8 ms for 10⁶ rows of 10, scattering
-    /// the kernel's rows 13-14 ms.)
+    /// parallel (BENCHMARKS.md#gathered-not-scattered-readback).
     pub(super) fn read_back_rows(
         &mut self,
         slot: Slot,
@@ -245,8 +244,8 @@ impl GpuContext {
     }
 
     /// Uploads the `side` parts one after the other into the side buffer (sized for them here).
-    /// `Queue::write_buffer` is not used: it allocates a new staging buffer for every write, which
-    /// cost 5 to 20 ms for 32 MB on lavapipe depending on the allocator's history (BENCHMARKS.md).
+    /// `Queue::write_buffer` is not used: it allocates a new staging buffer for every write
+    /// (BENCHMARKS.md#no-queuewrite_buffer-for-large-side-inputs).
     pub(super) fn upload_side(&mut self, side: &[&[u8]]) -> Result<()> {
         let side_bytes = side.iter().map(|p| p.len() as u64).sum::<u64>();
         self.check_binding("a chunk's side input (pitches and reach masks)", side_bytes)?;

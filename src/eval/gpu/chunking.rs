@@ -23,7 +23,7 @@ impl GpuContext {
     /// The dispatch size of `which` for `items` items (several per invocation): (x, y) workgroups.
     pub(super) fn dispatch_size(&self, which: Kernel, params: &Params, items: u64) -> (u32, u32) {
         let per_group = (WORKGROUP_SIZE * which.points_per_invocation()) as u64;
-        // The grid kernel's workgroups are blocks of cells (packed::chunk_blocks).
+        // The grid kernel's workgroups are blocks of cells (eval::blocks::chunk_blocks).
         let groups = if which == Kernel::PsiGrid { params.n_blocks as u64 } else { items.div_ceil(per_group) }.max(1);
         let max = self.max_groups as u64;
         if groups <= max { (groups as u32, 1) } else { (max as u32, groups.div_ceil(max) as u32) }

@@ -29,7 +29,7 @@ pub(crate) struct TestLimits {
 }
 
 impl GpuOptions {
-    /// The defaults, with [`env::FORCE_FALLBACK`] and [`env::GPU_CHECKED`] read from the
+    /// The defaults, with `PERMAP_FORCE_FALLBACK` and `PERMAP_GPU_CHECKED` read from the
     /// environment (an explicit option set afterwards wins).
     pub fn from_env() -> GpuOptions {
         GpuOptions {
@@ -121,7 +121,7 @@ pub(super) fn sorted_adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
     adapters
 }
 
-/// Every adapter wgpu sees (with compute shaders), best first: the one [`GpuContext::new`] takes
+/// Every adapter wgpu sees (with compute shaders), best first: the one `GpuContext::new` takes
 /// without `force_fallback` is the first.
 pub fn list_adapters() -> Vec<AdapterSummary> {
     sorted_adapters(&instance()).iter().map(AdapterSummary::of).collect()

@@ -13,7 +13,7 @@ use crate::scene::{Grid, Viewpoint};
 use crate::vocab::TargetSelection;
 
 impl GpuContext {
-    /// [`GpuContext::log_psi_grid`] into `values`, which then holds just those values (empty
+    /// the grid's ln Ψ into `values`, which then holds just those values (empty
     /// after an error) and keeps its memory between calls.
     pub fn log_psi_grid_into(
         &mut self,
@@ -81,7 +81,7 @@ impl GpuContext {
         run
     }
 
-    /// [`GpuContext::log_psi_candidates`] into `out`, which then holds just those values (empty
+    /// ln Ψ of the candidates into `out`, which then holds just those values (empty
     /// after an error) and keeps its memory between calls.
     pub fn log_psi_candidates_into(&mut self, scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
         out.clear();
