@@ -83,4 +83,13 @@ mod tests {
             assert!(((w - y) / std::f64::consts::TAU - ((w - y) / std::f64::consts::TAU).round()).abs() < 1e-9);
         }
     }
+
+    #[test]
+    fn wrap_is_half_open() {
+        use std::f64::consts::PI;
+        assert_eq!(wrap_angle(PI), PI);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+        assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
+    }
 }

@@ -533,3 +533,56 @@ fn a_2d_candidate_off_the_plane_is_refused_by_name() {
     let err = ev.best(&s, &many, Task::Metric).unwrap_err();
     assert!(err.to_string().contains("candidate 17001 has z = NaN"), "{err}");
 }
+
+/// `--backend reference` is the `f64` model behind the evaluator's interface: its ln Ψ, grid and
+/// utilities are the model's values rounded to `f32`, its choice is the model's argmax with the
+/// `f64` utility, and it refuses the same bad requests as the fast paths.
+#[test]
+fn the_reference_backend_answers_with_the_f64_model() {
+    use permap::model::factors;
+    use permap::testkit::workloads::{random_candidates, random_scene};
+    use permap::{Grid, Reduction, TargetSelection};
+    let mut ev = Evaluator::new(BackendChoice::Reference).unwrap();
+    assert!(ev.describe().starts_with("reference: f64 model"), "{}", ev.describe());
+    assert!(!ev.uses_gpu());
+    for (dims, seed) in [(2, 3u64), (3, 4)] {
+        let s = random_scene(seed, dims, 7, permap::scene::Profile::Paper);
+        let cands = random_candidates(&s, 400, seed + 10);
+        let want: Vec<f32> = factors::log_psi_candidates(&s, &cands).iter().map(|&v| v as f32).collect();
+        assert_eq!(ev.log_psi_candidates(&s, &cands).unwrap(), want);
+        let grid = Grid::for_scene(&s, 12).unwrap();
+        let sel = TargetSelection::Reduce(Reduction::Mean);
+        let want: Vec<f32> = factors::log_psi_grid(&s, &grid, sel).iter().map(|&v| v as f32).collect();
+        assert_eq!(ev.log_psi_grid(&s, &grid, sel).unwrap(), want);
+        for task in [Task::Metric, Task::Semantic] {
+            let u = gain::utilities(&s, &cands, task);
+            let want: Vec<f32> = u.iter().map(|&v| v as f32).collect();
+            assert_eq!(ev.utilities(&s, &cands, task).unwrap(), want);
+            let (index, utility) = gain::best(&u).unwrap();
+            let best = ev.best(&s, &cands, task).unwrap();
+            assert_eq!((best.index, best.utility), (index, utility));
+        }
+        let missing = TargetSelection::Target(s.targets.len());
+        assert!(matches!(ev.log_psi_grid(&s, &grid, missing), Err(PermapError::InvalidRequest(_))));
+        assert!(matches!(ev.best(&s, &[], Task::Metric), Err(PermapError::InvalidRequest(_))));
+    }
+}
+
+/// Every named choice parses from its name in any case, and an unknown one names what it takes.
+#[test]
+fn named_choices_parse_from_their_names() {
+    use permap::Reduction;
+    for b in BackendChoice::ALL {
+        assert_eq!(b.name().to_uppercase().parse::<BackendChoice>().unwrap(), b);
+    }
+    for t in Task::ALL {
+        assert_eq!(t.name().parse::<Task>().unwrap(), t);
+    }
+    for r in Reduction::ALL {
+        assert_eq!(r.name().parse::<Reduction>().unwrap(), r);
+    }
+    let err = "quantum".parse::<BackendChoice>().unwrap_err().to_string();
+    assert!(err.contains("unknown backend \"quantum\"; expected auto, gpu, cpu or reference"), "{err}");
+    let err = "x".parse::<Task>().unwrap_err().to_string();
+    assert!(err.contains("expected metric or semantic"), "{err}");
+}

@@ -5,25 +5,18 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use clap::{Args, ValueEnum};
-use permap::sim::{ExperimentConfig, Method, MethodSummary, Planner, Summary, TaskSelection};
+use clap::Args;
+use permap::BackendChoice;
+use permap::sim::{ExperimentConfig, Method, MethodSummary, Summary, TaskSelection};
 
 use crate::cli::output;
-
-/// `--task metric|semantic|all`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ExperimentTask {
-    Metric,
-    Semantic,
-    All,
-}
 
 /// Arguments of `permap experiment`.
 #[derive(Args, Debug)]
 pub struct ExperimentArgs {
     /// Which tasks to run.
-    #[arg(long, value_enum, default_value_t = ExperimentTask::All)]
-    pub task: ExperimentTask,
+    #[arg(long, value_enum, default_value_t = TaskSelection::All)]
+    pub task: TaskSelection,
     /// Number of random environments (10 × 10 m, 10 targets, 10 occluders, 2 lights).
     #[arg(long, default_value_t = 50)]
     pub envs: usize,
@@ -43,9 +36,9 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub no_plots: bool,
     /// Which path computes the planner's utilities: auto (a GPU for large candidate sets, else the
-    /// fast CPU path: the paper's 100 candidates run on the CPU), cpu, gpu, or the f64 reference.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "cpu", "gpu", "reference"])]
-    pub backend: String,
+    /// fast CPU path: the paper's 100 candidates run on the CPU), gpu, cpu, or the f64 reference.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
     /// The folder to write steps.csv, means.csv, summary.json and the plots into.
     #[arg(long)]
     pub out: PathBuf,
@@ -63,18 +56,14 @@ impl ExperimentArgs {
                 .collect::<Result<Vec<_>>>()?
         };
         let config = ExperimentConfig {
-            task: match self.task {
-                ExperimentTask::Metric => TaskSelection::Metric,
-                ExperimentTask::Semantic => TaskSelection::Semantic,
-                ExperimentTask::All => TaskSelection::All,
-            },
+            task: self.task,
             envs: self.envs,
             steps: self.steps,
             seed: self.seed,
             methods,
             candidates: self.candidates,
             plots: !self.no_plots,
-            planner: self.backend.parse::<Planner>()?,
+            backend: self.backend,
             ..ExperimentConfig::default()
         };
         config.check()?;
@@ -161,7 +150,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         config.methods.len(),
         config.seed,
         start.elapsed().as_secs_f64(),
-        config.planner.describe()
+        config.planner_description()
     );
     print!("{}", summary_table(&summary));
     println!("wrote {}", args.out.display());

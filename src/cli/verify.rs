@@ -16,7 +16,7 @@ pub struct VerifyArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Paths to check: auto = the fast CPU path and the GPU when there is one; gpu = both, the GPU
-    /// required; cpu = the fast CPU path only.
+    /// required; cpu = the fast CPU path only (reference is refused: it is what they are checked against).
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
 }
@@ -28,6 +28,9 @@ pub fn run(args: &VerifyArgs) -> Result<()> {
     }
     let mut cpu = Evaluator::new(BackendChoice::Cpu)?;
     let mut gpu = match args.backend {
+        BackendChoice::Reference => {
+            bail!("--backend reference: verify checks the fast paths against the f64 reference; choose auto, gpu or cpu")
+        }
         BackendChoice::Cpu => None,
         BackendChoice::Gpu => Some(evaluator(args.backend)?),
         BackendChoice::Auto => match Evaluator::new(BackendChoice::Gpu) {

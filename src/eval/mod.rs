@@ -3,8 +3,8 @@
 //!
 //! The shared parts come first: the `#[repr(C)]` [`layout`] the kernels read, the [`packing`] of a
 //! scene into it, the candidate [`ordering`]s, the [`tiling`] and [`culling`] that skip factors
-//! that cannot reach a region, and the grid kernel's [`blocks`]; then the two paths, [`cpu`] (one
-//! file per shader twin) and [`gpu`].
+//! that cannot reach a region, and the grid kernel's [`blocks`]; then the paths: [`cpu`] (one
+//! file per shader twin), [`gpu`], and the `f64` [`reference`].
 
 pub mod bigvec;
 pub mod blocks;
@@ -15,6 +15,7 @@ pub mod gpu;
 pub mod layout;
 pub mod ordering;
 pub mod packing;
+pub mod reference;
 pub mod scatter;
 pub mod tiling;
 
@@ -45,7 +46,7 @@ impl Evaluator {
     /// An evaluator with explicit GPU options (adapter choice, binding-size limit).
     pub fn with_options(choice: BackendChoice, options: GpuOptions) -> Result<Evaluator> {
         let gpu = match choice {
-            BackendChoice::Cpu => None,
+            BackendChoice::Cpu | BackendChoice::Reference => None,
             BackendChoice::Gpu => Some(GpuContext::new(options)?),
             BackendChoice::Auto => GpuContext::new(options).ok(),
         };
@@ -67,6 +68,9 @@ impl Evaluator {
                     }
                 }
                 s
+            }
+            None if self.choice == BackendChoice::Reference => {
+                format!("reference: f64 model, {} threads", rayon::current_num_threads())
             }
             None => format!("cpu: fast path ({}), {} threads", cpu::isa().name(), rayon::current_num_threads()),
         }
@@ -106,8 +110,12 @@ impl Evaluator {
     /// an error) and keeps its memory: a loop that passes the same vector touches no new pages
     /// (67 MB for 256³ cells).
     pub fn log_psi_grid_into(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection, values: &mut Vec<f32>) -> Result<()> {
-        let run = PackedScene::new(scene).and_then(|packed| {
-            packed.check_selection(sel)?;
+        let run = sel.check(scene.targets.len()).and_then(|()| {
+            if self.choice == BackendChoice::Reference {
+                reference::log_psi_grid_into(scene, grid, sel, values);
+                return Ok(());
+            }
+            let packed = PackedScene::new(scene)?;
             match &mut self.gpu {
                 Some(g) => on_gpu(g, |g| g.log_psi_grid_into(&packed, grid, sel, values)),
                 None => {
@@ -133,11 +141,18 @@ impl Evaluator {
     /// after an error). A loop that passes the same vector each time reuses its memory: for 10⁶
     /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md).
     pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
-        let run = check_planar(scene, cands).and_then(|()| PackedScene::new(scene)).and_then(|packed| match &mut self.gpu {
-            Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
-            None => {
-                cpu::psi_candidates_into(&packed, cands, out);
-                Ok(())
+        let run = check_planar(scene, cands).and_then(|()| {
+            if self.choice == BackendChoice::Reference {
+                reference::log_psi_candidates_into(scene, cands, out);
+                return Ok(());
+            }
+            let packed = PackedScene::new(scene)?;
+            match &mut self.gpu {
+                Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
+                None => {
+                    cpu::psi_candidates_into(&packed, cands, out);
+                    Ok(())
+                }
             }
         });
         if run.is_err() {
@@ -149,8 +164,11 @@ impl Evaluator {
     /// The utility `U(q)` of every candidate (MODEL.md: the sum of the gains of the visible targets).
     pub fn utilities(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Vec<f32>> {
         check_planar(scene, cands)?;
-        let packed = PackedScene::new(scene)?;
         scene.check_task(task)?;
+        if self.choice == BackendChoice::Reference {
+            return Ok(reference::utilities(scene, cands, task));
+        }
+        let packed = PackedScene::new(scene)?;
         match self.gpu_for(cands.len()) {
             Some(g) => on_gpu(g, |g| g.utilities(&packed, cands, task)),
             None => Ok(cpu::utility(&packed, cands, task)),
@@ -161,11 +179,14 @@ impl Evaluator {
     /// from the GPU.
     pub fn best(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Best> {
         check_planar(scene, cands)?;
-        let packed = PackedScene::new(scene)?;
         scene.check_task(task)?;
         if cands.is_empty() {
             return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
         }
+        if self.choice == BackendChoice::Reference {
+            return reference::best(scene, cands, task).ok_or_else(crate::vocab::best::no_finite_utility);
+        }
+        let packed = PackedScene::new(scene)?;
         match self.gpu_for(cands.len()) {
             Some(g) => on_gpu(g, |g| g.best(&packed, cands, task)),
             None => cpu::best(&packed, cands, task).ok_or_else(crate::vocab::best::no_finite_utility),

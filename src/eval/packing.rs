@@ -190,20 +190,6 @@ impl PackedScene {
         })
     }
 
-    /// Checks that `sel` names an existing target.
-    pub fn check_selection(&self, sel: TargetSelection) -> Result<()> {
-        if let TargetSelection::Target(k) = sel
-            && k >= self.targets.len()
-        {
-            return Err(PermapError::InvalidRequest(format!(
-                "target {k} does not exist; the scene has {} targets (0..{})",
-                self.targets.len(),
-                self.targets.len().saturating_sub(1)
-            )));
-        }
-        Ok(())
-    }
-
     /// The parameters of a grid over `grid` for `sel` (all cells; chunks set `n_items`/`item_offset`).
     pub fn grid_params(&self, grid: &Grid, sel: TargetSelection) -> Params {
         let h = grid.spacing();

@@ -177,19 +177,9 @@ pub fn utilities(scene: &Scene, cands: &[Viewpoint], task: Task) -> Vec<f64> {
 }
 
 /// The index and value of the largest utility (ties: the lowest index; NaN is skipped), or `None`
-/// for an empty (or all-NaN) slice.
+/// for an empty (or all-NaN) slice: [`crate::vocab::argmax`], the rule of every path.
 pub fn best(utilities: &[f64]) -> Option<(usize, f64)> {
-    let mut out: Option<(usize, f64)> = None;
-    for (i, &u) in utilities.iter().enumerate() {
-        if u.is_nan() {
-            continue;
-        }
-        match out {
-            Some((_, b)) if u <= b => {}
-            _ => out = Some((i, u)),
-        }
-    }
-    out
+    crate::vocab::argmax(utilities).map(|b| (b.index, b.utility))
 }
 
 /// The closed-form semantic gain of target `k` from `view` (0 if not visible), for comparisons

@@ -72,6 +72,7 @@ impl FromStr for Method {
 
 /// Which tasks to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum TaskSelection {
     Metric,
     Semantic,
@@ -80,6 +81,18 @@ pub enum TaskSelection {
 }
 
 impl TaskSelection {
+    /// Every selection.
+    pub const ALL: [TaskSelection; 3] = [TaskSelection::Metric, TaskSelection::Semantic, TaskSelection::All];
+
+    /// The name the command line, `summary.json` and [`FromStr`] use.
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskSelection::Metric => "metric",
+            TaskSelection::Semantic => "semantic",
+            TaskSelection::All => "all",
+        }
+    }
+
     /// The tasks selected, metric first.
     pub fn tasks(self) -> Vec<Task> {
         match self {
@@ -93,65 +106,27 @@ impl TaskSelection {
 impl FromStr for TaskSelection {
     type Err = PermapError;
     fn from_str(s: &str) -> Result<TaskSelection> {
-        match s.to_ascii_lowercase().as_str() {
-            "metric" => Ok(TaskSelection::Metric),
-            "semantic" => Ok(TaskSelection::Semantic),
-            "all" => Ok(TaskSelection::All),
-            other => Err(PermapError::InvalidRequest(format!("unknown task {other:?}; expected metric, semantic or all"))),
-        }
+        crate::vocab::parse_named(&TaskSelection::ALL, TaskSelection::name, s, "task")
     }
 }
 
-/// Which path computes the planner's utilities each step.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Planner {
-    /// The `f64` reference ([`crate::model::gain::utilities`] and [`crate::model::gain::best`]).
-    Reference,
-    /// An [`crate::Evaluator`] ([`crate::Evaluator::best`]): under `auto` the paper's small per-step sets run on
-    /// the fast CPU path.
-    #[default]
-    Auto,
-    Cpu,
-    Gpu,
-}
-
-impl Planner {
-    /// The backend of an evaluator-based planner for sets of `candidates` (`None` for the
-    /// reference). `auto` resolves to the fast CPU path below the evaluator's GPU crossover, so
-    /// that no GPU context is opened only to go unused.
-    pub(crate) fn backend(self, candidates: usize) -> Option<BackendChoice> {
-        match self {
-            Planner::Reference => None,
-            Planner::Auto if candidates < crate::eval::AUTO_GPU_MIN_CANDIDATES => Some(BackendChoice::Cpu),
-            Planner::Auto => Some(BackendChoice::Auto),
-            Planner::Cpu => Some(BackendChoice::Cpu),
-            Planner::Gpu => Some(BackendChoice::Gpu),
-        }
-    }
-
-    /// How the planner is named in `summary.json`.
-    pub fn describe(self) -> &'static str {
-        match self {
-            Planner::Reference => "next best view, f64 reference utility (gain::utilities), horizon 1",
-            Planner::Auto => "next best view, Evaluator::best (auto), horizon 1",
-            Planner::Cpu => "next best view, Evaluator::best (fast CPU path), horizon 1",
-            Planner::Gpu => "next best view, Evaluator::best (GPU), horizon 1",
-        }
+/// The evaluator that computes the planner's utilities for sets of `candidates`: `auto` resolves
+/// to the fast CPU path below the evaluator's GPU crossover, so that no GPU context is opened only
+/// to go unused.
+pub(crate) fn planner_backend(backend: BackendChoice, candidates: usize) -> BackendChoice {
+    match backend {
+        BackendChoice::Auto if candidates < crate::eval::AUTO_GPU_MIN_CANDIDATES => BackendChoice::Cpu,
+        other => other,
     }
 }
 
-impl FromStr for Planner {
-    type Err = PermapError;
-    fn from_str(s: &str) -> Result<Planner> {
-        match s.to_ascii_lowercase().as_str() {
-            "reference" => Ok(Planner::Reference),
-            "auto" => Ok(Planner::Auto),
-            "cpu" => Ok(Planner::Cpu),
-            "gpu" => Ok(Planner::Gpu),
-            other => Err(PermapError::InvalidRequest(format!(
-                "unknown planner backend {other:?}; expected auto, cpu, gpu or reference"
-            ))),
-        }
+/// How the planner of `backend` is named in `summary.json`.
+fn planner_description(backend: BackendChoice) -> &'static str {
+    match backend {
+        BackendChoice::Reference => "next best view, f64 reference utility (gain::utilities), horizon 1",
+        BackendChoice::Auto => "next best view, Evaluator::best (auto), horizon 1",
+        BackendChoice::Cpu => "next best view, Evaluator::best (fast CPU path), horizon 1",
+        BackendChoice::Gpu => "next best view, Evaluator::best (GPU), horizon 1",
     }
 }
 
@@ -184,8 +159,9 @@ pub struct ExperimentConfig {
     pub prior_sigma: f64,
     /// Write the PNG plots (feature `cli`).
     pub plots: bool,
-    /// Which path computes the planner's utilities.
-    pub planner: Planner,
+    /// Which evaluator computes the planner's utilities ([`crate::Evaluator::best`]; under `auto`
+    /// the paper's small per-step sets run on the fast CPU path).
+    pub backend: BackendChoice,
 }
 
 impl Default for ExperimentConfig {
@@ -204,12 +180,17 @@ impl Default for ExperimentConfig {
             sensor: SensorConfig::default(),
             prior_sigma: 0.5,
             plots: true,
-            planner: Planner::default(),
+            backend: BackendChoice::default(),
         }
     }
 }
 
 impl ExperimentConfig {
+    /// How the planner is named in `summary.json` and the run's summary line.
+    pub fn planner_description(&self) -> &'static str {
+        planner_description(self.backend)
+    }
+
     /// Rejects configurations that cannot run.
     pub fn check(&self) -> Result<()> {
         let bad = |m: String| Err(PermapError::InvalidRequest(m));
@@ -238,7 +219,7 @@ impl ExperimentConfig {
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.sensor;
         serde_json::json!({
-            "task": match self.task { TaskSelection::Metric => "metric", TaskSelection::Semantic => "semantic", TaskSelection::All => "all" },
+            "task": self.task.name(),
             "envs": self.envs,
             "steps": self.steps,
             "seed": self.seed,
@@ -254,7 +235,7 @@ impl ExperimentConfig {
                 "confidence_near": s.confidence_near, "confidence_far": s.confidence_far,
             },
             "factors": { "delta_o": 3.0, "delta_l": 2.0, "w_l": 3.0, "delta_p": 3.0, "sigma_p": 0.1, "occlusion_width": "2*(r_target + r_occluder)" },
-            "planner": self.planner.describe(),
+            "planner": self.planner_description(),
         })
     }
 }

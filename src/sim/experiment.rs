@@ -6,9 +6,8 @@
 //! `s` in environment `e` are drawn from the seed `(seed, e, s)` and the noise of target `k` from
 //! `(seed, task, e, s, k)`, so that the same measurement situation draws the same noise whatever the
 //! method. Planning uses an [`Evaluator`] (by default `auto`, which runs the paper's per-step
-//! problem of 100 candidates × 10 targets on the fast CPU path, in well under a millisecond) or,
-//! with [`crate::sim::Planner::Reference`], the `f64` reference ([`gain::utilities`], [`gain::best`]). Either
-//! way the outputs do not depend on the thread count.
+//! problem of 100 candidates × 10 targets on the fast CPU path; `reference` runs the `f64` model).
+//! The outputs do not depend on the thread count.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -24,10 +23,9 @@ use crate::eval::Evaluator;
 use crate::model::categorical;
 use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
-use crate::model::gain;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
-use crate::sim::config::{ExperimentConfig, Method};
+use crate::sim::config::{ExperimentConfig, Method, planner_backend};
 use crate::sim::records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 use crate::sim::stats::nees_interval;
 use crate::sim::truth::Detection;
@@ -43,12 +41,9 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
     config.check()?;
     // One evaluator per worker thread, made before any run starts (so that e.g. `gpu` without an
     // adapter fails at once): every run on a thread reuses its pipelines and buffers.
-    let evaluators: Vec<Mutex<Evaluator>> = match config.planner.backend(config.candidates) {
-        Some(choice) => {
-            (0..rayon::current_num_threads()).map(|_| Evaluator::new(choice).map(Mutex::new)).collect::<Result<_>>()?
-        }
-        None => Vec::new(),
-    };
+    let choice = planner_backend(config.backend, config.candidates);
+    let evaluators: Vec<Mutex<Evaluator>> =
+        (0..rayon::current_num_threads()).map(|_| Evaluator::new(choice).map(Mutex::new)).collect::<Result<_>>()?;
     let worlds = World::generate_many(&config.world, config.seed, config.envs)?;
     let mut jobs = Vec::new();
     for task in config.task.tasks() {
@@ -67,9 +62,9 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
         .par_iter()
         .map(|&(task, method, env)| {
             // Each worker thread locks only its own evaluator, so the lock is never contended.
-            let slot = rayon::current_thread_index().unwrap_or(0) % evaluators.len().max(1);
-            let mut evaluator = evaluators.get(slot).map(|m| m.lock().unwrap_or_else(|poisoned| poisoned.into_inner()));
-            let out = run_one(config, &worlds[env], task, method, env, evaluator.as_deref_mut());
+            let slot = rayon::current_thread_index().unwrap_or(0) % evaluators.len();
+            let mut evaluator = evaluators[slot].lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            let out = run_one(config, &worlds[env], task, method, env, &mut evaluator);
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             if let Some(p) = progress {
                 p(n, total);
@@ -109,7 +104,7 @@ fn run_one(
     task: Task,
     method: Method,
     env: usize,
-    mut evaluator: Option<&mut Evaluator>,
+    evaluator: &mut Evaluator,
 ) -> Result<(Vec<StepRecord>, RunTrace)> {
     let sensor = config.sensor;
     let factors = method.factors();
@@ -159,13 +154,11 @@ fn run_one(
     for step in 1..=config.steps {
         let scene = scene_for(world, &estimators, &path, factors, sensor);
         let cands = candidates(config, &scene, &pose, env, step);
-        let (index, utility) = match evaluator.as_mut() {
-            _ if cands.is_empty() => (usize::MAX, 0.0),
-            Some(ev) => {
-                let best = ev.best(&scene, &cands, task)?;
-                (best.index, best.utility)
-            }
-            None => gain::best(&gain::utilities(&scene, &cands, task)).unwrap_or((usize::MAX, 0.0)),
+        let (index, utility) = if cands.is_empty() {
+            (usize::MAX, 0.0)
+        } else {
+            let best = evaluator.best(&scene, &cands, task)?;
+            (best.index, best.utility)
         };
         // No feasible candidate (never seen in practice): stay and look again.
         let view = cands.get(index).copied().unwrap_or(pose);

@@ -18,7 +18,7 @@ pub mod stats;
 pub mod truth;
 pub mod world;
 
-pub use config::{ExperimentConfig, Method, Planner, TaskSelection};
+pub use config::{ExperimentConfig, Method, TaskSelection};
 pub use experiment::{Progress, run_experiment, simulate};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use world::{World, WorldConfig};

@@ -155,7 +155,9 @@ impl<T> Detection<T> {
     }
 }
 
-/// Wraps an angle to `(-π, π]`.
+/// Wraps an angle to `(-π, π]` for the ground truth. [`crate::geometry::wrap_angle`] has the same
+/// contract but rounds differently in the last bit; the simulator keeps this one so that its
+/// measurements, and the paper's reproduced numbers, stay as they were.
 pub fn wrap_angle(a: f64) -> f64 {
     let mut x = (a + PI).rem_euclid(2.0 * PI) - PI;
     if x <= -PI {

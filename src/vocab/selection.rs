@@ -11,6 +11,21 @@ pub enum TargetSelection {
     Reduce(Reduction),
 }
 
+impl TargetSelection {
+    /// Checks that the selection names a target of a scene with `n_targets` targets.
+    pub fn check(self, n_targets: usize) -> Result<()> {
+        if let TargetSelection::Target(k) = self
+            && k >= n_targets
+        {
+            return Err(PermapError::InvalidRequest(format!(
+                "target {k} does not exist; the scene has {n_targets} targets (0..{})",
+                n_targets.saturating_sub(1)
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// A reduction of `Ψ` over targets. `Mean` is the mean of `Ψ` (returned as `ln(mean Ψ)`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
@@ -40,9 +55,6 @@ impl Reduction {
 impl FromStr for Reduction {
     type Err = PermapError;
     fn from_str(s: &str) -> Result<Self> {
-        Reduction::ALL
-            .into_iter()
-            .find(|r| r.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| PermapError::InvalidRequest(format!("unknown reduction {s:?}; expected min, max or mean")))
+        super::parse_named(&Reduction::ALL, Reduction::name, s, "reduction")
     }
 }

@@ -38,9 +38,6 @@ impl fmt::Display for Task {
 impl FromStr for Task {
     type Err = PermapError;
     fn from_str(s: &str) -> Result<Self> {
-        Task::ALL
-            .into_iter()
-            .find(|t| t.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| PermapError::InvalidRequest(format!("unknown task {s:?}; expected metric or semantic")))
+        super::parse_named(&Task::ALL, Task::name, s, "task")
     }
 }

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use runner::{BenchConfig, Path, Report, Workload, ratios, run};
+use permap::BackendChoice;
+use runner::{BenchConfig, Report, Workload, ratios, run};
 
 use crate::cli::output::{check_output_file, write_text};
 
@@ -25,11 +26,11 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_values_t = [128usize, 256])]
     grid3d: Vec<usize>,
     /// Paths to run: reference, cpu, gpu (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = ["reference".to_string(), "cpu".to_string(), "gpu".to_string()])]
-    paths: Vec<String>,
-    /// Workloads to run: psi, utility, grid2d, grid3d (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = ["psi".to_string(), "utility".to_string(), "grid2d".to_string(), "grid3d".to_string()])]
-    workloads: Vec<String>,
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [BackendChoice::Reference, BackendChoice::Cpu, BackendChoice::Gpu])]
+    paths: Vec<BackendChoice>,
+    /// Workloads to run (comma-separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d])]
+    workloads: Vec<Workload>,
     /// Timed runs per measurement (the median is reported), after one warm-up run.
     #[arg(long, default_value_t = 5)]
     repeats: usize,
@@ -45,14 +46,12 @@ pub fn run_bench(args: &BenchArgs) -> Result<()> {
     if args.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
-    let paths = args.paths.iter().map(|p| p.parse::<Path>()).collect::<permap::Result<Vec<_>>>()?;
-    let workloads = args.workloads.iter().map(|w| w.parse::<Workload>()).collect::<permap::Result<Vec<_>>>()?;
     let config = BenchConfig {
         candidate_sizes: args.sizes.clone(),
         grid2d_sides: args.grid2d.clone(),
         grid3d_sides: args.grid3d.clone(),
-        paths,
-        workloads,
+        paths: args.paths.clone(),
+        workloads: args.workloads.clone(),
         repeats: args.repeats,
         reference_limit: args.reference_limit,
     };

@@ -2,32 +2,21 @@
 //!
 //! The workload (seeded): a 10 m × 10 m (× 3 m in 3D) room with 10 targets, 10 occluders,
 //! 2 lights (one point, one directional) and 50 previous poses, every factor family on. Each path
-//! (the `f64` reference, the fast CPU path, the GPU path) is timed end to end on the same inputs:
-//! for the GPU that includes the upload of the candidates and the readback of the result. The fast
-//! and GPU paths write ln Ψ (of candidate sets and of grids) into one output vector kept across
-//! the timed calls, as a planning loop would; the reference returns a fresh one each time.
+//! (an [`Evaluator`] of the `f64` reference, the fast CPU path or the GPU) is timed end to end on the
+//! same inputs: for the GPU that includes the upload of the candidates and the readback of the
+//! result. Every path writes ln Ψ (of candidate sets and of grids) into one output vector kept
+//! across the timed calls, as a planning loop would.
 
 use std::time::Instant;
 
 use serde::Serialize;
 
-use permap::model::factors::{log_psi_candidates, log_psi_grid};
-use permap::model::gain::{best, utilities};
 use permap::testkit::Phases;
 use permap::testkit::workloads::{STANDARD_SEED, factors_per_pair, standard_candidates, standard_scene};
-use permap::{BackendChoice, Evaluator, Grid, PermapError, Result, Scene, TargetSelection, Task};
-
-/// A computing path of the benchmark.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Path {
-    Reference,
-    Cpu,
-    Gpu,
-}
+use permap::{BackendChoice, Evaluator, Grid, Result, Scene, TargetSelection, Task};
 
 /// A benchmark workload.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Workload {
     /// `ln Ψ` for every (candidate, target) pair, left in memory.
@@ -40,35 +29,11 @@ pub enum Workload {
     Grid3d,
 }
 
-impl std::str::FromStr for Workload {
-    type Err = PermapError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "psi" => Ok(Workload::Psi),
-            "utility" => Ok(Workload::Utility),
-            "grid2d" => Ok(Workload::Grid2d),
-            "grid3d" => Ok(Workload::Grid3d),
-            _ => Err(PermapError::InvalidRequest(format!("unknown workload `{s}`; expected psi, utility, grid2d or grid3d"))),
-        }
-    }
-}
-
-impl std::str::FromStr for Path {
-    type Err = PermapError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "reference" => Ok(Path::Reference),
-            "cpu" => Ok(Path::Cpu),
-            "gpu" => Ok(Path::Gpu),
-            _ => Err(PermapError::InvalidRequest(format!("unknown path `{s}`; expected reference, cpu or gpu"))),
-        }
-    }
-}
-
 /// One measurement: the median of `repeats` timed runs after a warm-up.
 #[derive(Clone, Debug, Serialize)]
 pub struct Row {
-    pub path: Path,
+    /// The backend of the evaluator (`reference`, `cpu` or `gpu`).
+    pub path: BackendChoice,
     pub workload: Workload,
     pub size: usize,
     pub seconds: f64,
@@ -97,7 +62,7 @@ pub struct BenchConfig {
     pub candidate_sizes: Vec<usize>,
     pub grid2d_sides: Vec<usize>,
     pub grid3d_sides: Vec<usize>,
-    pub paths: Vec<Path>,
+    pub paths: Vec<BackendChoice>,
     pub workloads: Vec<Workload>,
     pub repeats: usize,
     /// The reference is slow: it runs only up to this many (candidate, target) pairs or cells.
@@ -110,7 +75,7 @@ impl Default for BenchConfig {
             candidate_sizes: vec![1_000, 10_000, 100_000, 1_000_000],
             grid2d_sides: vec![512, 2048],
             grid3d_sides: vec![128, 256],
-            paths: vec![Path::Reference, Path::Cpu, Path::Gpu],
+            paths: vec![BackendChoice::Reference, BackendChoice::Cpu, BackendChoice::Gpu],
             workloads: vec![Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d],
             repeats: 5,
             reference_limit: 1_000_000,
@@ -170,24 +135,19 @@ fn median_phases(ev: &mut Evaluator, repeats: usize, mut f: impl FnMut(&mut Eval
     }))
 }
 
-/// Runs the benchmark; `log` receives each row as it is measured. Paths that are not available
-/// (no GPU adapter) are skipped with a message to `log`.
+/// Runs the benchmark; `log` receives each row as it is measured. A path whose evaluator cannot
+/// be opened (no GPU adapter) is skipped with a message to `log`.
 pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     let scene2 = standard_scene(2, STANDARD_SEED);
     let scene3 = standard_scene(3, STANDARD_SEED);
-    let mut cpu = Evaluator::new(BackendChoice::Cpu)?;
-    let mut gpu = if config.paths.contains(&Path::Gpu) {
-        match Evaluator::new(BackendChoice::Gpu) {
-            Ok(ev) => Some(ev),
-            Err(e) => {
-                log(&format!("gpu path skipped: {e}"));
-                None
-            }
+    let mut evaluators = Vec::new();
+    for &path in &config.paths {
+        match Evaluator::new(path) {
+            Ok(ev) => evaluators.push((path, ev)),
+            Err(e) => log(&format!("{path} path skipped: {e}")),
         }
-    } else {
-        None
-    };
-    let adapter = gpu.as_ref().map(|g| g.describe()).unwrap_or_else(|| "none".to_string());
+    }
+    let adapter = evaluators.iter().find(|(_, ev)| ev.uses_gpu()).map_or_else(|| "none".to_string(), |(_, ev)| ev.describe());
     let mut rows = Vec::new();
     let repeats = config.repeats;
     let per_pair = factors_per_pair(&scene2);
@@ -195,7 +155,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 
     let push = |rows: &mut Vec<Row>,
                 log: &mut dyn FnMut(&str),
-                path,
+                path: BackendChoice,
                 workload,
                 size: usize,
                 seconds: f64,
@@ -213,7 +173,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         };
         log(&format!(
             "{:<9} {:<8} {:>10} {:>10.3} ms {:>12.3e} items/s {:>12.3e} factor evals/s",
-            format!("{:?}", path).to_lowercase(),
+            path.name(),
             format!("{:?}", workload).to_lowercase(),
             size,
             seconds * 1e3,
@@ -231,67 +191,41 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         }
         rows.push(row);
     };
+    // The reference is slow: it runs only up to `reference_limit` pairs or cells.
+    let too_big = |path: BackendChoice, items: usize| path == BackendChoice::Reference && items > config.reference_limit;
 
     let want_psi = config.workloads.contains(&Workload::Psi);
     let want_utility = config.workloads.contains(&Workload::Utility);
     for &n in &config.candidate_sizes {
         let cands = standard_candidates(&scene2, n, STANDARD_SEED);
         let evals = (n * n_targets * per_pair) as f64;
-        for &path in &config.paths {
-            if path == Path::Reference && n * n_targets > config.reference_limit {
+        for (path, ev) in evaluators.iter_mut() {
+            let path = *path;
+            if too_big(path, n * n_targets) {
                 continue;
             }
-            let ev: Option<&mut Evaluator> = match path {
-                Path::Reference => None,
-                Path::Cpu => Some(&mut cpu),
-                Path::Gpu => match gpu.as_mut() {
-                    Some(g) => Some(g),
-                    None => continue,
-                },
-            };
-            match ev {
-                None => {
-                    if want_psi {
-                        let s = median_seconds(repeats, || {
-                            std::hint::black_box(log_psi_candidates(&scene2, &cands));
-                            Ok(())
-                        })?;
-                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, None);
-                    }
-                    if want_utility {
-                        let s = median_seconds(repeats, || {
-                            let u = utilities(&scene2, &cands, Task::Metric);
-                            std::hint::black_box(best(&u));
-                            Ok(())
-                        })?;
-                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, None);
-                    }
-                }
-                Some(ev) => {
-                    if want_psi {
-                        // Into one output vector kept across the calls, as a planning loop would:
-                        // a fresh result a call would add its page faults to what is timed
-                        // (BENCHMARKS.md#reused-output-vectors-_into-calls).
-                        let mut out = Vec::new();
-                        let mut psi = |ev: &mut Evaluator| {
-                            ev.log_psi_candidates_into(&scene2, &cands, &mut out)?;
-                            std::hint::black_box(&out);
-                            Ok(())
-                        };
-                        let s = median_seconds(repeats, || psi(ev))?;
-                        let phases = median_phases(ev, repeats, &mut psi)?;
-                        push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, phases);
-                    }
-                    if want_utility {
-                        let utility = |ev: &mut Evaluator| {
-                            std::hint::black_box(ev.best(&scene2, &cands, Task::Metric)?);
-                            Ok(())
-                        };
-                        let s = median_seconds(repeats, || utility(ev))?;
-                        let phases = median_phases(ev, repeats, utility)?;
-                        push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, phases);
-                    }
-                }
+            if want_psi {
+                // Into one output vector kept across the calls, as a planning loop would: a fresh
+                // result a call would add its page faults to what is timed
+                // (BENCHMARKS.md#reused-output-vectors-_into-calls).
+                let mut out = Vec::new();
+                let mut psi = |ev: &mut Evaluator| {
+                    ev.log_psi_candidates_into(&scene2, &cands, &mut out)?;
+                    std::hint::black_box(&out);
+                    Ok(())
+                };
+                let s = median_seconds(repeats, || psi(ev))?;
+                let phases = median_phases(ev, repeats, &mut psi)?;
+                push(&mut rows, &mut log, path, Workload::Psi, n, s, evals, phases);
+            }
+            if want_utility {
+                let utility = |ev: &mut Evaluator| {
+                    std::hint::black_box(ev.best(&scene2, &cands, Task::Metric)?);
+                    Ok(())
+                };
+                let s = median_seconds(repeats, || utility(ev))?;
+                let phases = median_phases(ev, repeats, utility)?;
+                push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, phases);
             }
         }
     }
@@ -308,7 +242,11 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         let cells = grid.cell_count();
         let evals = (cells * factors_per_pair(scene)) as f64;
         let sel = TargetSelection::Target(0);
-        for &path in &config.paths {
+        for (path, ev) in evaluators.iter_mut() {
+            let path = *path;
+            if too_big(path, cells) {
+                continue;
+            }
             // Into one vector kept across the calls, as for ln Ψ of candidate sets.
             let mut values = Vec::new();
             let mut grid_psi = |ev: &mut Evaluator| {
@@ -316,23 +254,8 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                 std::hint::black_box(&values);
                 Ok(())
             };
-            let (seconds, phases) = match path {
-                Path::Reference => {
-                    if cells > config.reference_limit {
-                        continue;
-                    }
-                    let s = median_seconds(repeats, || {
-                        std::hint::black_box(log_psi_grid(scene, &grid, sel));
-                        Ok(())
-                    })?;
-                    (s, None)
-                }
-                Path::Cpu => (median_seconds(repeats, || grid_psi(&mut cpu))?, None),
-                Path::Gpu => match gpu.as_mut() {
-                    None => continue,
-                    Some(g) => (median_seconds(repeats, || grid_psi(g))?, median_phases(g, repeats, &mut grid_psi)?),
-                },
-            };
+            let seconds = median_seconds(repeats, || grid_psi(ev))?;
+            let phases = median_phases(ev, repeats, &mut grid_psi)?;
             push(&mut rows, &mut log, path, workload, cells, seconds, evals, phases);
         }
     }
@@ -344,7 +267,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 /// `cpu / gpu` and `reference / gpu` where both are present.
 pub fn ratios(report: &Report) -> Vec<(Workload, usize, &'static str, f64)> {
     let mut out = Vec::new();
-    let find = |p: Path, w: Workload, n: usize| {
+    let find = |p: BackendChoice, w: Workload, n: usize| {
         report.rows.iter().find(|r| r.path == p && r.workload == w && r.size == n).map(|r| r.seconds)
     };
     let mut keys: Vec<(Workload, usize)> = Vec::new();
@@ -355,9 +278,9 @@ pub fn ratios(report: &Report) -> Vec<(Workload, usize, &'static str, f64)> {
     }
     for (w, n) in keys {
         for (a, b, name) in [
-            (Path::Reference, Path::Cpu, "reference/cpu"),
-            (Path::Cpu, Path::Gpu, "cpu/gpu"),
-            (Path::Reference, Path::Gpu, "reference/gpu"),
+            (BackendChoice::Reference, BackendChoice::Cpu, "reference/cpu"),
+            (BackendChoice::Cpu, BackendChoice::Gpu, "cpu/gpu"),
+            (BackendChoice::Reference, BackendChoice::Gpu, "reference/gpu"),
         ] {
             if let (Some(x), Some(y)) = (find(a, w, n), find(b, w, n)) {
                 out.push((w, n, name, x / y));

@@ -23,7 +23,7 @@ impl GpuContext {
         values: &mut Vec<f32>,
     ) -> Result<()> {
         values.clear();
-        scene.check_selection(sel)?;
+        sel.check(scene.targets.len())?;
         let total = grid.cell_count() as u64;
         if total > u32::MAX as u64 {
             return Err(PermapError::DoesNotFit(format!("a grid of {total} cells exceeds the 2^32 cells one request can index")));
