@@ -545,6 +545,8 @@ fn the_reference_backend_answers_with_the_f64_model() {
     let mut ev = Evaluator::new(BackendChoice::Reference).unwrap();
     assert!(ev.describe().starts_with("reference: f64 model"), "{}", ev.describe());
     assert!(!ev.uses_gpu());
+    assert_eq!(ev.backend(), BackendChoice::Reference);
+    assert_eq!(Evaluator::new(BackendChoice::Cpu).unwrap().backend(), BackendChoice::Cpu);
     for (dims, seed) in [(2, 3u64), (3, 4)] {
         let s = random_scene(seed, dims, 7, permap::scene::Profile::Paper);
         let cands = random_candidates(&s, 400, seed + 10);

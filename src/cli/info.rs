@@ -35,8 +35,8 @@ pub fn run() -> Result<()> {
     match Evaluator::new(BackendChoice::Auto) {
         Ok(ev) => {
             println!("--backend auto picks: {}", ev.describe());
-            if let Some(gpu) = ev.gpu() {
-                println!("  limits in use: {}", limits(gpu.adapter()));
+            if let (Some(adapter), Some(gpu)) = (ev.adapter(), ev.gpu()) {
+                println!("  limits in use: {}", limits(adapter));
                 println!("  storage binding used per dispatch: at most {} MiB", gpu.max_binding_bytes() >> 20);
             }
         }

@@ -81,6 +81,16 @@ impl Evaluator {
         self.gpu.as_ref().map(GpuContext::adapter)
     }
 
+    /// The path this evaluator runs: `gpu` when it holds a GPU context (under `auto` small
+    /// candidate sets still go to the fast CPU path), `cpu` or `reference` otherwise.
+    pub fn backend(&self) -> BackendChoice {
+        match (&self.gpu, self.choice) {
+            (Some(_), _) => BackendChoice::Gpu,
+            (None, BackendChoice::Reference) => BackendChoice::Reference,
+            (None, _) => BackendChoice::Cpu,
+        }
+    }
+
     /// Whether a GPU context is in use.
     pub fn uses_gpu(&self) -> bool {
         self.gpu.is_some()
@@ -139,7 +149,7 @@ impl Evaluator {
 
     /// [`Evaluator::log_psi_candidates`] into `out`, which then holds just those values (empty
     /// after an error). A loop that passes the same vector each time reuses its memory: for 10⁶
-    /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md).
+    /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md#reused-output-vectors-_into-calls).
     pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
         let run = check_planar(scene, cands).and_then(|()| {
             if self.choice == BackendChoice::Reference {

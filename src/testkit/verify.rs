@@ -318,7 +318,7 @@ pub fn workload(seed: u64, i: usize) -> (Scene, Grid, TargetSelection, Vec<Viewp
 pub fn run(n_scenes: usize, seed: u64, evaluators: &mut [&mut Evaluator]) -> Result<VerifyReport> {
     let mut report = VerifyReport { scenes: n_scenes, seed, rows: Vec::new() };
     for ev in evaluators.iter_mut() {
-        let path = if ev.uses_gpu() { "gpu" } else { "cpu" }.to_string();
+        let path = ev.backend().name().to_string();
         let names = ["grid2d", "grid3d", "candidates", "utility-metric", "utility-semantic", "best-metric", "best-semantic"];
         let mut rows: Vec<(String, Comparison)> = names.iter().map(|w| (w.to_string(), Comparison::default())).collect();
         for i in 0..n_scenes {
@@ -342,7 +342,7 @@ pub fn run(n_scenes: usize, seed: u64, evaluators: &mut [&mut Evaluator]) -> Res
     Ok(report)
 }
 
-/// The tasks a scene supports (semantic only with beliefs).
+/// The tasks a scene supports ([`Scene::check_task`]: semantic only with beliefs).
 pub fn tasks_of(scene: &Scene) -> Vec<Task> {
-    if scene.class_count().is_some() { vec![Task::Metric, Task::Semantic] } else { vec![Task::Metric] }
+    Task::ALL.into_iter().filter(|&t| scene.check_task(t).is_ok()).collect()
 }
