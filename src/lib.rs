@@ -29,7 +29,7 @@
 //! ```
 
 pub mod error;
-pub mod geometry;
+pub(crate) mod geometry;
 pub mod model;
 pub mod planner;
 pub mod scene;

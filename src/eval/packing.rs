@@ -22,9 +22,8 @@ pub struct PackedScene {
     pub parabolas: Vec<Parabola>,
     /// Sorted by x (the reach masks search them by x); empty when the redundancy family is off.
     pub poses: Vec<Pose>,
-    /// `n_classes` entries per target (empty without beliefs).
+    /// `params.n_classes` entries per target (empty without beliefs).
     pub classes: Vec<ClassBelief>,
-    pub n_classes: usize,
     /// The parameters shared by every dispatch (per-dispatch fields are filled in later).
     pub params: Params,
 }
@@ -185,7 +184,6 @@ impl PackedScene {
             parabolas,
             poses,
             classes,
-            n_classes,
             params,
         })
     }

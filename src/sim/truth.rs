@@ -155,7 +155,7 @@ impl<T> Detection<T> {
     }
 }
 
-/// Wraps an angle to `(-π, π]` for the ground truth. [`crate::geometry::wrap_angle`] has the same
+/// Wraps an angle to `(-π, π]` for the ground truth. `geometry::wrap_angle` has the same
 /// contract but rounds differently in the last bit; the simulator keeps this one so that its
 /// measurements, and the paper's reproduced numbers, stay as they were.
 pub fn wrap_angle(a: f64) -> f64 {

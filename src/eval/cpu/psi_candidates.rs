@@ -12,21 +12,9 @@ use crate::eval::scatter::DisjointSlots;
 use crate::eval::tiling::{TiledPoint, Tiling, ball_around};
 use crate::scene::Viewpoint;
 
-/// The positions of a block of candidates relative to the scene's origin, as double-`f32`
-/// (hi, lo) lanes (the tail repeats the last candidate).
-#[inline(always)]
-pub(super) fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
-    let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
-    let o = &scene.origin;
-    for l in 0..LANES {
-        let p = &cands[l.min(cands.len() - 1)].position;
-        set_point(&mut q, &mut q_lo, l, [p.x - o.x, p.y - o.y, p.z - o.z]);
-    }
-    (q, q_lo)
-}
-
-/// Twin of the `psi_candidates` kernel into `out`, which then holds just those values and keeps its memory (a
-/// planning loop that passes the same vector touches no new pages).
+/// Twin of the `psi_candidates` kernel: ln Ψ_k(q) for every pair, candidate-major, into `out`
+/// (which then holds just those values and keeps its memory). The candidates are evaluated tile by
+/// tile ([`Tiling`]), each tile with only the factors that reach it ([`Reach`]).
 pub fn psi_candidates_into(scene: &PackedScene, cands: &[Viewpoint], out: &mut Vec<f32>) {
     let nt = scene.targets.len();
     bigvec::resize_f32(out, cands.len() * nt);

@@ -13,7 +13,8 @@ use crate::geometry::Ball;
 use crate::scene::Grid;
 use crate::vocab::TargetSelection;
 
-/// Twin of the `psi_grid` kernel into `out`, which then holds just those values and keeps its memory.
+/// Twin of the `psi_grid` kernel: ln Ψ at every cell of `grid` (x fastest) for `sel`, into `out`
+/// (which then holds just those values and keeps its memory).
 pub fn psi_grid_into(scene: &PackedScene, grid: &Grid, sel: TargetSelection, out: &mut Vec<f32>) {
     let params = scene.grid_params(grid, sel);
     let n = grid.cell_count();

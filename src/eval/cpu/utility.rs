@@ -5,9 +5,8 @@
 
 use rayon::prelude::*;
 
-use super::factors::{Lanes, redundancy_log_psi, target_log_psi};
+use super::factors::{Lanes, candidate_lanes, redundancy_log_psi, target_log_psi};
 use super::maths::{exp_f32, ln_f32, log1p_f32, sin_cos_f32};
-use super::psi_candidates::candidate_lanes;
 use super::{BLOCKS_PER_TASK, F, LANES};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{Params, TASK_METRIC, Target, task_code};

@@ -6,53 +6,11 @@ use std::sync::mpsc;
 use super::GpuContext;
 use super::pipelines::Variant;
 use super::shaders::Profiles;
+use super::slots::{MIN_BUFFER_BYTES, Slot};
 use crate::error::{PermapError, Result};
 use crate::eval::layout::{Candidate, Params};
 use crate::eval::packing::PackedScene;
 use crate::eval::scatter::DisjointSlots;
-
-/// The cached buffers, one per binding plus the readback buffer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Slot {
-    Params,
-    Targets,
-    Parabolas,
-    Poses,
-    Classes,
-    Candidates,
-    /// Binding 6, each kernel's side input: the reach masks of its workgroups (after the
-    /// candidates' pitches for the utility in 3D).
-    Side,
-    Output,
-    Partials,
-    Readback,
-    /// The host-visible buffer that candidates are uploaded through.
-    Staging,
-}
-
-pub(super) const SLOT_COUNT: usize = 11;
-
-impl Slot {
-    /// The buffer's usages; with `mapped`, the host maps the candidate, side and output buffers
-    /// themselves (adapters that share the host's memory).
-    pub(super) fn usage(self, mapped: bool) -> wgpu::BufferUsages {
-        use wgpu::BufferUsages as U;
-        let map = |usage: U| if mapped { usage } else { U::empty() };
-        match self {
-            Slot::Params => U::UNIFORM | U::COPY_DST,
-            Slot::Output => U::STORAGE | U::COPY_SRC | map(U::MAP_READ),
-            Slot::Candidates | Slot::Side => U::STORAGE | U::COPY_DST | map(U::MAP_WRITE),
-            Slot::Partials => U::STORAGE | U::COPY_SRC,
-            Slot::Readback => U::MAP_READ | U::COPY_DST,
-            Slot::Staging => U::MAP_WRITE | U::COPY_SRC,
-            Slot::Targets | Slot::Parabolas | Slot::Poses => U::UNIFORM | U::STORAGE | U::COPY_DST,
-            _ => U::STORAGE | U::COPY_DST,
-        }
-    }
-}
-
-/// Bytes of the smallest buffer of any slot (at least one element of every bound struct).
-pub(super) const MIN_BUFFER_BYTES: u64 = 64;
 
 impl GpuContext {
     /// Makes the buffer of `slot` at least `bytes` long (growing it only when needed).

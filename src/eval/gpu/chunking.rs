@@ -2,8 +2,8 @@
 //! in two dimensions past the per-dimension workgroup limit, and run one after the other.
 
 use super::GpuContext;
-use super::buffers::Slot;
 use super::pipelines::Kernel;
+use super::slots::Slot;
 use super::timing::Phase;
 use crate::error::{PermapError, Result};
 use crate::eval::bigvec;

@@ -1,16 +1,20 @@
 //! The WGSL compute path: a [`GpuContext`] (device, queue, pipelines built once, buffers cached)
 //! that runs the kernels of `shaders/` and splits any request too large for one dispatch.
 //!
-//! Work is split into chunks that each fit the storage-buffer binding size and are dispatched in two dimensions when they need more than
-//! the per-dimension workgroup limit. A request that cannot be split small enough (one candidate's
-//! outputs, or the scene itself, larger than a binding) is [`PermapError::DoesNotFit`].
+//! Work is split into chunks that each fit the storage-buffer binding size and are dispatched in
+//! two dimensions when they need more than the per-dimension workgroup limit. A request that cannot
+//! be split small enough (one candidate's outputs, or the scene itself, larger than a binding) is
+//! [`PermapError::DoesNotFit`]. One file per concern: `device` (adapter choice), `buffers`
+//! (buffers and transfers), `pipelines`, `chunking`, `timing`, and the requests `psi` and `utility`.
 
+mod binding;
 mod buffers;
 mod chunking;
 mod device;
 mod pipelines;
 mod psi;
 pub mod shaders;
+mod slots;
 mod timing;
 mod utility;
 
@@ -18,14 +22,14 @@ use crate::error::{PermapError, Result};
 use crate::eval::culling::ReachMasks;
 use crate::eval::layout::{Candidate, MAX_WORKGROUPS_PER_DIM, Parabola, Pose, Target};
 use crate::eval::ordering::CoherentScratch;
-use buffers::SLOT_COUNT;
 pub use device::{AdapterSummary, GpuOptions, list_adapters};
 use device::{instance, sorted_adapters};
 use pipelines::{KernelBuilder, Pipelines, UniformCapacity, Variant, bind_group_layout};
 use shaders::{Profiles, SceneArrays};
-use timing::PhaseClock;
+use slots::SLOT_COUNT;
 #[cfg(any(test, feature = "testkit"))]
 pub use timing::Phases;
+use timing::{Phase, PhaseClock};
 
 /// A device, its pipelines and its cached buffers.
 pub struct GpuContext {
@@ -245,5 +249,41 @@ impl GpuContext {
     /// The device (its error scopes catch what a request does wrong).
     pub(crate) fn device(&self) -> &wgpu::Device {
         &self.device
+    }
+
+    /// Switches phase timing on (from zero) or off. While it is on, every call waits for the
+    /// device after its upload and after its kernels, so that [`GpuContext::phases`] can tell
+    /// them apart; the waits serialise what would otherwise overlap, so time whole calls with it
+    /// off.
+    #[cfg(any(test, feature = "testkit"))]
+    pub fn set_phase_timing(&mut self, on: bool) {
+        self.clock = on.then(PhaseClock::new);
+    }
+
+    /// The phases of the calls since phase timing was switched on (zero while it is off).
+    #[cfg(any(test, feature = "testkit"))]
+    pub fn phases(&self) -> Phases {
+        self.clock.map(|c| c.phases).unwrap_or_default()
+    }
+
+    /// Starts timing a call (a no-op while phase timing is off).
+    fn clock_start(&mut self) {
+        if let Some(c) = &mut self.clock {
+            c.restart();
+        }
+    }
+
+    /// Ends the stretch of `phase` once the device has done all that was queued (a no-op while
+    /// phase timing is off).
+    fn clock_mark(&mut self, phase: Phase) -> Result<()> {
+        if self.clock.is_none() {
+            return Ok(());
+        }
+        self.queue.submit([]);
+        self.wait_idle()?;
+        if let Some(c) = &mut self.clock {
+            c.add(phase);
+        }
+        Ok(())
     }
 }

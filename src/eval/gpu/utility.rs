@@ -2,8 +2,8 @@
 //! reduction, in a coherent order of the candidates.
 
 use super::GpuContext;
-use super::buffers::Slot;
 use super::pipelines::Kernel;
+use super::slots::Slot;
 use super::timing::Phase;
 use crate::error::{PermapError, Result};
 use crate::eval::bigvec;
