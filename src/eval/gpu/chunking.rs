@@ -83,6 +83,19 @@ impl GpuContext {
         }
     }
 
+    /// Dispatches one chunk of `n` items, with `readback = Some((at, bytes))` copying the first
+    /// `bytes` of its output to `at` in the readback buffer, submits it and marks the kernels'
+    /// time.
+    pub(super) fn run_chunk(&mut self, which: Kernel, params: Params, n: u64, readback: Option<(u64, u64)>) -> Result<()> {
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        self.dispatch(&mut encoder, which, params, n);
+        if let Some((at, bytes)) = readback {
+            encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), at, bytes);
+        }
+        self.queue.submit([encoder.finish()]);
+        self.clock_mark(Phase::Kernels)
+    }
+
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
     /// outputs each, and reads every output back into `out` (which then holds just them).
     /// `prepare(ctx, start, most)` picks the length of the chunk from `start` (at most `most`, at
@@ -128,14 +141,8 @@ impl GpuContext {
                 }
                 let (n, params) = prepare(self, start, chunk.min(total - start))?;
                 self.clock_mark(Phase::Upload)?;
-                let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-                self.dispatch(&mut encoder, which, params, n);
                 let bytes = n * out_per_item * 4;
-                if !self.mapped {
-                    encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), rb_used, bytes);
-                }
-                self.queue.submit([encoder.finish()]);
-                self.clock_mark(Phase::Kernels)?;
+                self.run_chunk(which, params, n, (!self.mapped).then_some((rb_used, bytes)))?;
                 rb_used += bytes;
                 start += n;
             }

@@ -99,13 +99,7 @@ impl GpuContext {
                 mask_offset: (chunk_pitches.len() / 4) as u32,
                 ..base
             };
-            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            self.dispatch(&mut encoder, Kernel::Utility, params, n);
-            if write_all {
-                encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), start * 4, n * 4);
-            }
-            self.queue.submit([encoder.finish()]);
-            self.clock_mark(Phase::Kernels)?;
+            self.run_chunk(Kernel::Utility, params, n, write_all.then_some((start * 4, n * 4)))?;
             start += n;
             chunk_index += 1;
         }
