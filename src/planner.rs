@@ -96,9 +96,21 @@ fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> V
 /// in a row ends its chunk, and fewer than `n` candidates come back (none if the region is empty);
 /// [`sample_candidates_checked`] makes that an error.
 pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
+    sample_chunks(scene, pose, budget, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
+}
+
+/// The sampling chunks `chunks` of [`sample_candidates`]`(scene, pose, budget, n, seed)`, in order:
+/// the candidates of a request drawn part by part are those of the whole request.
+fn sample_chunks(
+    scene: &Scene,
+    pose: &Viewpoint,
+    budget: f64,
+    n: usize,
+    seed: u64,
+    chunks: std::ops::Range<usize>,
+) -> Vec<Viewpoint> {
     let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
-    let chunks = n.div_ceil(SAMPLING_CHUNK);
-    let parts: Vec<Vec<Viewpoint>> = (0..chunks)
+    let parts: Vec<Vec<Viewpoint>> = chunks
         .into_par_iter()
         .map(|chunk| {
             let len = SAMPLING_CHUNK.min(n - chunk * SAMPLING_CHUNK);
@@ -125,18 +137,28 @@ pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize,
 /// drawn (the disc or ball around the pose has no, or almost no, room inside the bounds and
 /// outside the occluders).
 pub fn sample_candidates_checked(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Result<Vec<Viewpoint>> {
+    check_budget(budget)?;
+    let cands = sample_candidates(scene, pose, budget, n, seed);
+    check_drawn(scene, pose, budget, cands.len(), n)?;
+    Ok(cands)
+}
+
+fn check_budget(budget: f64) -> Result<()> {
     if !(budget.is_finite() && budget >= 0.0) {
         return Err(PermapError::InvalidRequest(format!("the budget {budget} is not a finite distance >= 0")));
     }
-    let cands = sample_candidates(scene, pose, budget, n, seed);
-    if cands.len() < n {
+    Ok(())
+}
+
+/// An error when only `drawn` of `n` candidates could be drawn.
+fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
+    if drawn < n {
         return Err(PermapError::InvalidRequest(format!(
-            "could draw only {} of {n} candidates within {budget} m of {:?}: the region inside the bounds and outside the occluders is empty or too small",
-            cands.len(),
+            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds and outside the occluders is empty or too small",
             pose.position.iter().take(scene.dims).collect::<Vec<_>>()
         )));
     }
-    Ok(cands)
+    Ok(())
 }
 
 /// The best of `cands` for `task`: the index from `ev.best`, then the chosen view's per-target
@@ -169,16 +191,100 @@ fn plan_at(ev: &Evaluator, scene: &Scene, cands: &[Viewpoint], task: Task, index
     let view = *cands
         .get(index)
         .ok_or_else(|| PermapError::InvalidRequest(format!("the evaluator chose candidate {index} of {}", cands.len())))?;
-    let gains = gain::target_gains(scene, &view, task);
-    let utility = gains.iter().sum();
-    Ok(Plan { index, view, utility, gains, candidates: cands.len(), backend: ev.describe() })
+    Ok(plan_of(ev, scene, task, index, view, cands.len()))
 }
 
-/// Samples candidates around `pose` with `options` ([`sample_candidates_checked`]) and plans.
+/// The plan of the chosen `view` (candidate `index` of `candidates`).
+fn plan_of(ev: &Evaluator, scene: &Scene, task: Task, index: usize, view: Viewpoint, candidates: usize) -> Plan {
+    let gains = gain::target_gains(scene, &view, task);
+    let utility = gains.iter().sum();
+    Plan { index, view, utility, gains, candidates, backend: ev.describe() }
+}
+
+/// Samples candidates around `pose` with `options` and plans, in constant memory
+/// ([`plan_streamed`] without utilities).
 pub fn plan_from_pose(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, options: &PlanOptions, task: Task) -> Result<Plan> {
+    plan_streamed(ev, scene, pose, options, task, None)
+}
+
+/// Candidates sampled and evaluated at a time by [`plan_streamed`]: 64 sampling chunks.
+pub const PLAN_BATCH_CHUNKS: usize = 64;
+
+/// What [`plan_streamed`] hands its observer after each batch.
+pub struct PlanBatch<'a> {
+    /// The index of the batch's first candidate in the whole request.
+    pub first: usize,
+    /// The batch's candidates and (when asked for) their utilities.
+    pub candidates: &'a [Viewpoint],
+    pub utilities: Option<&'a [f32]>,
+    /// Candidates drawn so far and asked for in all.
+    pub drawn: usize,
+    pub requested: usize,
+}
+
+/// The observer of a streamed plan: called after every batch; an error stops the plan.
+pub type PlanObserver<'a> = &'a mut dyn FnMut(&PlanBatch<'_>) -> Result<()>;
+
+/// [`sample_candidates_checked`] and [`plan`] (or, with `observer` wanting utilities,
+/// [`plan_with_utilities`]) in batches of [`PLAN_BATCH_CHUNKS`] sampling chunks: the same
+/// candidates and the same choice, but only one batch in memory, so any `options.samples` runs in
+/// constant memory. `observer` sees each batch (and its utilities when `want_utilities`).
+pub fn plan_streamed(
+    ev: &mut Evaluator,
+    scene: &Scene,
+    pose: &Viewpoint,
+    options: &PlanOptions,
+    task: Task,
+    mut observer: Option<(PlanObserver<'_>, bool)>,
+) -> Result<Plan> {
     scene.check_task(task)?;
-    let cands = sample_candidates_checked(scene, pose, options.budget, options.samples, options.seed)?;
-    plan(ev, scene, &cands, task)
+    check_budget(options.budget)?;
+    let n = options.samples;
+    if n == 0 {
+        return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
+    }
+    let chunks = n.div_ceil(SAMPLING_CHUNK);
+    let mut best: Option<(crate::vocab::Best, Viewpoint)> = None;
+    let mut drawn = 0;
+    for first_chunk in (0..chunks).step_by(PLAN_BATCH_CHUNKS) {
+        let range = first_chunk..(first_chunk + PLAN_BATCH_CHUNKS).min(chunks);
+        let cands = sample_chunks(scene, pose, options.budget, n, options.seed, range);
+        if cands.is_empty() {
+            continue;
+        }
+        let want_utilities = observer.as_ref().is_some_and(|(_, u)| *u);
+        let (batch_best, utilities) = if want_utilities {
+            let u = ev.utilities(scene, &cands, task)?;
+            (crate::vocab::argmax(&u), Some(u))
+        } else {
+            // A batch without a finite utility holds no choice; the other batches may.
+            match ev.best(scene, &cands, task) {
+                Ok(b) => (Some(b), None),
+                Err(PermapError::Numerical(_)) => (None, None),
+                Err(e) => return Err(e),
+            }
+        };
+        if let Some(b) = batch_best {
+            let global = crate::vocab::Best { index: drawn + b.index, ..b };
+            if best.as_ref().is_none_or(|(cur, _)| crate::vocab::better(global.utility, global.index, cur.utility, cur.index)) {
+                best = Some((global, cands[b.index]));
+            }
+        }
+        if let Some((observe, _)) = observer.as_mut() {
+            let batch = PlanBatch {
+                first: drawn,
+                candidates: &cands,
+                utilities: utilities.as_deref(),
+                drawn: drawn + cands.len(),
+                requested: n,
+            };
+            observe(&batch)?;
+        }
+        drawn += cands.len();
+    }
+    check_drawn(scene, pose, options.budget, drawn, n)?;
+    let (best, view) = best.ok_or_else(crate::vocab::best::no_finite_utility)?;
+    Ok(plan_of(ev, scene, task, best.index, view, drawn))
 }
 
 #[cfg(test)]

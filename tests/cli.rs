@@ -636,3 +636,63 @@ fn every_cpu_instruction_set_passes_verify() {
         }
     }
 }
+
+/// A sampled plan larger than one batch streams: its utilities CSV has a row for every candidate
+/// in order and agrees with the chosen view; a plan whose region runs out of room fails with one
+/// line and leaves neither file behind (the rows written so far are discarded).
+#[test]
+fn a_large_sampled_plan_streams_its_utilities_and_fails_without_leftovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene_path = examples("multi.json");
+    let (best, utilities) = (dir.path().join("best.json"), dir.path().join("u.csv"));
+    let n = 300_000;
+    let args = |pose: &str, budget: &str| {
+        vec![
+            "plan".to_string(),
+            "--scene".into(),
+            s(&scene_path).into(),
+            "--pose".into(),
+            pose.into(),
+            "--samples".into(),
+            n.to_string(),
+            "--budget".into(),
+            budget.into(),
+            "--out".into(),
+            s(&best).into(),
+            "--utilities".into(),
+            s(&utilities).into(),
+            "--backend".into(),
+            "cpu".into(),
+        ]
+    };
+    let a = args("5,5,0", "2");
+    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let j = read_json(&best);
+    assert_eq!(j["candidates"], n);
+    let text = std::fs::read_to_string(&utilities).unwrap();
+    let rows: Vec<(usize, f64)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (c, v) = l.split_once(',').unwrap();
+            (c.parse().unwrap(), v.parse().unwrap())
+        })
+        .collect();
+    assert_eq!(rows.len(), n);
+    assert!(rows.iter().enumerate().all(|(i, &(c, _))| c == i), "rows in candidate order");
+    let index = j["best"]["index"].as_u64().unwrap() as usize;
+    let top = rows.iter().map(|r| r.1).fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(rows[index].1, top, "the chosen candidate has the largest utility of the CSV");
+    assert_eq!(rows.iter().position(|r| r.1 == top), Some(index), "ties go to the lowest index");
+
+    std::fs::remove_file(&best).unwrap();
+    std::fs::remove_file(&utilities).unwrap();
+    // A budget of 0 at a pose inside an occluder: no feasible draw at all.
+    let scene: Scene = Scene::load(&scene_path).unwrap();
+    let o = &scene.occluders[0];
+    let b = args(&format!("{},{},0", o.position.x, o.position.y), "0");
+    fails(&b.iter().map(String::as_str).collect::<Vec<_>>(), &["could draw only 0 of 300000"]);
+    assert!(!best.exists() && !utilities.exists(), "nothing written after a failed plan");
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert!(leftovers.is_empty(), "no temporary file left: {leftovers:?}");
+}

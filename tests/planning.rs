@@ -588,3 +588,39 @@ fn named_choices_parse_from_their_names() {
     let err = "x".parse::<Task>().unwrap_err().to_string();
     assert!(err.contains("expected metric or semantic"), "{err}");
 }
+
+/// A sampled plan streamed in batches draws the same candidates and makes the same choice as the
+/// plan of the whole candidate set, holding at most one batch at a time.
+#[test]
+fn a_streamed_plan_equals_the_plan_of_the_whole_set() {
+    use permap::planner::{PLAN_BATCH_CHUNKS, PlanBatch, SAMPLING_CHUNK};
+    let s = sampling_scene(2);
+    let pose = Viewpoint::planar(0.0, 0.0, 0.0);
+    let batch = PLAN_BATCH_CHUNKS * SAMPLING_CHUNK;
+    let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
+    for (n, seed) in [(1usize, 0u64), (5000, 1), (2 * batch + 777, 2)] {
+        let options = PlanOptions { samples: n, budget: 2.0, seed };
+        let cands = planner::sample_candidates_checked(&s, &pose, options.budget, n, seed).unwrap();
+        let (want, want_u) = planner::plan_with_utilities(&mut ev, &s, &cands, Task::Metric).unwrap();
+        let (mut seen, mut utilities) = (Vec::new(), Vec::new());
+        let mut observe = |b: &PlanBatch<'_>| -> permap::Result<()> {
+            assert!(b.candidates.len() <= batch, "a batch of {} candidates", b.candidates.len());
+            assert_eq!(b.first, seen.len());
+            assert_eq!(b.requested, n);
+            seen.extend_from_slice(b.candidates);
+            utilities.extend_from_slice(b.utilities.expect("asked for"));
+            assert_eq!(b.drawn, seen.len());
+            Ok(())
+        };
+        let got = planner::plan_streamed(&mut ev, &s, &pose, &options, Task::Metric, Some((&mut observe, true))).unwrap();
+        assert_eq!(got, want, "n = {n}");
+        assert_eq!(seen, cands);
+        assert_eq!(utilities, want_u);
+        let alone = planner::plan_from_pose(&mut ev, &s, &pose, &options, Task::Metric).unwrap();
+        assert_eq!(alone, planner::plan(&mut ev, &s, &cands, Task::Metric).unwrap());
+    }
+    // An observer's error stops the plan.
+    let mut fail = |_: &PlanBatch<'_>| -> permap::Result<()> { Err(PermapError::InvalidRequest("stop".into())) };
+    let options = PlanOptions { samples: 10, budget: 2.0, seed: 0 };
+    assert!(planner::plan_streamed(&mut ev, &s, &pose, &options, Task::Metric, Some((&mut fail, false))).is_err());
+}

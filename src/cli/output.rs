@@ -26,31 +26,71 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// An output file being written: a hidden temporary file next to its path, renamed into place by
+/// [`commit_all`] once every output is complete, and removed if dropped before.
+pub struct Staged {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl Staged {
+    /// Starts writing `path` (creating missing parent folders).
+    pub fn create(path: &Path) -> Result<Staged> {
+        let parent = parent_of(path);
+        std::fs::create_dir_all(&parent).with_context(|| format!("{}: cannot create the folder", parent.display()))?;
+        let name = path.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
+        let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+        let file = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot write", path.display()))?;
+        Ok(Staged { path: path.to_path_buf(), tmp, file: Some(std::io::BufWriter::new(file)) })
+    }
+
+    /// Appends `bytes` (an error names the file).
+    pub fn write(&mut self, bytes: &[u8]) -> permap::Result<()> {
+        let file = self.file.as_mut().expect("open until committed");
+        file.write_all(bytes).map_err(|e| permap::PermapError::io(&self.path, e))
+    }
+
+    /// Flushes and syncs the temporary file.
+    fn finish(&mut self) -> Result<()> {
+        let file = self.file.take().expect("finished once");
+        let file =
+            file.into_inner().map_err(|e| e.into_error()).with_context(|| format!("{}: cannot write", self.path.display()))?;
+        file.sync_all().with_context(|| format!("{}: cannot write", self.path.display()))
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        // Not committed (an error on the way): nothing half-written stays behind.
+        if self.file.is_some() || self.tmp.exists() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Completes every staged file, then renames them all into place (all or nothing: a failure
+/// removes the temporary files).
+pub fn commit_all(mut staged: Vec<Staged>) -> Result<()> {
+    for s in &mut staged {
+        s.finish()?;
+    }
+    for s in &staged {
+        std::fs::rename(&s.tmp, &s.path).with_context(|| format!("{}: cannot write", s.path.display()))?;
+    }
+    Ok(())
+}
+
 /// Writes several files all or nothing: each goes to a temporary file first, and only when every
 /// one is complete are they renamed into place (a failure removes the temporary files).
 pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<()> {
-    let mut staged: Vec<(PathBuf, &Path)> = Vec::new();
-    let result = (|| -> Result<()> {
-        for (path, bytes) in files {
-            let parent = parent_of(path);
-            std::fs::create_dir_all(&parent).with_context(|| format!("{}: cannot create the folder", parent.display()))?;
-            let name = path.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
-            let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-            staged.push((tmp.clone(), path));
-            let mut f = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot write", path.display()))?;
-            f.write_all(bytes).and_then(|_| f.sync_all()).with_context(|| format!("{}: cannot write", path.display()))?;
-        }
-        for (tmp, path) in &staged {
-            std::fs::rename(tmp, path).with_context(|| format!("{}: cannot write", path.display()))?;
-        }
-        Ok(())
-    })();
-    if result.is_err() {
-        for (tmp, _) in &staged {
-            let _ = std::fs::remove_file(tmp);
-        }
+    let mut staged = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let mut s = Staged::create(path)?;
+        s.write(bytes)?;
+        staged.push(s);
     }
-    result
+    commit_all(staged)
 }
 
 /// Writes UTF-8 text atomically (see [`write_atomic`]).

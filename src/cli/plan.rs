@@ -1,12 +1,12 @@
 //! `permap plan`: the next best view from a pose, among given or sampled candidates.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use permap::planner::{self, Plan};
-use permap::scene::{Scene, Viewpoint};
+use permap::planner::{self, Plan, PlanBatch, PlanOptions};
+use permap::scene::Viewpoint;
 use serde_json::json;
 
 use crate::cli::common::{check_task, evaluator, load_candidates, load_scene, parse_pose};
@@ -76,19 +76,6 @@ pub fn describe_view(v: &Viewpoint, dims: usize) -> String {
     }
 }
 
-/// The candidates of a plan request: from the file, or drawn around the pose.
-pub fn candidates_for(args: &PlanArgs, scene: &Scene, pose: &Viewpoint) -> Result<Vec<Viewpoint>> {
-    match &args.candidates {
-        Some(path) => load_candidates(path, scene.dims),
-        None => {
-            if args.samples == 0 {
-                bail!("--samples must be at least 1");
-            }
-            Ok(planner::sample_candidates_checked(scene, pose, args.budget, args.samples, args.seed)?)
-        }
-    }
-}
-
 /// `permap plan`.
 pub fn run(args: &PlanArgs) -> Result<()> {
     let scene = load_scene(&args.scene)?;
@@ -103,13 +90,48 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     if let Some(p) = &args.utilities {
         output::check_output_file(p, "--utilities", &[])?;
     }
-    let cands = candidates_for(args, &scene, &pose)?;
     let mut ev = evaluator(args.backend)?;
-    let (plan, utilities) = if args.utilities.is_some() {
-        let (plan, u) = planner::plan_with_utilities(&mut ev, &scene, &cands, args.task)?;
-        (plan, Some(u))
-    } else {
-        (planner::plan(&mut ev, &scene, &cands, args.task)?, None)
+    let mut staged = Vec::new();
+    let mut utilities = match &args.utilities {
+        Some(path) => {
+            let mut file = output::Staged::create(path)?;
+            file.write(b"candidate,utility\n")?;
+            Some(file)
+        }
+        None => None,
+    };
+    let plan = match &args.candidates {
+        Some(path) => {
+            let cands = load_candidates(path, scene.dims)?;
+            match utilities.as_mut() {
+                Some(file) => {
+                    let (plan, u) = planner::plan_with_utilities(&mut ev, &scene, &cands, args.task)?;
+                    file.write(utility_rows(0, &u).as_bytes())?;
+                    plan
+                }
+                None => planner::plan(&mut ev, &scene, &cands, args.task)?,
+            }
+        }
+        None => {
+            if args.samples == 0 {
+                bail!("--samples must be at least 1");
+            }
+            // Sampled in batches, so that any --samples runs in constant memory; the utilities are
+            // written row by row as they come.
+            let options = PlanOptions { samples: args.samples, budget: args.budget, seed: args.seed };
+            let progress = Progress::new(args.samples);
+            let want_utilities = utilities.is_some();
+            let mut observe = |batch: &PlanBatch<'_>| -> permap::Result<()> {
+                if let (Some(file), Some(u)) = (utilities.as_mut(), batch.utilities) {
+                    file.write(utility_rows(batch.first, u).as_bytes())?;
+                }
+                progress.update(batch.drawn);
+                Ok(())
+            };
+            let plan = planner::plan_streamed(&mut ev, &scene, &pose, &options, args.task, Some((&mut observe, want_utilities)));
+            progress.finish();
+            plan?
+        }
     };
     println!("backend: {}", plan.backend);
     println!(
@@ -122,25 +144,68 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     );
     let gains: Vec<String> = plan.gains.iter().map(|g| format!("{g:.4}")).collect();
     println!("per-target gains: [{}]", gains.join(", "));
-    let mut files: Vec<(&Path, Vec<u8>)> = Vec::new();
-    if let (Some(path), Some(u)) = (&args.utilities, &utilities) {
-        let mut s = String::from("candidate,utility\n");
-        for (i, v) in u.iter().enumerate() {
-            let _ = writeln!(s, "{i},{}", *v as f64);
-        }
-        files.push((path, s.into_bytes()));
+    if let Some(file) = utilities {
+        staged.push(file);
     }
     if let Some(path) = &args.out {
         let text = serde_json::to_string_pretty(&plan_json(&plan, scene.dims, args.task))? + "\n";
-        files.push((path, text.into_bytes()));
+        let mut file = output::Staged::create(path)?;
+        file.write(text.as_bytes())?;
+        staged.push(file);
     }
-    let borrowed: Vec<(&Path, &[u8])> = files.iter().map(|(p, b)| (*p, b.as_slice())).collect();
-    output::write_all_atomic(&borrowed)?;
+    output::commit_all(staged)?;
     if let Some(path) = &args.utilities {
-        println!("{}: utilities of {} candidates", path.display(), cands.len());
+        println!("{}: utilities of {} candidates", path.display(), plan.candidates);
     }
     if let Some(path) = &args.out {
         println!("{}: the chosen view", path.display());
     }
     Ok(())
+}
+
+/// CSV rows `candidate,utility` for utilities `u` of candidates `first..`.
+fn utility_rows(first: usize, u: &[f32]) -> String {
+    let mut s = String::with_capacity(u.len() * 16);
+    for (i, v) in u.iter().enumerate() {
+        let _ = writeln!(s, "{},{}", first + i, *v as f64);
+    }
+    s
+}
+
+/// A progress bar for long sampled plans, on a terminal only, shown once a plan has run for a
+/// few seconds.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(total: usize) -> Progress {
+        use std::io::IsTerminal;
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("plan [{bar:40}] {pos}/{len} candidates, {elapsed} (eta {eta})")
+                    .expect("a valid template")
+                    .progress_chars("=> "),
+            );
+            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+            bar
+        });
+        Progress { bar }
+    }
+
+    fn update(&self, drawn: usize) {
+        if let Some(bar) = &self.bar {
+            if bar.is_hidden() && bar.elapsed() > std::time::Duration::from_secs(3) {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            }
+            bar.set_position(drawn as u64);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }
