@@ -696,3 +696,41 @@ fn a_large_sampled_plan_streams_its_utilities_and_fails_without_leftovers() {
     let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert!(leftovers.is_empty(), "no temporary file left: {leftovers:?}");
 }
+
+/// `eval` of a file longer than one batch writes the same rows as the evaluator gives for the
+/// whole file at once; a bad row far into the file fails with its row number and leaves no file.
+#[test]
+fn eval_streams_a_long_file_and_fails_without_leftovers() {
+    use permap::testkit::workloads::random_candidates;
+    let dir = tempfile::tempdir().unwrap();
+    let scene_path = examples("multi.json");
+    let scene = Scene::load(&scene_path).unwrap();
+    let vps = random_candidates(&scene, 150_000, 4);
+    let cands = dir.path().join("c.csv");
+    std::fs::write(&cands, permap::scene::candidates::to_csv(&vps, 2)).unwrap();
+    let vps = permap::scene::candidates::load(&cands, 2).unwrap();
+    let out = dir.path().join("psi.csv");
+    ok(&["eval", "--scene", s(&scene_path), "--candidates", s(&cands), "--out", s(&out), "--backend", "cpu"]);
+    let mut ev = permap::Evaluator::new(permap::BackendChoice::Cpu).unwrap();
+    let want = ev.log_psi_candidates(&scene, &vps).unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(rows.len(), want.len());
+    let nt = scene.targets.len();
+    for i in [0, 1, 65_535 * nt, 65_536 * nt, 65_536 * nt + 1, want.len() - 1] {
+        let cells: Vec<&str> = rows[i].split(',').collect();
+        assert_eq!((cells[0].parse::<usize>().unwrap(), cells[1].parse::<usize>().unwrap()), (i / nt, i % nt), "row {i}");
+        assert_eq!(cells[3].parse::<f64>().unwrap(), want[i] as f64, "row {i}");
+    }
+
+    std::fs::remove_file(&out).unwrap();
+    let mut text = std::fs::read_to_string(&cands).unwrap();
+    text.push_str("1,2,x\n");
+    std::fs::write(&cands, text).unwrap();
+    fails(
+        &["eval", "--scene", s(&scene_path), "--candidates", s(&cands), "--out", s(&out), "--backend", "cpu"],
+        &["row 150001", "heading"],
+    );
+    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("c.csv")], "no output and no temporary file");
+}

@@ -3,12 +3,13 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use clap::Args;
 
-use crate::cli::common::{evaluator, load_candidates, load_scene};
+use crate::cli::common::{evaluator, load_scene};
 use crate::cli::output;
 use permap::BackendChoice;
+use permap::scene::candidates::CandidateReader;
 
 /// Arguments of `permap eval`.
 #[derive(Args, Debug)]
@@ -27,26 +28,47 @@ pub struct EvalArgs {
     pub backend: BackendChoice,
 }
 
-/// The CSV of SCENE.md from candidate-major `ln Ψ` values (`[c * targets + k]`).
-pub fn to_csv(log_psi: &[f32], targets: usize) -> String {
-    let mut s = String::with_capacity(32 * log_psi.len() + 32);
-    s.push_str("candidate,target,psi,log_psi\n");
+/// Candidates read and evaluated at a time: a file of any size takes constant memory.
+const EVAL_BATCH: usize = 1 << 16;
+
+/// The CSV header of SCENE.md's Ψ file.
+const HEADER: &str = "candidate,target,psi,log_psi\n";
+
+/// CSV rows from candidate-major `ln Ψ` values (`[c * targets + k]`) of candidates `first..`.
+fn csv_rows(first: usize, log_psi: &[f32], targets: usize) -> String {
+    let mut s = String::with_capacity(32 * log_psi.len());
     for (i, &l) in log_psi.iter().enumerate() {
         let l = l as f64;
-        let _ = writeln!(s, "{},{},{},{}", i / targets, i % targets, l.exp(), l);
+        let _ = writeln!(s, "{},{},{},{}", first + i / targets, i % targets, l.exp(), l);
     }
     s
 }
 
-/// `permap eval`.
+/// `permap eval`: the candidates are read, evaluated and written batch by batch into a staged
+/// file, which replaces `--out` only once the whole file has been read without an error.
 pub fn run(args: &EvalArgs) -> Result<()> {
     let scene = load_scene(&args.scene)?;
-    let cands = load_candidates(&args.candidates, scene.dims)?;
+    let mut reader = CandidateReader::open(&args.candidates, scene.dims)?;
     output::check_output_file(&args.out, "--out", &[])?;
     let mut ev = evaluator(args.backend)?;
-    let values = ev.log_psi_candidates(&scene, &cands)?;
-    output::write_text(&args.out, &to_csv(&values, scene.targets.len()))?;
-    println!("{}: Ψ for {} candidates × {} targets ({})", args.out.display(), cands.len(), scene.targets.len(), ev.describe());
+    let mut out = output::Staged::create(&args.out)?;
+    out.write(HEADER.as_bytes())?;
+    let (mut cands, mut values) = (Vec::new(), Vec::new());
+    loop {
+        cands.clear();
+        let first = reader.rows_read();
+        if reader.read_into(EVAL_BATCH, &mut cands)? == 0 {
+            break;
+        }
+        ev.log_psi_candidates_into(&scene, &cands, &mut values)?;
+        out.write(csv_rows(first, &values, scene.targets.len()).as_bytes())?;
+    }
+    if reader.rows_read() == 0 {
+        bail!("{}: has no candidate rows", args.candidates.display());
+    }
+    output::commit_all(vec![out])?;
+    let n = reader.rows_read();
+    println!("{}: Ψ for {} candidates × {} targets ({})", args.out.display(), n, scene.targets.len(), ev.describe());
     Ok(())
 }
 
@@ -56,7 +78,7 @@ mod tests {
 
     #[test]
     fn csv_numbers_candidates_and_targets_and_round_trips() {
-        let csv = to_csv(&[0.0, 1.5, 0.25, 2.0], 2);
+        let csv = format!("{HEADER}{}", csv_rows(0, &[0.0, 1.5, 0.25, 2.0], 2));
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines[0], "candidate,target,psi,log_psi");
         assert_eq!(lines[1], "0,0,1,0");

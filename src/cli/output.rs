@@ -27,22 +27,29 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// An output file being written: a hidden temporary file next to its path, renamed into place by
-/// [`commit_all`] once every output is complete, and removed if dropped before.
+/// [`commit_all`] once every output is complete. Dropped before that, it removes the temporary
+/// file and the folders it created, so a failed command leaves nothing behind.
 pub struct Staged {
     path: PathBuf,
     tmp: PathBuf,
     file: Option<std::io::BufWriter<std::fs::File>>,
+    /// The outermost folder this file's creation made (removed again if it is not committed).
+    created: Option<PathBuf>,
+    committed: bool,
 }
 
 impl Staged {
     /// Starts writing `path` (creating missing parent folders).
     pub fn create(path: &Path) -> Result<Staged> {
         let parent = parent_of(path);
+        let created = parent.ancestors().take_while(|a| !a.as_os_str().is_empty() && !a.exists()).last().map(Path::to_path_buf);
         std::fs::create_dir_all(&parent).with_context(|| format!("{}: cannot create the folder", parent.display()))?;
         let name = path.file_name().with_context(|| format!("{}: not a file name", path.display()))?;
         let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-        let file = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot write", path.display()))?;
-        Ok(Staged { path: path.to_path_buf(), tmp, file: Some(std::io::BufWriter::new(file)) })
+        let mut staged = Staged { path: path.to_path_buf(), tmp, file: None, created, committed: false };
+        let file = std::fs::File::create(&staged.tmp).with_context(|| format!("{}: cannot write", path.display()))?;
+        staged.file = Some(std::io::BufWriter::new(file));
+        Ok(staged)
     }
 
     /// Appends `bytes` (an error names the file).
@@ -62,9 +69,19 @@ impl Staged {
 
 impl Drop for Staged {
     fn drop(&mut self) {
+        if self.committed {
+            return;
+        }
         // Not committed (an error on the way): nothing half-written stays behind.
-        if self.file.is_some() || self.tmp.exists() {
-            let _ = std::fs::remove_file(&self.tmp);
+        self.file = None;
+        let _ = std::fs::remove_file(&self.tmp);
+        if let Some(top) = &self.created {
+            for dir in parent_of(&self.path).ancestors() {
+                // Only folders this file made, and only while they are empty.
+                if std::fs::remove_dir(dir).is_err() || dir == top.as_path() {
+                    break;
+                }
+            }
         }
     }
 }
@@ -75,8 +92,9 @@ pub fn commit_all(mut staged: Vec<Staged>) -> Result<()> {
     for s in &mut staged {
         s.finish()?;
     }
-    for s in &staged {
+    for s in &mut staged {
         std::fs::rename(&s.tmp, &s.path).with_context(|| format!("{}: cannot write", s.path.display()))?;
+        s.committed = true;
     }
     Ok(())
 }
