@@ -734,3 +734,22 @@ fn eval_streams_a_long_file_and_fails_without_leftovers() {
     let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(names, vec![std::ffi::OsString::from("c.csv")], "no output and no temporary file");
 }
+
+/// A wall of 600 occluders makes Ψ overflow `f64` behind it: `map` prints the range in scientific
+/// notation, says how many cells overflowed, and draws them (at the top of the scale).
+#[test]
+fn map_of_an_overflowing_psi_prints_sensible_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let occluders: Vec<serde_json::Value> =
+        (0..600).map(|i| serde_json::json!({"position": [3.0 + 0.001 * i as f64, 5.0], "radius": 0.05})).collect();
+    let scene = serde_json::json!({"dims": 2, "bounds": {"min": [0, 0], "max": [10, 10]},
+        "targets": [{"position": [5, 5], "radius": 0.3}], "occluders": occluders});
+    let path = dir.path().join("wall.json");
+    std::fs::write(&path, scene.to_string()).unwrap();
+    let png = dir.path().join("wall.png");
+    let stdout = ok(&["map", "--scene", s(&path), "--out", s(&png), "--resolution", "100", "--backend", "cpu"]);
+    assert!(stdout.contains("Ψ exceeds f64"), "{stdout}");
+    let range = stdout.lines().find(|l| l.trim_start().starts_with("range")).unwrap();
+    assert!(range.len() < 40 && range.contains('e'), "a short, scientific range: {range:?}");
+    assert!(png_size(&png).0 > 0);
+}

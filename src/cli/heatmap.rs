@@ -198,9 +198,10 @@ fn legend_corner(map: &Heatmap) -> SeriesLabelPosition {
     corners.into_iter().min_by_key(|&(_, r, u)| crowd(r, u)).map(|(pos, _, _)| pos).unwrap_or(SeriesLabelPosition::UpperRight)
 }
 
-/// The viridis colour of `v` on `[lo, hi]`; non-finite values are grey.
+/// The viridis colour of `v` on `[lo, hi]`: +∞ (a Ψ that overflows `f64`) takes the top of the
+/// scale, NaN is grey.
 fn colour_of(v: f64, lo: f64, hi: f64) -> RGBColor {
-    if !v.is_finite() {
+    if v.is_nan() {
         return RGBColor(128, 128, 128);
     }
     let t = ((v - lo) / (hi - lo)).clamp(0.0, 1.0);
@@ -208,10 +209,31 @@ fn colour_of(v: f64, lo: f64, hi: f64) -> RGBColor {
     RGBColor(c.r, c.g, c.b)
 }
 
-/// A tick label with as many decimals as the range needs.
+/// A tick label with as many digits as the range `span` needs: fixed decimals below 10⁴,
+/// scientific notation from 10⁴ on (so that the colour bar's labels fit it).
 fn tick_label(v: f64, span: f64) -> String {
+    if v.abs() >= SCIENTIFIC_FROM {
+        let digits = if span > 0.0 { (v.abs() / span).log10().ceil().clamp(1.0, 5.0) as usize } else { 3 };
+        return format!("{v:.digits$e}");
+    }
     let decimals = if span <= 0.0 { 3 } else { (1.0 - span.log10().floor()).clamp(0.0, 6.0) as usize };
     format!("{v:.decimals$}")
+}
+
+/// Values from this magnitude on are written in scientific notation.
+const SCIENTIFIC_FROM: f64 = 1e4;
+
+/// A value as text for people: up to six significant digits, scientific from 10⁴ on or below
+/// 10⁻³, and `inf` spelled out as an overflow of `f64`.
+pub fn format_value(v: f64) -> String {
+    if v.is_infinite() {
+        return format!("{}inf (beyond f64's {:.3e})", if v < 0.0 { "-" } else { "" }, f64::MAX);
+    }
+    if v != 0.0 && (v.abs() >= SCIENTIFIC_FROM || v.abs() < 1e-3) {
+        return format!("{v:.5e}");
+    }
+    let s = format!("{v:.6}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 /// A closed polygon approximating the circle of `radius` around `c` (in data coordinates).
@@ -380,6 +402,22 @@ mod tests {
         let lowest = colorous::VIRIDIS.eval_continuous(0.0);
         let close = |a: u8, b: u8| (a as i32 - b as i32).abs() <= 40;
         assert!(close(p[0], lowest.r) && close(p[1], lowest.g) && close(p[2], lowest.b), "{p:?}");
+    }
+
+    #[test]
+    fn values_print_with_sensible_precision() {
+        assert_eq!(format_value(1.0), "1");
+        assert_eq!(format_value(2.5), "2.5");
+        assert_eq!(format_value(2.718_281_5), "2.718282");
+        assert_eq!(format_value(1.368_450_466_188_536e301), "1.36845e301");
+        assert_eq!(format_value(12_345.0), "1.23450e4");
+        assert_eq!(format_value(2e-5), "2.00000e-5");
+        assert!(format_value(f64::INFINITY).starts_with("inf (beyond f64's 1.798e308)"));
+        assert_eq!(tick_label(0.25, 0.5), "0.25");
+        assert_eq!(tick_label(3.0e301, 1.3e301), "3.0e301");
+        assert_eq!(tick_label(2.0e5, 1.0e3), "2.000e5");
+        assert_eq!(colour_of(f64::INFINITY, 0.0, 1.0), colour_of(1.0, 0.0, 1.0), "an overflowed Ψ is at the top");
+        assert_eq!(colour_of(f64::NAN, 0.0, 1.0), RGBColor(128, 128, 128));
     }
 
     #[test]

@@ -9,7 +9,7 @@ use permap::scene::{Scene, Viewpoint};
 use permap::{Grid, Reduction, TargetSelection};
 
 use crate::cli::common::{check_task, evaluator, load_scene};
-use crate::cli::heatmap::{Field, Heatmap, render_png};
+use crate::cli::heatmap::{Field, Heatmap, format_value, render_png};
 use crate::cli::{npy, output};
 use permap::{BackendChoice, Task};
 
@@ -98,6 +98,8 @@ pub struct RenderedMap {
     pub npy: Option<Vec<u8>>,
     pub title: String,
     pub range: (f64, f64),
+    /// Cells whose value overflows `f64` (Ψ beyond 1.8e308).
+    pub overflowed: usize,
 }
 
 impl MapArgs {
@@ -205,7 +207,14 @@ pub fn run(args: &MapArgs) -> Result<()> {
     }
     output::write_all_atomic(&files)?;
     println!("{}: {} ({})", args.out.display(), map.title, ev.describe());
-    println!("  range {} .. {}", map.range.0, map.range.1);
+    println!("  range {} .. {}", format_value(map.range.0), format_value(map.range.1));
+    if map.overflowed > 0 {
+        println!(
+            "  Ψ exceeds f64 ({}) in {} cells, drawn at the top of the scale; --log shows ln Ψ",
+            format_value(f64::MAX),
+            map.overflowed
+        );
+    }
     if let Some(path) = &args.values {
         println!("{}: raw grid (.npy)", path.display());
     }
@@ -225,6 +234,7 @@ pub fn render(scene: &Scene, scene_name: &str, req: &MapRequest, ev: &mut Evalua
     };
     let title = format!("{what} — {scene_name}");
     let range = field.range().unwrap_or((f64::NAN, f64::NAN));
+    let overflowed = raw.iter().filter(|v| v.is_infinite()).count();
     let png = render_png(&Heatmap {
         field: &field,
         scene,
@@ -234,7 +244,7 @@ pub fn render(scene: &Scene, scene_name: &str, req: &MapRequest, ev: &mut Evalua
         next_best_view: req.next_best_view,
     })?;
     let npy = if req.want_values { Some(npy::encode_f64(&raw, &shape)?) } else { None };
-    Ok(RenderedMap { png, npy, title, range })
+    Ok(RenderedMap { png, npy, title, range, overflowed })
 }
 
 type FieldParts = (Field, Vec<f64>, Vec<usize>, String, String);
