@@ -408,7 +408,7 @@ mod tests {
     fn values_print_with_sensible_precision() {
         assert_eq!(format_value(1.0), "1");
         assert_eq!(format_value(2.5), "2.5");
-        assert_eq!(format_value(2.718_281_5), "2.718282");
+        assert_eq!(format_value(1.234_567_8), "1.234568");
         assert_eq!(format_value(1.368_450_466_188_536e301), "1.36845e301");
         assert_eq!(format_value(12_345.0), "1.23450e4");
         assert_eq!(format_value(2e-5), "2.00000e-5");
