@@ -34,6 +34,8 @@ pub const AUTO_GPU_MIN_CANDIDATES: usize = 4096;
 pub struct Evaluator {
     choice: BackendChoice,
     gpu: Option<GpuContext>,
+    /// Under `auto`: the GPU failures this evaluator recovered from on the fast CPU path.
+    fallbacks: Vec<String>,
 }
 
 impl Evaluator {
@@ -50,11 +52,29 @@ impl Evaluator {
             BackendChoice::Gpu => Some(GpuContext::new(options)?),
             BackendChoice::Auto => GpuContext::new(options).ok(),
         };
-        Ok(Evaluator { choice, gpu })
+        Ok(Evaluator { choice, gpu, fallbacks: Vec::new() })
     }
 
-    /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path (avx2), 2 threads`.
+    /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path (avx2), 2 threads`,
+    /// and, under `auto`, any GPU failure it recovered from on the fast CPU path.
     pub fn describe(&self) -> String {
+        let mut s = self.describe_path();
+        if let Some(last) = self.fallbacks.last() {
+            s.push_str(&format!(
+                "; {} request(s) retried on the fast CPU path after a GPU failure ({last})",
+                self.fallbacks.len()
+            ));
+        }
+        s
+    }
+
+    /// The GPU failures this evaluator recovered from on the fast CPU path (under `auto`; under
+    /// `gpu` a failure is an error).
+    pub fn fallbacks(&self) -> &[String] {
+        &self.fallbacks
+    }
+
+    fn describe_path(&self) -> String {
         match &self.gpu {
             Some(g) => {
                 let mut s = format!("gpu: {}", g.describe());
@@ -126,10 +146,17 @@ impl Evaluator {
                 return Ok(());
             }
             let packed = PackedScene::new(scene)?;
+            let cpu_path = |values: &mut Vec<f32>| cpu::psi_grid_into(&packed, grid, sel, values);
             match &mut self.gpu {
-                Some(g) => on_gpu(g, |g| g.log_psi_grid_into(&packed, grid, sel, values)),
+                Some(g) => {
+                    let run = on_gpu(g, |g| g.log_psi_grid_into(&packed, grid, sel, values));
+                    self.recover(run, || {
+                        cpu_path(values);
+                        Ok(())
+                    })
+                }
                 None => {
-                    cpu::psi_grid_into(&packed, grid, sel, values);
+                    cpu_path(values);
                     Ok(())
                 }
             }
@@ -157,10 +184,17 @@ impl Evaluator {
                 return Ok(());
             }
             let packed = PackedScene::new(scene)?;
+            let cpu_path = |out: &mut Vec<f32>| cpu::psi_candidates_into(&packed, cands, out);
             match &mut self.gpu {
-                Some(g) => on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out)),
+                Some(g) => {
+                    let run = on_gpu(g, |g| g.log_psi_candidates_into(&packed, cands, out));
+                    self.recover(run, || {
+                        cpu_path(out);
+                        Ok(())
+                    })
+                }
                 None => {
-                    cpu::psi_candidates_into(&packed, cands, out);
+                    cpu_path(out);
                     Ok(())
                 }
             }
@@ -180,7 +214,10 @@ impl Evaluator {
         }
         let packed = PackedScene::new(scene)?;
         match self.gpu_for(cands.len()) {
-            Some(g) => on_gpu(g, |g| g.utilities(&packed, cands, task)),
+            Some(g) => {
+                let run = on_gpu(g, |g| g.utilities(&packed, cands, task));
+                self.recover(run, || Ok(cpu::utility(&packed, cands, task)))
+            }
             None => Ok(cpu::utility(&packed, cands, task)),
         }
     }
@@ -197,9 +234,29 @@ impl Evaluator {
             return reference::best(scene, cands, task).ok_or_else(crate::vocab::best::no_finite_utility);
         }
         let packed = PackedScene::new(scene)?;
+        let cpu_path = || cpu::best(&packed, cands, task).ok_or_else(crate::vocab::best::no_finite_utility);
         match self.gpu_for(cands.len()) {
-            Some(g) => on_gpu(g, |g| g.best(&packed, cands, task)),
-            None => cpu::best(&packed, cands, task).ok_or_else(crate::vocab::best::no_finite_utility),
+            Some(g) => {
+                let run = on_gpu(g, |g| g.best(&packed, cands, task));
+                self.recover(run, cpu_path)
+            }
+            None => cpu_path(),
+        }
+    }
+
+    /// A GPU request's outcome; under `auto`, a GPU failure (a wgpu error, or a request the device
+    /// cannot hold) is retried on the fast CPU path and noted. A failed device (not a request too
+    /// large for it) is given up: later requests run on the CPU.
+    fn recover<T>(&mut self, run: Result<T>, cpu_path: impl FnOnce() -> Result<T>) -> Result<T> {
+        match run {
+            Err(e @ (PermapError::Gpu(_) | PermapError::DoesNotFit(_))) if self.choice == BackendChoice::Auto => {
+                if matches!(e, PermapError::Gpu(_)) {
+                    self.gpu = None;
+                }
+                self.fallbacks.push(e.to_string());
+                cpu_path()
+            }
+            other => other,
         }
     }
 

@@ -260,7 +260,7 @@ impl GpuContext {
     /// Waits until the device has done everything queued.
     pub(super) fn wait_idle(&self) -> Result<()> {
         self.device
-            .poll(wgpu::PollType::wait_indefinitely())
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: self.poll_timeout })
             .map(|_| ())
             .map_err(|e| PermapError::Gpu(format!("waiting for the device: {e}")))
     }

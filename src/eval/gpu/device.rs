@@ -12,6 +12,9 @@ pub struct GpuOptions {
     /// Compile the kernels with wgpu's run-time checks (bounds checks, loop bounding). Off by
     /// default: the kernels are trusted (BENCHMARKS.md#trusted-unchecked-shader-modules).
     pub checked_shaders: bool,
+    /// The longest wait for the device before a request fails with a GPU error (a kernel that
+    /// hangs); `None` waits as long as it takes.
+    pub poll_timeout: Option<std::time::Duration>,
     pub(crate) limits: TestLimits,
 }
 

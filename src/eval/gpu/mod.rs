@@ -81,6 +81,8 @@ pub struct GpuContext {
     output_rows: Vec<u32>,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
+    /// [`GpuOptions::poll_timeout`].
+    poll_timeout: Option<std::time::Duration>,
 }
 
 impl GpuContext {
@@ -193,6 +195,7 @@ impl GpuContext {
             host_values: Vec::new(),
             output_rows: Vec::new(),
             clock: None,
+            poll_timeout: options.poll_timeout,
         })
     }
 
@@ -249,6 +252,13 @@ impl GpuContext {
     /// The device (its error scopes catch what a request does wrong).
     pub(crate) fn device(&self) -> &wgpu::Device {
         &self.device
+    }
+
+    /// Destroys the device, as a lost device would be: every later request fails (tests of the
+    /// failure paths).
+    #[cfg(any(test, feature = "testkit"))]
+    pub fn lose_device(&self) {
+        self.device.destroy();
     }
 
     /// Switches phase timing on (from zero) or off. While it is on, every call waits for the
