@@ -23,6 +23,11 @@ pub enum PermapError {
     #[error("does not fit on the device: {0}")]
     DoesNotFit(String),
 
+    /// A request that needs more memory than this machine (or the set limit) leaves it; refused
+    /// before anything is allocated.
+    #[error("not enough memory: {0}")]
+    OutOfMemory(String),
+
     /// No GPU adapter was found when one was required.
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),

@@ -624,3 +624,32 @@ fn a_streamed_plan_equals_the_plan_of_the_whole_set() {
     let options = PlanOptions { samples: 10, budget: 2.0, seed: 0 };
     assert!(planner::plan_streamed(&mut ev, &s, &pose, &options, Task::Metric, Some((&mut fail, false))).is_err());
 }
+
+/// A request larger than the memory at hand is refused before anything is allocated, naming what
+/// it needs: against an explicit limit, and against what the machine has (a 3D grid of 10¹² cells).
+#[test]
+fn requests_beyond_the_memory_are_refused_before_they_start() {
+    use permap::testkit::workloads::{standard_candidates, standard_scene};
+    use permap::{Grid, TargetSelection};
+    let scene = standard_scene(3, 1);
+    for choice in [BackendChoice::Cpu, BackendChoice::Reference] {
+        let mut ev = Evaluator::new(choice).unwrap();
+        let huge = Grid::new(3, scene.bounds, 100_000, 100_000, 100).unwrap();
+        let mut values = vec![1.0f32; 3];
+        let err = ev.log_psi_grid_into(&scene, &huge, TargetSelection::Target(0), &mut values).unwrap_err();
+        assert!(matches!(err, PermapError::OutOfMemory(_)), "{choice:?}: {err}");
+        assert!(err.to_string().contains("a grid of 1000000000000 cells needs 10.9 TiB"), "{err}");
+        assert!(values.is_empty(), "nothing half-written");
+
+        ev.set_memory_limit(Some(1 << 20));
+        let grid = Grid::new(3, scene.bounds, 64, 64, 64).unwrap();
+        let err = ev.log_psi_grid(&scene, &grid, TargetSelection::Target(0)).unwrap_err();
+        assert!(err.to_string().contains("is the memory limit"), "{err}");
+        let cands = standard_candidates(&scene, 30_000, 1);
+        assert!(matches!(ev.log_psi_candidates(&scene, &cands), Err(PermapError::OutOfMemory(_))));
+        assert!(matches!(ev.utilities(&scene, &cands, Task::Metric), Err(PermapError::OutOfMemory(_))));
+        assert!(matches!(ev.best(&scene, &cands, Task::Metric), Err(PermapError::OutOfMemory(_))));
+        ev.set_memory_limit(None);
+        assert!(ev.best(&scene, &cands, Task::Metric).is_ok());
+    }
+}

@@ -13,6 +13,7 @@ pub mod culling;
 pub mod env;
 pub mod gpu;
 pub mod layout;
+pub mod memory;
 pub mod ordering;
 pub mod packing;
 pub mod reference;
@@ -30,12 +31,18 @@ use packing::PackedScene;
 /// candidate set there (BENCHMARKS.md#the-auto-policy-small-candidate-sets-and-software-adapters-on-the-cpu).
 pub const AUTO_GPU_MIN_CANDIDATES: usize = 4096;
 
+/// Host bytes a request takes per candidate for its packing and orderings (the 32-byte packed
+/// candidate, its row, pitch and sort key), an upper bound.
+const PACKED_CANDIDATE_BYTES: usize = 48;
+
 /// Runs the perceptual map and the utility on the GPU or on the fast CPU path.
 pub struct Evaluator {
     choice: BackendChoice,
     gpu: Option<GpuContext>,
     /// Under `auto`: the GPU failures this evaluator recovered from on the fast CPU path.
     fallbacks: Vec<String>,
+    /// The most memory one request may take (besides what the machine has available).
+    memory_limit: Option<u64>,
 }
 
 impl Evaluator {
@@ -52,7 +59,7 @@ impl Evaluator {
             BackendChoice::Gpu => Some(GpuContext::new(options)?),
             BackendChoice::Auto => GpuContext::new(options).ok(),
         };
-        Ok(Evaluator { choice, gpu, fallbacks: Vec::new() })
+        Ok(Evaluator { choice, gpu, fallbacks: Vec::new(), memory_limit: None })
     }
 
     /// Which path runs, e.g. `gpu: llvmpipe (Vulkan, Cpu)` or `cpu: fast path (avx2), 2 threads`,
@@ -66,6 +73,18 @@ impl Evaluator {
             ));
         }
         s
+    }
+
+    /// Limits the memory one request may take to `bytes` (`None`: what the machine has available).
+    /// A larger request is refused with [`PermapError::OutOfMemory`] before anything is allocated.
+    pub fn set_memory_limit(&mut self, bytes: Option<u64>) {
+        self.memory_limit = bytes;
+    }
+
+    /// Refuses a request for `items` items of `bytes_per_item` each, named `what`, that would not
+    /// fit in memory.
+    fn check_memory(&self, items: usize, bytes_per_item: usize, what: &str) -> Result<()> {
+        memory::check(items as u128 * bytes_per_item as u128, self.memory_limit, what)
     }
 
     /// The GPU failures this evaluator recovered from on the fast CPU path (under `auto`; under
@@ -141,6 +160,8 @@ impl Evaluator {
     /// (67 MB for 256³ cells).
     pub fn log_psi_grid_into(&mut self, scene: &Scene, grid: &Grid, sel: TargetSelection, values: &mut Vec<f32>) -> Result<()> {
         let run = sel.check(scene.targets.len()).and_then(|()| {
+            // One f32 a cell (the reference also holds one f64 a cell).
+            self.check_memory(grid.cell_count(), 12, &format!("a grid of {} cells", grid.cell_count()))?;
             if self.choice == BackendChoice::Reference {
                 reference::log_psi_grid_into(scene, grid, sel, values);
                 return Ok(());
@@ -179,6 +200,10 @@ impl Evaluator {
     /// candidates and 10 targets that spares touching 40 MB of new pages a call (BENCHMARKS.md#reused-output-vectors-_into-calls).
     pub fn log_psi_candidates_into(&mut self, scene: &Scene, cands: &[Viewpoint], out: &mut Vec<f32>) -> Result<()> {
         let run = check_planar(scene, cands).and_then(|()| {
+            let pairs = cands.len().saturating_mul(scene.targets.len());
+            // One f32 a pair (the reference also one f64), and each candidate packed (at most 48 bytes).
+            self.check_memory(pairs, 12, &format!("ln Ψ of {pairs} (candidate, target) pairs"))?;
+            self.check_memory(cands.len(), PACKED_CANDIDATE_BYTES, &format!("packing {} candidates", cands.len()))?;
             if self.choice == BackendChoice::Reference {
                 reference::log_psi_candidates_into(scene, cands, out);
                 return Ok(());
@@ -209,6 +234,7 @@ impl Evaluator {
     pub fn utilities(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Vec<f32>> {
         check_planar(scene, cands)?;
         scene.check_task(task)?;
+        self.check_memory(cands.len(), 12 + PACKED_CANDIDATE_BYTES, &format!("the utilities of {} candidates", cands.len()))?;
         if self.choice == BackendChoice::Reference {
             return Ok(reference::utilities(scene, cands, task));
         }
@@ -230,6 +256,7 @@ impl Evaluator {
         if cands.is_empty() {
             return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
         }
+        self.check_memory(cands.len(), 12 + PACKED_CANDIDATE_BYTES, &format!("choosing among {} candidates", cands.len()))?;
         if self.choice == BackendChoice::Reference {
             return reference::best(scene, cands, task).ok_or_else(crate::vocab::best::no_finite_utility);
         }
