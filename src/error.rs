@@ -15,6 +15,11 @@ pub enum PermapError {
     #[error("{source_name}: row {row}, column {column}: {message}")]
     Candidates { source_name: String, row: usize, column: String, message: String },
 
+    /// A map file (MAPS.md) that is missing, malformed or inconsistent: `file` is the file, `key` the
+    /// YAML key, header field or element that is wrong (`image`, `occupied_thresh`, `vertex.x`...).
+    #[error("{}: {key}: {message}", file.display())]
+    Map { file: PathBuf, key: String, message: String },
+
     /// A request that is invalid in itself (a target index out of range, an empty grid...).
     #[error("invalid request: {0}")]
     InvalidRequest(String),
@@ -52,6 +57,11 @@ impl PermapError {
     /// A scene error at `path` in the scene called `source_name`.
     pub fn scene(source_name: &str, path: impl Into<String>, message: impl Into<String>) -> Self {
         PermapError::Scene { source_name: source_name.to_string(), path: path.into(), message: message.into() }
+    }
+
+    /// A map-file error in `file` at `key`.
+    pub fn map(file: impl Into<PathBuf>, key: impl Into<String>, message: impl Into<String>) -> Self {
+        PermapError::Map { file: file.into(), key: key.into(), message: message.into() }
     }
 
     /// An I/O error on `path`.

@@ -86,7 +86,18 @@ struct RawFactors {
     #[serde(default)]
     redundancy: RawRedundancy,
     #[serde(default)]
+    visibility: RawVisibility,
+    #[serde(default)]
     profile: Profile,
+}
+
+#[derive(Deserialize, Serialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawVisibility {
+    enabled: Option<bool>,
+    delta: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rays: Option<u32>,
 }
 
 #[derive(Deserialize, Serialize, Default)]
@@ -240,6 +251,11 @@ impl Scene {
                 delta: f.redundancy.delta.unwrap_or(d.redundancy.delta),
                 sigma: f.redundancy.sigma.unwrap_or(d.redundancy.sigma),
             },
+            visibility: VisibilityConfig {
+                enabled: f.visibility.enabled.unwrap_or(d.visibility.enabled),
+                delta: f.visibility.delta.unwrap_or(d.visibility.delta),
+                rays: f.visibility.rays,
+            },
             profile: f.profile,
         };
         let ds = SensorConfig::default();
@@ -259,7 +275,7 @@ impl Scene {
             None => Bounds::around(dims, &targets, &occluders, &lights, &previous_poses),
         };
 
-        let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor };
+        let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor, map: None };
         scene.validate(source)?;
         Ok(scene)
     }
@@ -316,6 +332,11 @@ impl Scene {
                     enabled: Some(self.factors.redundancy.enabled),
                     delta: Some(self.factors.redundancy.delta),
                     sigma: Some(self.factors.redundancy.sigma),
+                },
+                visibility: RawVisibility {
+                    enabled: Some(self.factors.visibility.enabled),
+                    delta: Some(self.factors.visibility.delta),
+                    rays: self.factors.visibility.rays,
                 },
                 profile: self.factors.profile,
             },

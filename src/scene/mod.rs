@@ -13,8 +13,10 @@ pub mod candidates;
 mod checks;
 pub mod grid;
 mod json;
+pub mod map;
 
 pub use grid::Grid;
+pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
 
 /// A position or direction; `z = 0` in 2D.
 pub type Vec3 = Vector3<f64>;
@@ -119,12 +121,23 @@ pub struct RedundancyConfig {
     pub sigma: f64,
 }
 
+/// The visibility family (MAPS.md): `f_v = 1 + δ_v·h`, `h` the fraction of `K` rays to the
+/// target's silhouette that the scene's map blocks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VisibilityConfig {
+    pub enabled: bool,
+    pub delta: f64,
+    /// `K`; `None`: 8 in 2D, 9 in 3D.
+    pub rays: Option<u32>,
+}
+
 /// Which factors are on, and their parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FactorConfig {
     pub occlusion: OcclusionConfig,
     pub light: LightConfig,
     pub redundancy: RedundancyConfig,
+    pub visibility: VisibilityConfig,
     pub profile: Profile,
 }
 
@@ -134,6 +147,7 @@ impl Default for FactorConfig {
             occlusion: OcclusionConfig { enabled: true, delta: 3.0, width: None },
             light: LightConfig { enabled: true, delta: 2.0, width: 3.0 },
             redundancy: RedundancyConfig { enabled: true, delta: 3.0, sigma: 0.1 },
+            visibility: VisibilityConfig { enabled: false, delta: 3.0, rays: None },
             profile: Profile::Paper,
         }
     }
@@ -190,6 +204,8 @@ pub struct Scene {
     pub previous_poses: Vec<Viewpoint>,
     pub factors: FactorConfig,
     pub sensor: SensorConfig,
+    /// The occupancy map (MAPS.md), shared between clones of a scene.
+    pub map: Option<std::sync::Arc<OccupancyMap>>,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -212,6 +228,16 @@ impl Scene {
             )));
         }
         Ok(())
+    }
+
+    /// The number of visibility rays `K` (MAPS.md: 8 in 2D, 9 in 3D unless the scene says).
+    pub fn visibility_rays(&self) -> usize {
+        self.factors.visibility.rays.map_or(if self.dims == 2 { 8 } else { 9 }, |k| k as usize)
+    }
+
+    /// Whether the visibility factor applies: enabled, and a map to cast rays through.
+    pub fn visibility_active(&self) -> bool {
+        self.factors.visibility.enabled && self.map.is_some()
     }
 
     /// The number of classes of the semantic beliefs, if the targets carry any.

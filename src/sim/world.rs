@@ -217,6 +217,7 @@ impl World {
             previous_poses: previous_poses.to_vec(),
             factors,
             sensor,
+            map: None,
         }
     }
 

@@ -56,6 +56,7 @@ pub fn standard_scene(dims: usize, seed: u64) -> Scene {
         previous_poses,
         factors: FactorConfig::default(),
         sensor: SensorConfig::default(),
+        map: None,
     };
     scene.validate("<standard workload>").expect("the standard workload is a valid scene");
     scene
@@ -191,6 +192,7 @@ pub fn random_scene(seed: u64, dims: usize, ablation_index: usize, profile: Prof
         },
         light: LightConfig { enabled: light, delta: rng.random_range(0.5..5.0), width: rng.random_range(0.5..4.0) },
         redundancy: RedundancyConfig { enabled: red, delta: rng.random_range(0.5..5.0), sigma: rng.random_range(0.05..1.0) },
+        visibility: FactorConfig::default().visibility,
         profile,
     };
     let sensor = SensorConfig {
@@ -203,7 +205,7 @@ pub fn random_scene(seed: u64, dims: usize, ablation_index: usize, profile: Prof
         confidence_near: rng.random_range(0.6..0.95),
         confidence_far: rng.random_range((1.0 / n_classes as f64 + 0.02).max(0.3)..0.6),
     };
-    let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor };
+    let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor, map: None };
     scene.validate("<random scene>").expect("random scenes are valid");
     scene
 }
