@@ -230,6 +230,42 @@ pub struct Params {
 }
 const _: () = assert!(size_of::<Params>() == 208);
 
+/// The visibility factor's map (MAPS.md). WGSL twin: `MapParams` in visibility.wgsl. Positions in
+/// the kernels are in cells relative to the map's min corner: `p = (q - origin) · inv_res`, with
+/// `q` and the origin relative to the scene's origin as double-`f32`s.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct MapParams {
+    /// The map's min corner relative to the scene's origin, as `origin + origin_lo`.
+    pub origin: [f32; 3],
+    pub inv_res: f32,
+    pub origin_lo: [f32; 3],
+    /// `δ_v`.
+    pub delta: f32,
+    /// Cells along x, y and z (1 in 2D).
+    pub size: [u32; 3],
+    /// `K`, the rays per (viewpoint, target).
+    pub rays: u32,
+    /// 1 when unknown cells (and space outside the map) block.
+    pub outside_blocks: u32,
+    /// The sensor's range in cells.
+    pub range_cells: f32,
+    /// `√D / 2`: a cell belongs to a target when its centre is within `radius + reach_extra` cells.
+    pub reach_extra: f32,
+    pub _pad: u32,
+}
+const _: () = assert!(size_of::<MapParams>() == 64);
+
+/// A target as the visibility factor sees it: its position in cells relative to the map's min
+/// corner, and its radius in cells. WGSL twin: `MapTarget` in visibility.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct MapTarget {
+    pub position: [f32; 3],
+    pub radius: f32,
+}
+const _: () = assert!(size_of::<MapTarget>() == 16);
+
 /// The exponent beyond which a redundancy factor of strength `delta` is exactly 1 in `f32`.
 pub fn redundancy_cutoff(delta: f64) -> f32 {
     if delta <= 0.0 {

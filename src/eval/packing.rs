@@ -26,6 +26,60 @@ pub struct PackedScene {
     pub classes: Vec<ClassBelief>,
     /// The parameters shared by every dispatch (per-dispatch fields are filled in later).
     pub params: Params,
+    /// The visibility factor's map, when the factor is active.
+    pub map: Option<PackedMap>,
+}
+
+/// The scene's map as the kernels read it: one bit per cell (1: it blocks), x fastest.
+#[derive(Clone, Debug)]
+pub struct PackedMap {
+    pub params: MapParams,
+    /// Per target of the scene.
+    pub targets: Vec<MapTarget>,
+    pub words: Vec<u32>,
+}
+
+impl PackedMap {
+    /// Packs the map of `scene` (whose visibility factor is active), relative to `origin`.
+    fn new(scene: &Scene, origin: &Vec3) -> Result<PackedMap> {
+        let map = scene.map.as_ref().expect("an active visibility factor has a map");
+        check_delta("visibility", scene.factors.visibility.delta)?;
+        if map.size.iter().any(|&n| n >= i32::MAX as usize / 2) {
+            return Err(PermapError::InvalidRequest(format!(
+                "the map has {:?} cells along x, y, z; the f32 paths take fewer than 2^30 along each",
+                map.size
+            )));
+        }
+        let mut words = vec![0u32; map.cells.len().div_ceil(32)];
+        for (i, &cell) in map.cells.iter().enumerate() {
+            if map.blocks(cell) {
+                words[i / 32] |= 1 << (i % 32);
+            }
+        }
+        let res = map.resolution;
+        let (o, o_lo) = rel_split(&map.origin, origin);
+        let targets = scene
+            .targets
+            .iter()
+            .map(|t| {
+                let p = (t.position - map.origin) / res;
+                MapTarget { position: [p.x as f32, p.y as f32, p.z as f32], radius: (t.radius / res) as f32 }
+            })
+            .collect();
+        let params = MapParams {
+            origin: o,
+            inv_res: (1.0 / res) as f32,
+            origin_lo: o_lo,
+            delta: scene.factors.visibility.delta as f32,
+            size: [map.size[0] as u32, map.size[1] as u32, map.size[2] as u32],
+            rays: scene.visibility_rays() as u32,
+            outside_blocks: map.blocks(crate::scene::Cell::Unknown) as u32,
+            range_cells: (scene.sensor.range / res) as f32,
+            reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
+            _pad: 0,
+        };
+        Ok(PackedMap { params, targets, words })
+    }
 }
 
 fn rel(p: &Vec3, origin: &Vec3) -> [f32; 3] {
@@ -175,7 +229,9 @@ impl PackedScene {
             confidence_far: s.confidence_far as f32,
             ..Params::default()
         };
+        let map = if scene.visibility_active() { Some(PackedMap::new(scene, &origin)?) } else { None };
         Ok(PackedScene {
+            map,
             dims: scene.dims,
             origin,
             bounds_min: scene.bounds.min,

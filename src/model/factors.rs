@@ -90,7 +90,7 @@ pub fn log_psi(scene: &Scene, k: usize, q: &Vec3) -> f64 {
             sum += redundancy_factor(q, &pose.position, f.redundancy.delta, f.redundancy.sigma).ln();
         }
     }
-    sum
+    sum + super::visibility::visibility_factor(scene, k, q).ln()
 }
 
 /// `Ψ_k(q)`.

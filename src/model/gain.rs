@@ -2,7 +2,8 @@
 //! a candidate"), written the long way and independently of the shaders; the closed forms the fast
 //! paths use are here too, as separate functions, so that tests can show that both agree.
 //!
-//! Conventions: a target that is not visible ([`crate::model::sensor::is_visible`]) adds exactly 0 and costs no
+//! Conventions: a target that is not visible ([`crate::model::sensor::is_visible`]) or is fully
+//! hidden by the map ([`crate::model::visibility::fully_hidden`]) adds exactly 0 and costs no
 //! factor evaluation; in 3D a visible target with `ρ = |δ_xy| ≤ 1e-9` (straight above or below
 //! the sensor, azimuth undefined) adds 0 to the metric gain; a semantic gain of a target without
 //! `class_probs` is 0 (the planner refuses such a request before it gets here). Beliefs are
@@ -15,6 +16,7 @@ use crate::model::categorical::{entropy, fuse, sum_p_ln_p};
 use crate::model::ekf::{jacobian, noise_variances};
 use crate::model::factors;
 use crate::model::sensor::{is_visible, predicted_confidences, true_class_confidence};
+use crate::model::visibility::fully_hidden;
 use crate::scene::{Scene, SensorConfig, Vec3, Viewpoint};
 pub use crate::vocab::Task;
 
@@ -35,8 +37,7 @@ fn top_block(m: &Matrix3<f64>, dims: usize) -> DMatrix<f64> {
 /// matrices: `P` the target's covariance, `R_Ψ⁻¹ = diag(1/σ²)/Ψ`. Returns 0 if the target is not
 /// visible, if `H` is undefined, or if a matrix is singular.
 pub fn metric_gain(scene: &Scene, k: usize, view: &Viewpoint, psi: f64) -> f64 {
-    let t = &scene.targets[k];
-    if !is_visible(scene, view, &t.position) {
+    if !sees(scene, view, k) {
         return 0.0;
     }
     metric_gain_visible(scene, k, view, psi)
@@ -79,8 +80,7 @@ pub fn metric_gain_closed_form(dims: usize, covariance: &Matrix3<f64>, informati
 /// The semantic gain `H(x) − Σ_c x_c H(fuse(x, m^(c), 1/Ψ))`, computed the long way (a fused
 /// vector per class). Returns 0 if the target is not visible or has no `class_probs`.
 pub fn semantic_gain(scene: &Scene, k: usize, view: &Viewpoint, psi: f64) -> f64 {
-    let t = &scene.targets[k];
-    if !is_visible(scene, view, &t.position) {
+    if !sees(scene, view, k) {
         return 0.0;
     }
     semantic_gain_visible(scene, k, view, psi)
@@ -144,6 +144,11 @@ pub fn semantic_gain_closed_form(belief: &[f64], confidence: f64, alpha: f64) ->
     -s - expected
 }
 
+/// Whether `view` measures target `k`: in range and field of view, and not fully hidden by the map.
+pub fn sees(scene: &Scene, view: &Viewpoint, k: usize) -> bool {
+    is_visible(scene, view, &scene.targets[k].position) && !fully_hidden(scene, k, &view.position)
+}
+
 fn distance(scene: &Scene, view: &Viewpoint, target: &Vec3) -> f64 {
     let d = target - view.position;
     if scene.dims == 2 { (d.x * d.x + d.y * d.y).sqrt() } else { d.norm() }
@@ -154,7 +159,7 @@ fn distance(scene: &Scene, view: &Viewpoint, target: &Vec3) -> f64 {
 pub fn target_gains(scene: &Scene, view: &Viewpoint, task: Task) -> Vec<f64> {
     (0..scene.targets.len())
         .map(|k| {
-            if !is_visible(scene, view, &scene.targets[k].position) {
+            if !sees(scene, view, k) {
                 return 0.0;
             }
             let psi = factors::psi(scene, k, &view.position);
@@ -189,7 +194,7 @@ pub fn semantic_gain_closed_form_at(scene: &Scene, k: usize, view: &Viewpoint, p
     let Some(probs) = &t.class_probs else {
         return 0.0;
     };
-    if !is_visible(scene, view, &t.position) {
+    if !sees(scene, view, k) {
         return 0.0;
     }
     let p = true_class_confidence(&scene.sensor, distance(scene, view, &t.position));
@@ -200,7 +205,7 @@ pub fn semantic_gain_closed_form_at(scene: &Scene, k: usize, view: &Viewpoint, p
 /// [`metric_gain`].
 pub fn metric_gain_closed_form_at(scene: &Scene, k: usize, view: &Viewpoint, psi: f64) -> f64 {
     let t = &scene.targets[k];
-    if !is_visible(scene, view, &t.position) {
+    if !sees(scene, view, k) {
         return 0.0;
     }
     match measurement_information(&scene.sensor, view, &t.position, scene.dims) {

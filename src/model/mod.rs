@@ -6,3 +6,4 @@ pub mod ekf;
 pub mod factors;
 pub mod gain;
 pub mod sensor;
+pub mod visibility;

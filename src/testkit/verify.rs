@@ -6,9 +6,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
 use crate::eval::Evaluator;
-use crate::model::{factors, gain, sensor};
+use crate::model::{factors, gain, sensor, visibility};
 use crate::scene::{Grid, Profile, Scene, Viewpoint};
-use crate::testkit::workloads::{random_candidates, random_scene};
+use crate::testkit::workloads::{random_candidates, random_scene, with_random_map};
 use crate::vocab::{Best, Reduction, TargetSelection, Task};
 
 /// MODEL.md's tolerance. On `ln Ψ` it is `|Δ| ≤ TOLERANCE · max(1, |reference|)`: for
@@ -23,16 +23,21 @@ pub const TOLERANCE: f64 = 1e-4;
 /// a reference gain of exactly 0 comes out as ±1.8e-7; a utility of 8.4e-3 was 1.07e-6 off on
 /// lavapipe), so a purely relative check is not attainable for utilities near 0.
 pub const UTILITY_FLOOR: f64 = 0.1;
-/// The largest share of points that may be excluded as near a boundary (0.1%).
+/// The largest share of points that may be excluded as near a parabola or field-of-view boundary (0.1%).
 pub const MAX_EXCLUDED_SHARE: f64 = 1e-3;
+/// The largest share of points that may be excluded as near a traversal boundary of the map
+/// (MAPS.md: "a small minority"; grids aligned with the map's cells put whole rows on cell faces).
+pub const MAX_TRAVERSAL_EXCLUDED_SHARE: f64 = 2e-2;
 
 /// The outcome of comparing one output array with the reference.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Comparison {
     /// Points compared (not excluded).
     pub compared: usize,
-    /// Points excluded as near a boundary.
+    /// Points excluded as near a boundary (of any kind).
     pub excluded: usize,
+    /// Of those, the points excluded only as near a traversal boundary of the map.
+    pub excluded_traversal: usize,
     /// The worst relative error, as [`TOLERANCE`] defines it for the kind of value.
     pub worst_rel_error: f64,
     /// The worst relative error of `Ψ = exp(ln Ψ)` (log-valued comparisons only).
@@ -53,13 +58,16 @@ impl Comparison {
 
     /// Whether the excluded share is at most [`MAX_EXCLUDED_SHARE`].
     pub fn excluded_ok(&self) -> bool {
-        self.excluded as f64 <= MAX_EXCLUDED_SHARE * (self.compared + self.excluded) as f64
+        let all = (self.compared + self.excluded) as f64;
+        (self.excluded - self.excluded_traversal) as f64 <= MAX_EXCLUDED_SHARE * all
+            && self.excluded_traversal as f64 <= MAX_TRAVERSAL_EXCLUDED_SHARE * all
     }
 
     /// Merges another comparison into this one.
     pub fn merge(&mut self, other: Comparison) {
         self.compared += other.compared;
         self.excluded += other.excluded;
+        self.excluded_traversal += other.excluded_traversal;
         if other.worst_rel_error > self.worst_rel_error || self.worst.is_none() {
             self.worst = other.worst.clone();
         }
@@ -76,16 +84,21 @@ impl Comparison {
     /// A one-paragraph summary (with the first failures).
     pub fn summary(&self) -> String {
         let mut s = format!(
-            "compared {}, excluded {} ({:.4}%), worst rel error {:.3e}, worst Ψ rel error {:.3e}, {} failed",
+            "compared {}, excluded {} ({:.4}%; {} at traversal boundaries), worst rel error {:.3e}, worst Ψ rel error {:.3e}, {} failed",
             self.compared,
             self.excluded,
             100.0 * self.excluded as f64 / (self.compared + self.excluded).max(1) as f64,
+            self.excluded_traversal,
             self.worst_rel_error,
             self.worst_psi_rel_error,
             self.failed
         );
         if !self.excluded_ok() {
-            s.push_str(&format!("; more than {}% of the points were excluded", MAX_EXCLUDED_SHARE * 100.0));
+            s.push_str(&format!(
+                "; more than {}% of the points were excluded (or {}% at traversal boundaries)",
+                MAX_EXCLUDED_SHARE * 100.0,
+                MAX_TRAVERSAL_EXCLUDED_SHARE * 100.0
+            ));
         }
         if let Some(w) = &self.worst {
             s.push_str(&format!("\n  worst: {w}"));
@@ -148,9 +161,13 @@ pub fn compare(what: &str, reference: &[f64], got: &[f32], excluded: &[bool], lo
 pub fn check_grid(ev: &mut Evaluator, scene: &Scene, grid: &Grid, sel: TargetSelection) -> Result<Comparison> {
     let got = ev.log_psi_grid(scene, grid, sel)?;
     let reference = factors::log_psi_grid(scene, grid, sel);
-    let excluded: Vec<bool> =
-        (0..grid.cell_count()).map(|i| factors::near_boundary_selected(scene, &grid.cell_centre(i), sel)).collect();
-    Ok(compare(&format!("grid {}x{}x{} {sel:?}", grid.nx, grid.ny, grid.nz), &reference, &got, &excluded, true))
+    let near: Vec<(bool, bool)> = (0..grid.cell_count())
+        .map(|i| {
+            let q = grid.cell_centre(i);
+            (factors::near_boundary_selected(scene, &q, sel), near_traversal_selected(scene, &q, sel))
+        })
+        .collect();
+    Ok(compare_excluding(&format!("grid {}x{}x{} {sel:?}", grid.nx, grid.ny, grid.nz), &reference, &got, &near, true))
 }
 
 /// Compares `ln Ψ` of every (candidate, target) pair with the reference.
@@ -158,18 +175,61 @@ pub fn check_candidates(ev: &mut Evaluator, scene: &Scene, cands: &[Viewpoint]) 
     let got = ev.log_psi_candidates(scene, cands)?;
     let reference = factors::log_psi_candidates(scene, cands);
     let nt = scene.targets.len();
-    let excluded: Vec<bool> =
-        (0..cands.len() * nt).map(|i| factors::near_boundary(scene, i % nt, &cands[i / nt].position)).collect();
-    Ok(compare("ln Ψ[c * targets + k]", &reference, &got, &excluded, true))
+    let near: Vec<(bool, bool)> = (0..cands.len() * nt)
+        .map(|i| {
+            let (q, k) = (&cands[i / nt].position, i % nt);
+            (factors::near_boundary(scene, k, q), visibility::near_traversal_boundary(scene, k, q, traversal_eps(scene)))
+        })
+        .collect();
+    Ok(compare_excluding("ln Ψ[c * targets + k]", &reference, &got, &near, true))
+}
+
+/// [`compare`] with the points near a (parabola or field-of-view, traversal) boundary excluded,
+/// those near a traversal boundary only counted apart.
+fn compare_excluding(what: &str, reference: &[f64], got: &[f32], near: &[(bool, bool)], log_valued: bool) -> Comparison {
+    let excluded: Vec<bool> = near.iter().map(|&(a, b)| a || b).collect();
+    let mut c = compare(what, reference, got, &excluded, log_valued);
+    c.excluded_traversal = near.iter().filter(|&&(a, b)| b && !a).count();
+    c
 }
 
 /// Whether candidate `view`'s utility is excluded from comparisons: some target within `1e-5` of
-/// its visibility boundary, or a visible target near a parabola boundary.
+/// its visibility boundary, or a visible target near a parabola or a traversal boundary.
 pub fn utility_excluded(scene: &Scene, view: &Viewpoint) -> bool {
-    scene.targets.iter().enumerate().any(|(k, t)| {
+    let (a, b) = utility_near(scene, view);
+    a || b
+}
+
+/// Why a utility is excluded: near a field-of-view or parabola boundary, near a traversal boundary.
+fn utility_near(scene: &Scene, view: &Viewpoint) -> (bool, bool) {
+    let mut near = (false, false);
+    for (k, t) in scene.targets.iter().enumerate() {
         let m = sensor::visibility_margin(scene, view, &t.position);
-        m.abs() < 1e-5 || (m >= 0.0 && factors::near_boundary(scene, k, &view.position))
-    })
+        near.0 |= m.abs() < 1e-5 || (m >= 0.0 && factors::near_boundary(scene, k, &view.position));
+        near.1 |= m >= 0.0 && visibility::near_traversal_boundary(scene, k, &view.position, traversal_eps(scene));
+    }
+    near
+}
+
+/// How far the endpoints of a ray move in MAPS.md's boundary rule for the `f32` paths: 1e-6 m, or
+/// four `f32` roundings of the largest coordinate relative to the scene's centre where that is more.
+pub fn traversal_eps(scene: &Scene) -> f64 {
+    let half = (scene.bounds.max - scene.bounds.min).abs().max() / 2.0;
+    let map_far = scene.map.as_ref().map_or(0.0, |m| {
+        let e = m.extent();
+        let c = (scene.bounds.max + scene.bounds.min) / 2.0;
+        (e.min - c).abs().max().max((e.max - c).abs().max())
+    });
+    1e-6f64.max(4.0 * f32::EPSILON as f64 * half.max(map_far))
+}
+
+/// Whether a ray of any target touched by `sel` is near a traversal boundary at `q`.
+fn near_traversal_selected(scene: &Scene, q: &crate::scene::Vec3, sel: TargetSelection) -> bool {
+    let eps = traversal_eps(scene);
+    match sel {
+        TargetSelection::Target(k) => visibility::near_traversal_boundary(scene, k, q, eps),
+        TargetSelection::Reduce(_) => (0..scene.targets.len()).any(|k| visibility::near_traversal_boundary(scene, k, q, eps)),
+    }
 }
 
 /// Compares the utilities of an evaluator with [`gain::utilities`] on the candidates `subset`
@@ -192,9 +252,9 @@ pub fn check_utilities(
     };
     let picked: Vec<Viewpoint> = idx.iter().map(|&i| cands[i]).collect();
     let reference = gain::utilities(scene, &picked, task);
-    let excluded: Vec<bool> = picked.iter().map(|v| utility_excluded(scene, v)).collect();
+    let near: Vec<(bool, bool)> = picked.iter().map(|v| utility_near(scene, v)).collect();
     let got_picked: Vec<f32> = if got.len() == cands.len() { idx.iter().map(|&i| got[i]).collect() } else { got };
-    Ok(compare(&format!("U {task:?}"), &reference, &got_picked, &excluded, false))
+    Ok(compare_excluding(&format!("U {task:?}"), &reference, &got_picked, &near, false))
 }
 
 /// Checks that an evaluator's `best` is the reference's next best view, or ties with it within the
@@ -299,6 +359,8 @@ pub fn workload(seed: u64, i: usize) -> (Scene, Grid, TargetSelection, Vec<Viewp
     let profile = if (i / 2).is_multiple_of(2) { Profile::Paper } else { Profile::Smooth };
     let scene_seed = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(i as u64);
     let scene = random_scene(scene_seed, dims, ablation_index, profile);
+    // Every third scene has a random map and its visibility factor (MAPS.md).
+    let scene = if i % 3 == 2 { with_random_map(scene, scene_seed ^ 0x3A3A) } else { scene };
     let mut rng = ChaCha8Rng::seed_from_u64(scene_seed ^ 0xA5A5);
     let res = if dims == 2 { rng.random_range(24..64) } else { rng.random_range(10..18) };
     let grid = Grid::for_scene(&scene, res).expect("positive resolution");

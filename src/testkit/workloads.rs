@@ -233,3 +233,54 @@ pub fn random_candidates(scene: &Scene, n: usize, seed: u64) -> Vec<Viewpoint> {
         })
         .collect()
 }
+
+/// A random map over `scene`'s bounds (a little inside them, so that rays also leave the map):
+/// blocks of occupied cells, a few unknown cells, unknown counted as occupied or free at random.
+pub fn random_map(scene: &Scene, seed: u64) -> crate::scene::OccupancyMap {
+    use crate::scene::{Cell, OccupancyMap, UnknownAs};
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let d = scene.dims;
+    let b = &scene.bounds;
+    let extent = b.max - b.min;
+    let cells_along = if d == 2 { rng.random_range(30..90) } else { rng.random_range(10..24) } as f64;
+    let res = (0..d).map(|a| extent[a]).fold(0.0f64, f64::max) / cells_along;
+    let mut origin = b.min;
+    let mut size = [1usize; 3];
+    for a in 0..d {
+        origin[a] += 0.05 * extent[a];
+        size[a] = ((0.9 * extent[a] / res).ceil() as usize).max(1);
+    }
+    let n: usize = size.iter().product();
+    let mut cells = vec![Cell::Free; n];
+    let index = |c: [usize; 3]| (c[2] * size[1] + c[1]) * size[0] + c[0];
+    for _ in 0..rng.random_range(3..14) {
+        let lo: [usize; 3] = std::array::from_fn(|a| if a < d { rng.random_range(0..size[a]) } else { 0 });
+        let len: [usize; 3] = std::array::from_fn(|a| if a < d { rng.random_range(1..=(size[a] / 4).max(1)) } else { 1 });
+        for k in lo[2]..(lo[2] + len[2]).min(size[2]) {
+            for j in lo[1]..(lo[1] + len[1]).min(size[1]) {
+                for i in lo[0]..(lo[0] + len[0]).min(size[0]) {
+                    cells[index([i, j, k])] = Cell::Occupied;
+                }
+            }
+        }
+    }
+    for c in cells.iter_mut() {
+        if rng.random_bool(0.02) {
+            *c = Cell::Unknown;
+        }
+    }
+    let mut map = OccupancyMap::new(d, size, origin, res, cells).expect("a random map is valid");
+    map.unknown = if rng.random_bool(0.5) { UnknownAs::Occupied } else { UnknownAs::Free };
+    map
+}
+
+/// `scene` with a random map and its visibility factor on (strength and rays drawn from `seed`).
+pub fn with_random_map(mut scene: Scene, seed: u64) -> Scene {
+    let map = random_map(&scene, seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3C3C);
+    scene.map = Some(std::sync::Arc::new(map));
+    scene.factors.visibility.enabled = true;
+    scene.factors.visibility.delta = rng.random_range(0.5..5.0);
+    scene.factors.visibility.rays = if rng.random_bool(0.5) { None } else { Some(rng.random_range(1..12)) };
+    scene
+}

@@ -4,10 +4,11 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::maths::{exp_f32, exp_lanes, expm1_f32, ln_f32};
+use super::visibility::hidden_lanes;
 use super::{F, LANES};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE};
-use crate::eval::packing::{PackedScene, split};
+use crate::eval::packing::{PackedMap, PackedScene, split};
 use crate::scene::Viewpoint;
 
 /// Positions of a block of items (struct of arrays).
@@ -152,9 +153,39 @@ pub(super) fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, reach: &Re
     acc.value()
 }
 
-/// Twin of `target_log_psi`: ln Ψ_k at every lane, given the redundancy term.
+/// Twin of `target_log_psi8` (visibility.wgsl): ln Ψ_k at every lane, given the redundancy term,
+/// with the visibility factor when the scene has one.
 #[inline(always)]
 pub(super) fn target_log_psi<const D3: bool>(
+    scene: &PackedScene,
+    reach: &Reach,
+    q: &Lanes,
+    q_lo: &Lanes,
+    k: usize,
+    redundancy_log: &F,
+) -> F {
+    let mut out = marked_target_log_psi::<D3>(scene, reach, q, q_lo, k, redundancy_log);
+    if let Some(map) = &scene.map {
+        let h = hidden_lanes::<D3>(map, k, q, q_lo, &[true; LANES]);
+        add_visibility_log(map, &h, &mut out);
+    }
+    out
+}
+
+/// `ln f_v = ln(1 + δ_v·h)` added to `out` at every lane (twin of `visibility_log`).
+#[inline(always)]
+pub(super) fn add_visibility_log(map: &PackedMap, h: &F, out: &mut F) {
+    for l in 0..LANES {
+        if h[l] > 0.0 {
+            out[l] += ln_f32(1.0 + map.params.delta * h[l]);
+        }
+    }
+}
+
+/// Twin of `marked_target_log_psi8` (masks.wgsl): ln Ψ_k of the paper's factors at every lane,
+/// given the redundancy term.
+#[inline(always)]
+pub(super) fn marked_target_log_psi<const D3: bool>(
     scene: &PackedScene,
     reach: &Reach,
     q: &Lanes,

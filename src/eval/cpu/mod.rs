@@ -72,6 +72,7 @@ pub mod maths;
 mod psi_candidates;
 mod psi_grid;
 mod utility;
+mod visibility;
 
 pub use isa::isa;
 pub use psi_candidates::psi_candidates_into;

@@ -5,8 +5,9 @@
 
 use rayon::prelude::*;
 
-use super::factors::{Lanes, candidate_lanes, redundancy_log_psi, target_log_psi};
+use super::factors::{Lanes, add_visibility_log, candidate_lanes, marked_target_log_psi, redundancy_log_psi};
 use super::maths::{exp_f32, ln_f32, log1p_f32, sin_cos_f32};
+use super::visibility::hidden_lanes;
 use super::{BLOCKS_PER_TASK, F, LANES};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{Params, TASK_METRIC, Target, task_code};
@@ -259,7 +260,16 @@ fn utility_chunk<const D3: bool>(scene: &PackedScene, reach: &Reach, params: &Pa
                 q_lo.z[l] = pos_lo[2][i];
                 red[l] = redundancy[i];
             }
-            let log_psi = target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
+            let mut log_psi = marked_target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
+            // A target the map hides completely gives no gain (MAPS.md).
+            let mut seen = [true; LANES];
+            if let Some(map) = &scene.map {
+                let h = hidden_lanes::<D3>(map, k, &q, &q_lo, &[true; LANES]);
+                add_visibility_log(map, &h, &mut log_psi);
+                for l in 0..LANES {
+                    seen[l] = h[l] < 1.0;
+                }
+            }
             let mut inv_psi = [0.0f32; LANES];
             for l in 0..LANES {
                 inv_psi[l] = exp_f32(-log_psi[l]);
@@ -274,7 +284,9 @@ fn utility_chunk<const D3: bool>(scene: &PackedScene, reach: &Reach, params: &Pa
                 semantic_gain(scene, t, &r, &inv_psi)
             };
             for l in 0..block.len() {
-                u[block[l] as usize] += gain[l];
+                if seen[l] {
+                    u[block[l] as usize] += gain[l];
+                }
             }
         }
     }

@@ -1,0 +1,138 @@
+//! Twin of `shaders/visibility.wgsl`: the hidden fraction `h` of a target from a block of points,
+//! by an exact grid traversal (Amanatides & Woo) of the bit-packed map, in `f32` cell units.
+
+#![allow(clippy::needless_range_loop)]
+
+use super::factors::Lanes;
+use super::maths::sin_cos_f32;
+use super::{F, LANES};
+use crate::eval::layout::{MapParams, MapTarget};
+use crate::eval::packing::PackedMap;
+
+/// Twin of `cell_blocks`: whether cell `c` blocks (outside the map: as unknown cells do).
+#[inline(always)]
+fn cell_blocks(map: &PackedMap, c: [i32; 3]) -> bool {
+    let s = map.params.size;
+    let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
+    if !inside {
+        return map.params.outside_blocks != 0;
+    }
+    let i = ((c[2] as u32 * s[1] + c[1] as u32) * s[0] + c[0] as u32) as usize;
+    (map.words[i >> 5] >> (i & 31)) & 1 != 0
+}
+
+/// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
+#[inline(always)]
+fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
+    if step == 0 { BIG } else { ((cell + (step > 0) as i32) as f32 - p) * inv }
+}
+
+const BIG: f32 = 3.0e38;
+
+/// Twin of `ray_blocked`: whether the segment from `p` to `s` (cells) passes through a blocking
+/// cell that does not belong to the target `t`.
+#[inline(always)]
+fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &MapTarget) -> bool {
+    let axes = if D3 { 3 } else { 2 };
+    let mut cell = [0i32; 3];
+    let mut step = [0i32; 3];
+    let mut inv = [0.0f32; 3];
+    let mut t_max = [BIG; 3];
+    let mut steps = 0i32;
+    for a in 0..axes {
+        cell[a] = p[a].floor() as i32;
+        let d = s[a] - p[a];
+        step[a] = if d > 0.0 {
+            1
+        } else if d < 0.0 {
+            -1
+        } else {
+            0
+        };
+        inv[a] = if d != 0.0 { 1.0 / d } else { 0.0 };
+        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+        steps += (s[a].floor() as i32 - cell[a]).abs();
+    }
+    let reach = t.radius + map.params.reach_extra;
+    let reach2 = reach * reach;
+    let mut n = 0;
+    loop {
+        if cell_blocks(map, cell) {
+            let dx = cell[0] as f32 + 0.5 - t.position[0];
+            let dy = cell[1] as f32 + 0.5 - t.position[1];
+            let dz = if D3 { cell[2] as f32 + 0.5 - t.position[2] } else { 0.0 };
+            if dx * dx + dy * dy + dz * dz > reach2 {
+                return true;
+            }
+        }
+        if n >= steps {
+            return false;
+        }
+        // The axis crossed first (ties: x, then y, then z, as the reference).
+        let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
+            0
+        } else if t_max[1] <= t_max[2] {
+            1
+        } else {
+            2
+        };
+        cell[a] += step[a];
+        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+        n += 1;
+    }
+}
+
+/// Twin of `hidden_fraction`: `h` of target `k` from the point `q + q_lo` (relative to the scene's
+/// origin): 0 inside the target or beyond the sensor's range.
+#[inline(always)]
+fn hidden_fraction<const D3: bool>(map: &PackedMap, k: usize, q: [f32; 3], q_lo: [f32; 3]) -> f32 {
+    let mp: &MapParams = &map.params;
+    let t = &map.targets[k];
+    let mut p = [0.0f32; 3];
+    for a in 0..3 {
+        p[a] = ((q[a] - mp.origin[a]) + (q_lo[a] - mp.origin_lo[a])) * mp.inv_res;
+    }
+    let d = [t.position[0] - p[0], t.position[1] - p[1], if D3 { t.position[2] - p[2] } else { 0.0 }];
+    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    if !(l > t.radius && l <= mp.range_cells) {
+        return 0.0;
+    }
+    let u = [d[0] / l, d[1] / l, d[2] / l];
+    let rays = mp.rays;
+    let mut blocked = 0u32;
+    if !D3 {
+        let n = [-u[1], u[0]];
+        for i in 0..rays {
+            let o = (2 * i + 1) as f32 / rays as f32 - 1.0;
+            let s = [t.position[0] + n[0] * (t.radius * o), t.position[1] + n[1] * (t.radius * o), 0.0];
+            blocked += ray_blocked::<false>(map, p, s, t) as u32;
+        }
+    } else {
+        // n1 = normalize(u × ẑ), or x̂ for a vertical view; n2 = u × n1.
+        let c = [u[1], -u[0], 0.0];
+        let cl = (c[0] * c[0] + c[1] * c[1]).sqrt();
+        let n1 = if cl < 1e-6 { [1.0, 0.0, 0.0] } else { [c[0] / cl, c[1] / cl, 0.0] };
+        let n2 = [u[1] * n1[2] - u[2] * n1[1], u[2] * n1[0] - u[0] * n1[2], u[0] * n1[1] - u[1] * n1[0]];
+        blocked += ray_blocked::<true>(map, p, t.position, t) as u32;
+        let rim = 0.7 * t.radius;
+        for i in 1..rays {
+            let phi = std::f32::consts::TAU * (i - 1) as f32 / (rays - 1) as f32;
+            let (sp, cp) = sin_cos_f32(phi);
+            let s: [f32; 3] = std::array::from_fn(|a| t.position[a] + (n1[a] * cp + n2[a] * sp) * rim);
+            blocked += ray_blocked::<true>(map, p, s, t) as u32;
+        }
+    }
+    blocked as f32 / rays as f32
+}
+
+/// `h` of target `k` at every lane of `q + q_lo` where `want` is set (0 elsewhere).
+#[inline(always)]
+pub(super) fn hidden_lanes<const D3: bool>(map: &PackedMap, k: usize, q: &Lanes, q_lo: &Lanes, want: &[bool; LANES]) -> F {
+    let mut h = [0.0f32; LANES];
+    for l in 0..LANES {
+        if want[l] {
+            h[l] = hidden_fraction::<D3>(map, k, [q.x[l], q.y[l], q.z[l]], [q_lo.x[l], q_lo.y[l], q_lo.z[l]]);
+        }
+    }
+    h
+}
