@@ -32,7 +32,7 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
-        let v = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
+        let v = target_log_psi8(qa, qb, k, at, redundancy_log);
         // Rows c .. c + 7 of the chunk's output.
         store_points(c, params.n_targets, k, v.a);
         store_points(c + 4u, params.n_targets, k, v.b);

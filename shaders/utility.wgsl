@@ -235,9 +235,17 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
             let k = base + firstTrailingBit(seen);
             seen = seen & (seen - 1u);
             let t = targets[k];
-            let sa = group_sight(ga, t.position);
-            let sb = group_sight(gb, t.position);
-            let l = marked_target_log_psi8(ga.q, gb.q, k, at, redundancy_log);
+            var sa = group_sight(ga, t.position);
+            var sb = group_sight(gb, t.position);
+            var l = marked_target_log_psi8(ga.q, gb.q, k, at, redundancy_log);
+            if (VISIBILITY) {
+                // Rays only from the candidates that see the target; a fully hidden one gains nothing.
+                let ha = hidden4(ga.q, k, sa.visible);
+                let hb = hidden4(gb.q, k, sb.visible);
+                l = Halves(l.a + visibility_log(ha), l.b + visibility_log(hb));
+                sa.visible = sa.visible & (ha < vec4<f32>(1.0));
+                sb.visible = sb.visible & (hb < vec4<f32>(1.0));
+            }
             ua = ua + group_gains(t, sa, exp(-l.a));
             ub = ub + group_gains(t, sb, exp(-l.b));
         }

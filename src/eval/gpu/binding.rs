@@ -22,13 +22,20 @@ impl GpuContext {
             layout: &self.pipeline_layouts[self.variant as usize],
             arrays: self.scene_arrays(),
             profiles: self.profiles,
+            visibility: self.visibility,
             checked: self.checked,
         }
     }
 
+    /// The index of the current scene's pipeline set within its variant: its profiles, and
+    /// whether the visibility factor runs.
+    pub(super) fn kernel_set(&self) -> usize {
+        self.profiles as usize + 2 * self.visibility as usize
+    }
+
     /// The bind group of the current variant (its pipelines built if needed).
     pub(super) fn bind_group(&mut self) -> &wgpu::BindGroup {
-        let (v, p) = (self.variant as usize, self.profiles as usize);
+        let (v, p) = (self.variant as usize, self.kernel_set());
         if self.pipelines[v][p].is_none() {
             self.pipelines[v][p] = Some(self.kernels().pipelines());
             self.pipeline_sets_built += 1;
@@ -44,6 +51,9 @@ impl GpuContext {
                 Slot::Side,
                 Slot::Output,
                 Slot::Partials,
+                Slot::MapParams,
+                Slot::MapTargets,
+                Slot::MapCells,
             ];
             // The uniform variant binds exactly its arrays' capacity: a scene buffer may have
             // grown past the uniform-binding limit for an earlier scene of the storage variant.

@@ -8,7 +8,7 @@ use super::pipelines::Variant;
 use super::shaders::Profiles;
 use super::slots::{MIN_BUFFER_BYTES, Slot};
 use crate::error::{PermapError, Result};
-use crate::eval::layout::{Candidate, Params};
+use crate::eval::layout::{Candidate, MapParams, Params};
 use crate::eval::packing::PackedScene;
 use crate::eval::scatter::DisjointSlots;
 
@@ -69,8 +69,31 @@ impl GpuContext {
             }
         }
         self.ensure(Slot::Params, size_of::<Params>() as u64)?;
+        self.upload_map(scene)?;
         for slot in [Slot::Candidates, Slot::Side, Slot::Output, Slot::Partials] {
             self.ensure(slot, MIN_BUFFER_BYTES)?;
+        }
+        Ok(())
+    }
+
+    /// Uploads the visibility factor's map (bindings 9-11; minimal buffers when the scene has none)
+    /// and selects the kernels with or without the factor.
+    fn upload_map(&mut self, scene: &PackedScene) -> Result<()> {
+        self.visibility = scene.map.is_some();
+        let (params, targets, cells) = match &scene.map {
+            Some(m) => (m.params, bytemuck::cast_slice(&m.targets), bytemuck::cast_slice(&m.words)),
+            None => (MapParams::default(), &[][..], &[][..]),
+        };
+        self.ensure(Slot::MapParams, size_of::<MapParams>() as u64)?;
+        self.queue.write_buffer(self.buffer(Slot::MapParams), 0, bytemuck::bytes_of(&params));
+        for (slot, bytes, what) in
+            [(Slot::MapTargets, targets, "the map's targets"), (Slot::MapCells, cells, "the map's cells (a bit each)")]
+        {
+            self.check_binding(what, bytes.len() as u64)?;
+            self.ensure(slot, bytes.len() as u64)?;
+            if !bytes.is_empty() {
+                self.queue.write_buffer(self.buffer(slot), 0, bytes);
+            }
         }
         Ok(())
     }

@@ -48,7 +48,7 @@ impl GpuContext {
         params.groups_x = gx;
         self.queue.write_buffer(self.buffer(Slot::Params), 0, bytemuck::bytes_of(&params));
         self.bind_group();
-        let (v, p) = (self.variant as usize, self.profiles as usize);
+        let (v, p) = (self.variant as usize, self.kernel_set());
         let (task, dims) = (params.task.min(1) as usize, (params.dims.clamp(2, 3) - 2) as usize);
         let grid_slot = if params.selection == SELECT_REDUCE { 1 + params.reduction.min(2) as usize } else { 0 };
         if which == Kernel::PsiGrid && self.pipelines[v][p].as_ref().expect("built").psi_grid[dims][grid_slot].is_none() {

@@ -41,13 +41,16 @@ pub struct GpuContext {
     /// and the bind group.
     layouts: [wgpu::BindGroupLayout; 2],
     pipeline_layouts: [wgpu::PipelineLayout; 2],
-    pipelines: [[Option<Pipelines>; 2]; 2],
+    /// Per variant, per [`GpuContext::kernel_set`].
+    pipelines: [[Option<Pipelines>; 4]; 2],
     bind_groups: [Option<wgpu::BindGroup>; 2],
     /// `None` when the uniform binding limit holds not even one element of each array.
     uniform_capacity: Option<UniformCapacity>,
     variant: Variant,
     /// The profiles of the current scene's parabolas.
     profiles: Profiles,
+    /// Whether the current scene has the visibility factor (a map).
+    visibility: bool,
     checked: bool,
     buffers: [Option<wgpu::Buffer>; SLOT_COUNT],
     buffers_created: u64,
@@ -148,7 +151,7 @@ impl GpuContext {
                 immediate_size: 0,
             })
         });
-        let mut pipelines = [[None, None], [None, None]];
+        let mut pipelines: [[Option<Pipelines>; 4]; 2] = Default::default();
         let first = match uniform_capacity {
             Some(c) => (Variant::Uniform, c.arrays()),
             None => (Variant::Storage, SceneArrays::Storage),
@@ -159,6 +162,7 @@ impl GpuContext {
                 layout: &pipeline_layouts[first.0 as usize],
                 arrays: first.1,
                 profiles: Profiles::Paper,
+                visibility: false,
                 checked,
             }
             .pipelines(),
@@ -179,6 +183,7 @@ impl GpuContext {
             uniform_capacity,
             variant: first.0,
             profiles: Profiles::Paper,
+            visibility: false,
             checked,
             buffers: Default::default(),
             buffers_created: 0,

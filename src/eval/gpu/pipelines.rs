@@ -1,7 +1,7 @@
 //! The kernels' pipelines, compiled per scene-array variant, profile, task, dimension and grid
 //! reduction on first use, and the bind groups that feed them.
 
-use super::shaders::{self, Profiles, SceneArrays};
+use super::shaders::{self, Kernel as KernelKind, Profiles, SceneArrays};
 use super::slots::Slot;
 use crate::eval::layout::{PSI_POINTS_PER_INVOCATION, Params, REDUCE_SIZE, UTILITY_POINTS_PER_INVOCATION, WORKGROUP_SIZE};
 
@@ -49,7 +49,8 @@ impl UniformCapacity {
 }
 
 /// The bind group layout: binding 0 the params, 1-3 the scene arrays (uniform or storage), 4-6
-/// read-only storage, 7-8 read-write storage.
+/// read-only storage, 7-8 read-write storage, 9 the map's parameters (uniform), 10-11 the map's
+/// targets and cells (read-only storage).
 pub(super) fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> wgpu::BindGroupLayout {
     let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
         binding,
@@ -57,16 +58,20 @@ pub(super) fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> w
         ty: wgpu::BindingType::Buffer {
             ty,
             has_dynamic_offset: false,
-            min_binding_size: if binding == 0 { wgpu::BufferSize::new(size_of::<Params>() as u64) } else { None },
+            min_binding_size: match binding {
+                0 => wgpu::BufferSize::new(size_of::<Params>() as u64),
+                9 => wgpu::BufferSize::new(size_of::<crate::eval::layout::MapParams>() as u64),
+                _ => None,
+            },
         },
         count: None,
     };
     use wgpu::BufferBindingType as B;
-    let entries: Vec<_> = (0..=8)
+    let entries: Vec<_> = (0..=11)
         .map(|b| match b {
-            0 => entry(b, B::Uniform),
+            0 | 9 => entry(b, B::Uniform),
             1..=3 if uniform_scene => entry(b, B::Uniform),
-            1..=6 => entry(b, B::Storage { read_only: true }),
+            1..=6 | 10 | 11 => entry(b, B::Storage { read_only: true }),
             _ => entry(b, B::Storage { read_only: false }),
         })
         .collect();
@@ -80,10 +85,15 @@ pub(super) struct KernelBuilder<'a> {
     pub(super) layout: &'a wgpu::PipelineLayout,
     pub(super) arrays: SceneArrays,
     pub(super) profiles: Profiles,
+    pub(super) visibility: bool,
     pub(super) checked: bool,
 }
 
 impl KernelBuilder<'_> {
+    fn kind(&self, dims: u32) -> KernelKind {
+        KernelKind { arrays: self.arrays, profiles: self.profiles, dims, visibility: self.visibility }
+    }
+
     /// Compiles `source` (named `label` in errors).
     pub(super) fn module(&self, label: &str, source: String) -> wgpu::ShaderModule {
         let desc = wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(source.into()) };
@@ -124,19 +134,19 @@ impl KernelBuilder<'_> {
 
     /// The `psi_candidates` kernel for `dims` dimensions.
     pub(super) fn psi_candidates_pipeline(&self, dims: u32) -> wgpu::ComputePipeline {
-        let module = self.module("psi_candidates.wgsl", shaders::psi_candidates_source(self.arrays, self.profiles, dims));
+        let module = self.module("psi_candidates.wgsl", shaders::psi_candidates_source(self.kind(dims)));
         self.pipeline(&module, "psi_candidates")
     }
 
     /// The `psi_grid` kernel for one selection and reduction code and `dims` dimensions.
     pub(super) fn grid_pipeline(&self, selection: u32, reduction: u32, dims: u32) -> wgpu::ComputePipeline {
-        let module = self.module("psi_grid.wgsl", shaders::grid_source(self.arrays, self.profiles, selection, reduction, dims));
+        let module = self.module("psi_grid.wgsl", shaders::grid_source(self.kind(dims), selection, reduction));
         self.pipeline(&module, "psi_grid")
     }
 
     /// The `utility` and `argmax_reduce` kernels for one task code and dimension.
     pub(super) fn utility_pipelines(&self, task: u32, dims: u32) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
-        let module = self.module("utility.wgsl", shaders::utility_source(self.arrays, self.profiles, task, dims));
+        let module = self.module("utility.wgsl", shaders::utility_source(self.kind(dims), task));
         (self.pipeline(&module, "utility"), self.pipeline(&module, "argmax_reduce"))
     }
 }

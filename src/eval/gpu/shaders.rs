@@ -13,6 +13,9 @@ pub const PSI_CANDIDATES: &str = include_str!("../../../shaders/psi_candidates.w
 /// `shaders/masks.wgsl`: the side input, the reach masks and the visits of the factors they mark
 /// (appended to common.wgsl for every kernel).
 pub const MASKS: &str = include_str!("../../../shaders/masks.wgsl");
+/// `shaders/visibility.wgsl`: the map's bindings and the visibility factor (appended after
+/// masks.wgsl for every kernel; `VISIBILITY` switches it on).
+pub const VISIBILITY: &str = include_str!("../../../shaders/visibility.wgsl");
 /// `shaders/utility.wgsl` (two entry points: `utility`, `argmax_reduce`).
 pub const UTILITY: &str = include_str!("../../../shaders/utility.wgsl");
 
@@ -98,8 +101,8 @@ impl Module {
         }
     }
 
-    /// The complete WGSL source with storage scene arrays, both profiles and three dimensions:
-    /// constants, common code, then the kernel.
+    /// The complete WGSL source with storage scene arrays, both profiles, three dimensions and
+    /// the visibility factor: constants, common code, then the kernel.
     pub fn source(self) -> String {
         self.source_with(SceneArrays::Storage, Profiles::Smooth, 3)
     }
@@ -108,10 +111,16 @@ impl Module {
     /// scene of `dims` (2 or 3) dimensions (the utility module for the metric task, the grid
     /// module for one target; see [`utility_source`], [`grid_source`]).
     pub fn source_with(self, arrays: SceneArrays, profiles: Profiles, dims: u32) -> String {
+        self.source_with_visibility(arrays, profiles, dims, true)
+    }
+
+    /// [`Module::source_with`], with the visibility factor or without.
+    pub fn source_with_visibility(self, arrays: SceneArrays, profiles: Profiles, dims: u32, visibility: bool) -> String {
+        let k = Kernel { arrays, profiles, dims, visibility };
         match self {
-            Module::Utility => utility_source(arrays, profiles, crate::eval::layout::TASK_METRIC, dims),
-            Module::PsiGrid => grid_source(arrays, profiles, crate::eval::layout::SELECT_REDUCE - 1, 0, dims),
-            Module::PsiCandidates => psi_candidates_source(arrays, profiles, dims),
+            Module::Utility => utility_source(k, crate::eval::layout::TASK_METRIC),
+            Module::PsiGrid => grid_source(k, crate::eval::layout::SELECT_REDUCE - 1, 0),
+            Module::PsiCandidates => psi_candidates_source(k),
         }
     }
 }
@@ -123,33 +132,43 @@ fn planar_constant(dims: u32) -> String {
     format!("const PLANAR: bool = {};\n", dims == 2)
 }
 
-/// The constants, the scene arrays, `profiles`, the dimension, the kernel's own constants `extra`,
-/// the common code and the kernel.
-fn kernel_source(arrays: SceneArrays, profiles: Profiles, dims: u32, extra: &str, kernel: &str) -> String {
-    let (constants, profiles, planar, arrays) =
-        (wgsl_constants(), profiles.constant(), planar_constant(dims), arrays.declarations());
-    format!("{constants}{profiles}{planar}{extra}{arrays}\n{COMMON}\n{MASKS}\n{kernel}")
+/// What every kernel of a pipeline is compiled for: the scene arrays' binding, the profiles, the
+/// dimension (2 or 3) and whether the visibility factor runs (the constant `VISIBILITY`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Kernel {
+    pub arrays: SceneArrays,
+    pub profiles: Profiles,
+    pub dims: u32,
+    pub visibility: bool,
 }
 
-/// The ln Ψ module of candidate sets for dimension `dims` (2 or 3).
-pub fn psi_candidates_source(arrays: SceneArrays, profiles: Profiles, dims: u32) -> String {
-    kernel_source(arrays, profiles, dims, "", PSI_CANDIDATES)
+/// The constants, the scene arrays, the profiles, the dimension, the visibility switch, the
+/// kernel's own constants `extra`, the common code and the kernel.
+fn kernel_source(k: Kernel, extra: &str, kernel: &str) -> String {
+    let (constants, profiles, planar, arrays) =
+        (wgsl_constants(), k.profiles.constant(), planar_constant(k.dims), k.arrays.declarations());
+    let visibility = format!("const VISIBILITY: bool = {};\n", k.visibility);
+    format!("{constants}{profiles}{planar}{visibility}{extra}{arrays}\n{COMMON}\n{MASKS}\n{VISIBILITY}\n{kernel}")
+}
+
+/// The ln Ψ module of candidate sets.
+pub fn psi_candidates_source(k: Kernel) -> String {
+    kernel_source(k, "", PSI_CANDIDATES)
 }
 
 /// The utility module for one task (a [`crate::eval::layout::TASK_METRIC`]-style code), which it takes
-/// as the constant `UTILITY_TASK`, and dimension (2 or 3).
-pub fn utility_source(arrays: SceneArrays, profiles: Profiles, task: u32, dims: u32) -> String {
+/// as the constant `UTILITY_TASK`.
+pub fn utility_source(k: Kernel, task: u32) -> String {
     let extra = format!("const UTILITY_TASK: u32 = {task}u;\n");
-    kernel_source(arrays, profiles, dims, &extra, UTILITY)
+    kernel_source(k, &extra, UTILITY)
 }
 
 /// The grid module for one selection code (a target index, or [`crate::eval::layout::SELECT_REDUCE`])
-/// and reduction code, which it takes as the constants `GRID_REDUCE` and `GRID_REDUCTION`, and
-/// dimension (2 or 3).
-pub fn grid_source(arrays: SceneArrays, profiles: Profiles, selection: u32, reduction: u32, dims: u32) -> String {
+/// and reduction code, which it takes as the constants `GRID_REDUCE` and `GRID_REDUCTION`.
+pub fn grid_source(k: Kernel, selection: u32, reduction: u32) -> String {
     let reduce = selection == crate::eval::layout::SELECT_REDUCE;
     let extra = format!("const GRID_REDUCE: bool = {reduce};\nconst GRID_REDUCTION: u32 = {reduction}u;\n");
-    kernel_source(arrays, profiles, dims, &extra, PSI_GRID)
+    kernel_source(k, &extra, PSI_GRID)
 }
 
 /// `common.wgsl` alone with the constants and storage scene arrays (what `tests/layout.rs`
@@ -158,5 +177,6 @@ pub fn grid_source(arrays: SceneArrays, profiles: Profiles, selection: u32, redu
 pub fn common_source() -> String {
     let (constants, profiles, planar, arrays) =
         (wgsl_constants(), Profiles::Smooth.constant(), planar_constant(3), SceneArrays::Storage.declarations());
-    format!("{constants}{profiles}{planar}{arrays}\n{COMMON}")
+    // visibility.wgsl's structs are shared with Rust too; it needs masks.wgsl's visits.
+    format!("{constants}{profiles}{planar}const VISIBILITY: bool = true;\n{arrays}\n{COMMON}\n{MASKS}\n{VISIBILITY}")
 }

@@ -15,12 +15,18 @@ pub(super) enum Slot {
     Side,
     Output,
     Partials,
+    /// Binding 9: the visibility factor's [`crate::eval::layout::MapParams`].
+    MapParams,
+    /// Binding 10: the targets as the visibility factor sees them.
+    MapTargets,
+    /// Binding 11: the map, a bit per cell.
+    MapCells,
     Readback,
     /// The host-visible buffer that candidates are uploaded through.
     Staging,
 }
 
-pub(super) const SLOT_COUNT: usize = 11;
+pub(super) const SLOT_COUNT: usize = 14;
 
 impl Slot {
     /// The buffer's usages; with `mapped`, the host maps the candidate, side and output buffers
@@ -29,7 +35,7 @@ impl Slot {
         use wgpu::BufferUsages as U;
         let map = |usage: U| if mapped { usage } else { U::empty() };
         match self {
-            Slot::Params => U::UNIFORM | U::COPY_DST,
+            Slot::Params | Slot::MapParams => U::UNIFORM | U::COPY_DST,
             Slot::Output => U::STORAGE | U::COPY_SRC | map(U::MAP_READ),
             Slot::Candidates | Slot::Side => U::STORAGE | U::COPY_DST | map(U::MAP_WRITE),
             Slot::Partials => U::STORAGE | U::COPY_SRC,

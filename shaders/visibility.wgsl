@@ -1,0 +1,178 @@
+// visibility.wgsl: the visibility factor of MAPS.md, f_v = 1 + delta_v * h, h the fraction of
+// K rays from a point to the target's silhouette that an exact grid traversal (Amanatides & Woo)
+// of the map finds blocked. Appended after masks.wgsl by every kernel; VISIBILITY (a constant of
+// the pipeline) is false for scenes without a map, and then nothing here runs. CPU twin:
+// src/eval/cpu/visibility.rs.
+//
+// The map is one bit per cell (1: it blocks) in a storage buffer: 32 cells a word, so that the
+// cells along a ray are mostly in words already loaded, and the points of a workgroup (nearby
+// candidates or cells) walk nearby cells. Positions are in cells relative to the map's min corner.
+
+// Rust twin: layout::MapParams.
+struct MapParams {
+    origin: vec3<f32>, // + origin_lo: the map's min corner relative to the scene's origin
+    inv_res: f32,
+    origin_lo: vec3<f32>,
+    delta: f32,
+    size: vec3<u32>,
+    rays: u32,
+    outside_blocks: u32,
+    range_cells: f32,
+    reach_extra: f32,
+    _pad: u32,
+}
+
+// Rust twin: layout::MapTarget (cells, relative to the map's min corner).
+struct MapTarget {
+    position: vec3<f32>,
+    radius: f32,
+}
+
+@group(0) @binding(9) var<uniform> map_params: MapParams;
+@group(0) @binding(10) var<storage, read> map_targets: array<MapTarget>;
+@group(0) @binding(11) var<storage, read> map_cells: array<u32>;
+
+const NO_CROSSING: f32 = 3.0e38;
+
+// Whether cell c blocks (outside the map: as unknown cells do).
+fn cell_blocks(c: vec3<i32>) -> bool {
+    let size = vec3<i32>(map_params.size);
+    let inside = all(c >= vec3<i32>(0)) && all(c < size);
+    if (!inside) {
+        return map_params.outside_blocks != 0u;
+    }
+    let i = u32((c.z * size.y + c.y) * size.x + c.x);
+    return ((map_cells[i >> 5u] >> (i & 31u)) & 1u) != 0u;
+}
+
+// The ray parameter at which the boundary after `cell` along one axis is crossed.
+fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
+    return select(NO_CROSSING, (f32(cell + select(0, 1, step > 0)) - p) * inv, step != 0);
+}
+
+// Whether the segment from p to s (cells) passes through a blocking cell that does not belong to
+// the target t (its centre within t.radius + reach_extra cells of the target).
+fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget) -> bool {
+    var cell = vec3<i32>(floor(p));
+    let d = s - p;
+    var step = vec3<i32>(select(vec3<i32>(0), vec3<i32>(1), d > vec3<f32>(0.0)) - select(vec3<i32>(0), vec3<i32>(1), d < vec3<f32>(0.0)));
+    let inv = select(vec3<f32>(0.0), vec3<f32>(1.0) / select(vec3<f32>(1.0), d, d != vec3<f32>(0.0)), d != vec3<f32>(0.0));
+    if (PLANAR) {
+        cell.z = 0;
+        step.z = 0;
+    }
+    var t_max = vec3<f32>(
+        next_crossing(cell.x, step.x, p.x, inv.x),
+        next_crossing(cell.y, step.y, p.y, inv.y),
+        next_crossing(cell.z, step.z, p.z, inv.z),
+    );
+    let end = vec3<i32>(floor(s));
+    var steps = abs(end.x - cell.x) + abs(end.y - cell.y);
+    if (!PLANAR) {
+        steps = steps + abs(end.z - cell.z);
+    }
+    let reach = t.radius + map_params.reach_extra;
+    let reach2 = reach * reach;
+    var n = 0;
+    loop {
+        if (cell_blocks(cell)) {
+            var off = vec3<f32>(cell) + 0.5 - t.position;
+            if (PLANAR) {
+                off.z = 0.0;
+            }
+            if (dot(off, off) > reach2) {
+                return true;
+            }
+        }
+        if (n >= steps) {
+            return false;
+        }
+        // The axis crossed first (ties: x, then y, then z, as the reference).
+        if (t_max.x <= t_max.y && t_max.x <= t_max.z) {
+            cell.x = cell.x + step.x;
+            t_max.x = next_crossing(cell.x, step.x, p.x, inv.x);
+        } else if (t_max.y <= t_max.z) {
+            cell.y = cell.y + step.y;
+            t_max.y = next_crossing(cell.y, step.y, p.y, inv.y);
+        } else {
+            cell.z = cell.z + step.z;
+            t_max.z = next_crossing(cell.z, step.z, p.z, inv.z);
+        }
+        n = n + 1;
+    }
+    return false; // not reached: the loop returns (naga wants a return here)
+}
+
+// h of target k from the point q + q_lo (relative to the scene's origin): 0 inside the target or
+// beyond the sensor's range.
+fn hidden_fraction(q: vec3<f32>, q_lo: vec3<f32>, k: u32) -> f32 {
+    let t = map_targets[k];
+    var p = ((q - map_params.origin) + (q_lo - map_params.origin_lo)) * map_params.inv_res;
+    var d = t.position - p;
+    if (PLANAR) {
+        p.z = 0.0;
+        d.z = 0.0;
+    }
+    let l = length(d);
+    if (!(l > t.radius && l <= map_params.range_cells)) {
+        return 0.0;
+    }
+    let u = d / l;
+    let rays = map_params.rays;
+    var blocked = 0u;
+    if (PLANAR) {
+        let n = vec3<f32>(-u.y, u.x, 0.0);
+        for (var i = 0u; i < rays; i = i + 1u) {
+            let o = f32(2u * i + 1u) / f32(rays) - 1.0;
+            let s = vec3<f32>(t.position.xy + n.xy * (t.radius * o), 0.0);
+            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t));
+        }
+    } else {
+        // n1 = normalize(u x z), or x itself for a vertical view; n2 = u x n1.
+        let c = vec3<f32>(u.y, -u.x, 0.0);
+        let cl = length(c);
+        let n1 = select(c / max(cl, 1e-30), vec3<f32>(1.0, 0.0, 0.0), cl < 1e-6);
+        let n2 = cross(u, n1);
+        blocked = select(0u, 1u, ray_blocked(p, t.position, t));
+        let rim = 0.7 * t.radius;
+        for (var i = 1u; i < rays; i = i + 1u) {
+            let phi = 6.283185307179586 * f32(i - 1u) / f32(rays - 1u);
+            let s = t.position + (n1 * cos(phi) + n2 * sin(phi)) * rim;
+            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t));
+        }
+    }
+    return f32(blocked) / f32(rays);
+}
+
+// h of target k at four points (0 where `want` is false: no rays are cast there).
+fn hidden4(q: Points, k: u32, want: vec4<bool>) -> vec4<f32> {
+    var h = vec4<f32>(0.0);
+    if (want.x) {
+        h.x = hidden_fraction(vec3<f32>(q.x.x, q.y.x, q.z.x), vec3<f32>(q.x_lo.x, q.y_lo.x, q.z_lo.x), k);
+    }
+    if (want.y) {
+        h.y = hidden_fraction(vec3<f32>(q.x.y, q.y.y, q.z.y), vec3<f32>(q.x_lo.y, q.y_lo.y, q.z_lo.y), k);
+    }
+    if (want.z) {
+        h.z = hidden_fraction(vec3<f32>(q.x.z, q.y.z, q.z.z), vec3<f32>(q.x_lo.z, q.y_lo.z, q.z_lo.z), k);
+    }
+    if (want.w) {
+        h.w = hidden_fraction(vec3<f32>(q.x.w, q.y.w, q.z.w), vec3<f32>(q.x_lo.w, q.y_lo.w, q.z_lo.w), k);
+    }
+    return h;
+}
+
+// ln f_v = ln(1 + delta_v * h) (exactly 0 where h = 0).
+fn visibility_log(h: vec4<f32>) -> vec4<f32> {
+    return select(vec4<f32>(0.0), log(1.0 + map_params.delta * h), h > vec4<f32>(0.0));
+}
+
+// ln Psi_k at eight points: the marked factors (masks.wgsl) and, with a map, the visibility factor.
+fn target_log_psi8(qa: Points, qb: Points, k: u32, group_at: u32, redundancy_log: Halves) -> Halves {
+    let l = marked_target_log_psi8(qa, qb, k, group_at, redundancy_log);
+    if (!VISIBILITY) {
+        return l;
+    }
+    let all = vec4<bool>(true);
+    return Halves(l.a + visibility_log(hidden4(qa, k, all)), l.b + visibility_log(hidden4(qb, k, all)));
+}
