@@ -30,11 +30,14 @@ pub struct PlanOptions {
     /// `B`, the radius of the disc (2D) or ball (3D) around the pose, in metres.
     pub budget: f64,
     pub seed: u64,
+    /// With a map: the free space every candidate keeps around it, in metres (0: its own cell
+    /// free is enough).
+    pub clearance: f64,
 }
 
 impl Default for PlanOptions {
     fn default() -> Self {
-        PlanOptions { samples: DEFAULT_SAMPLES, budget: DEFAULT_BUDGET, seed: 0 }
+        PlanOptions { samples: DEFAULT_SAMPLES, budget: DEFAULT_BUDGET, seed: 0, clearance: 0.0 }
     }
 }
 
@@ -54,13 +57,20 @@ pub struct Plan {
     pub backend: String,
 }
 
-/// Whether a candidate position is allowed: inside the bounds and not strictly inside an occluder
-/// or a target (at its estimated position): a camera cannot stand inside an object.
+/// Whether a candidate position is allowed: inside the bounds, not strictly inside an occluder
+/// or a target (at its estimated position), and with a map in a free cell: a camera cannot stand
+/// inside an object.
 pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {
+    is_feasible_with(scene, p, 0.0)
+}
+
+/// [`is_feasible`], with every map cell within `clearance` of `p` free too.
+pub fn is_feasible_with(scene: &Scene, p: &Vec3, clearance: f64) -> bool {
     let outside = |centre: &Vec3, radius: f64| (p - centre).norm_squared() >= radius * radius;
     scene.bounds.contains(p, scene.dims)
         && scene.occluders.iter().all(|o| outside(&o.position, o.radius))
         && scene.targets.iter().all(|t| outside(&t.position, t.radius))
+        && scene.map.as_ref().is_none_or(|m| m.is_free_within(p, clearance))
 }
 
 fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> Viewpoint {
@@ -96,7 +106,7 @@ fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> V
 /// in a row ends its chunk, and fewer than `n` candidates come back (none if the region is empty);
 /// [`sample_candidates_checked`] makes that an error.
 pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
-    sample_chunks(scene, pose, budget, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
+    sample_chunks(scene, pose, budget, 0.0, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
 }
 
 /// The sampling chunks `chunks` of [`sample_candidates`]`(scene, pose, budget, n, seed)`, in order:
@@ -105,6 +115,7 @@ fn sample_chunks(
     scene: &Scene,
     pose: &Viewpoint,
     budget: f64,
+    clearance: f64,
     n: usize,
     seed: u64,
     chunks: std::ops::Range<usize>,
@@ -120,7 +131,7 @@ fn sample_chunks(
             'draws: while out.len() < len {
                 for _ in 0..MAX_REJECTIONS {
                     let v = draw(scene, pose, budget, &mut rng);
-                    if is_feasible(scene, &v.position) {
+                    if is_feasible_with(scene, &v.position, clearance) {
                         out.push(v);
                         continue 'draws;
                     }
@@ -154,7 +165,7 @@ fn check_budget(budget: f64) -> Result<()> {
 fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
     if drawn < n {
         return Err(PermapError::InvalidRequest(format!(
-            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds and outside the occluders is empty or too small",
+            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders and in the map's free cells (with the clearance) is empty or too small",
             pose.position.iter().take(scene.dims).collect::<Vec<_>>()
         )));
     }
@@ -248,7 +259,7 @@ pub fn plan_streamed(
     let mut drawn = 0;
     for first_chunk in (0..chunks).step_by(PLAN_BATCH_CHUNKS) {
         let range = first_chunk..(first_chunk + PLAN_BATCH_CHUNKS).min(chunks);
-        let cands = sample_chunks(scene, pose, options.budget, n, options.seed, range);
+        let cands = sample_chunks(scene, pose, options.budget, options.clearance, n, options.seed, range);
         if cands.is_empty() {
             continue;
         }

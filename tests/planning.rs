@@ -500,7 +500,7 @@ fn plan_from_pose_samples_with_the_options() {
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
     let s = scene(random_scene_json(2, 12));
     let pose = Viewpoint::planar(0.0, 0.0, 0.0);
-    let options = PlanOptions { samples: 300, budget: 2.0, seed: 4 };
+    let options = PlanOptions { samples: 300, budget: 2.0, seed: 4, ..PlanOptions::default() };
     let plan = planner::plan_from_pose(&mut ev, &s, &pose, &options, Task::Metric).unwrap();
     assert_eq!(plan.candidates, 300);
     let cands = planner::sample_candidates(&s, &pose, 2.0, 300, 4);
@@ -599,7 +599,7 @@ fn a_streamed_plan_equals_the_plan_of_the_whole_set() {
     let batch = PLAN_BATCH_CHUNKS * SAMPLING_CHUNK;
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
     for (n, seed) in [(1usize, 0u64), (5000, 1), (2 * batch + 777, 2)] {
-        let options = PlanOptions { samples: n, budget: 2.0, seed };
+        let options = PlanOptions { samples: n, budget: 2.0, seed, ..PlanOptions::default() };
         let cands = planner::sample_candidates_checked(&s, &pose, options.budget, n, seed).unwrap();
         let (want, want_u) = planner::plan_with_utilities(&mut ev, &s, &cands, Task::Metric).unwrap();
         let (mut seen, mut utilities) = (Vec::new(), Vec::new());
@@ -621,7 +621,7 @@ fn a_streamed_plan_equals_the_plan_of_the_whole_set() {
     }
     // An observer's error stops the plan.
     let mut fail = |_: &PlanBatch<'_>| -> permap::Result<()> { Err(PermapError::InvalidRequest("stop".into())) };
-    let options = PlanOptions { samples: 10, budget: 2.0, seed: 0 };
+    let options = PlanOptions { samples: 10, budget: 2.0, seed: 0, ..PlanOptions::default() };
     assert!(planner::plan_streamed(&mut ev, &s, &pose, &options, Task::Metric, Some((&mut fail, false))).is_err());
 }
 

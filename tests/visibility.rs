@@ -7,9 +7,10 @@ mod common;
 use std::sync::Arc;
 
 use permap::model::visibility;
+use permap::planner::{self, PlanBatch};
 use permap::scene::{Cell, OccupancyMap};
 use permap::testkit::{verify, workloads};
-use permap::{BackendChoice, Evaluator, Scene, Task, Vec3, Viewpoint};
+use permap::{BackendChoice, Evaluator, PlanOptions, Scene, Task, Vec3, Viewpoint};
 
 /// A random scene with a random map, every factor off but visibility (so `ln Ψ = ln f_v`).
 fn map_scene(seed: u64, dims: usize) -> Scene {
@@ -120,5 +121,30 @@ fn a_target_behind_a_wall_is_hidden_and_one_in_the_open_is_not() {
         let u = ev.utilities(&scene, &[behind, open], Task::Metric).unwrap();
         assert!((u[0] - only_1).abs() <= 1e-5 * only_1.abs().max(1.0), "{name}: {} vs {only_1}", u[0]);
         assert!(u[1] > 0.0, "{name}: the open side sees target 0");
+    }
+}
+
+#[test]
+fn the_planner_never_proposes_a_view_inside_a_wall() {
+    let scene = wall_scene();
+    let map = scene.map.clone().unwrap();
+    let pose = Viewpoint::planar(4.1, 3.0, 0.0);
+    let mut ev = common::gpu::cpu_evaluator();
+    for clearance in [0.0, 0.25] {
+        let options = PlanOptions { samples: 20_000, budget: 1.5, seed: 3, clearance };
+        let mut seen = Vec::new();
+        let mut keep = |batch: &PlanBatch<'_>| {
+            seen.extend_from_slice(batch.candidates);
+            Ok(())
+        };
+        let plan = planner::plan_streamed(&mut ev, &scene, &pose, &options, Task::Metric, Some((&mut keep, false))).unwrap();
+        assert_eq!(seen.len(), 20_000);
+        for c in seen.iter().chain([&plan.view]) {
+            assert!(map.is_free_within(&c.position, clearance), "{:?} is in or within {clearance} m of a wall", c.position);
+            // The wall is x ∈ [4, 4.2), y < 4.5: a candidate keeps the clearance from it.
+            let gap_x = (4.0 - c.position.x).max(c.position.x - 4.2).max(0.0);
+            let gap_y = (c.position.y - 4.5).max(0.0);
+            assert!(gap_x.hypot(gap_y) >= clearance, "{:?}", c.position);
+        }
     }
 }

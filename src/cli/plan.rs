@@ -31,6 +31,10 @@ pub struct PlanArgs {
     /// The travel budget: candidates lie within this distance of the pose (metres).
     #[arg(long, default_value_t = planner::DEFAULT_BUDGET)]
     pub budget: f64,
+
+    /// With a map: the free space every sampled candidate keeps around it (metres).
+    #[arg(long, default_value_t = 0.0, value_parser = non_negative_metres)]
+    pub clearance: f64,
     /// The seed of the candidate sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -118,7 +122,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             }
             // Sampled in batches, so that any --samples runs in constant memory; the utilities are
             // written row by row as they come.
-            let options = PlanOptions { samples: args.samples, budget: args.budget, seed: args.seed };
+            let options = PlanOptions { samples: args.samples, budget: args.budget, seed: args.seed, clearance: args.clearance };
             let progress = Progress::new(args.samples);
             let want_utilities = utilities.is_some();
             let mut observe = |batch: &PlanBatch<'_>| -> permap::Result<()> {
@@ -207,5 +211,12 @@ impl Progress {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
+    }
+}
+
+fn non_negative_metres(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a finite distance >= 0 (metres)")),
     }
 }

@@ -120,6 +120,45 @@ impl OccupancyMap {
         self.cell_of(p).is_some_and(|[i, j, k]| self.cell(i, j, k) == Cell::Free)
     }
 
+    /// Whether every cell within `clearance` of `p` (and the one holding it) is free.
+    pub fn is_free_within(&self, p: &Vec3, clearance: f64) -> bool {
+        if !self.is_free_at(p) {
+            return false;
+        }
+        if clearance <= 0.0 {
+            return true;
+        }
+        let r = self.resolution;
+        let mut lo = [0i64; 3];
+        let mut hi = [0i64; 3];
+        for a in 0..self.dims {
+            lo[a] = ((p[a] - clearance - self.origin[a]) / r).floor() as i64;
+            hi[a] = ((p[a] + clearance - self.origin[a]) / r).floor() as i64;
+        }
+        for k in lo[2]..=hi[2] {
+            for j in lo[1]..=hi[1] {
+                for i in lo[0]..=hi[0] {
+                    let c = [i, j, k];
+                    // The distance from p to the cell's box.
+                    let mut d2 = 0.0;
+                    for a in 0..self.dims {
+                        let min = self.origin[a] + c[a] as f64 * r;
+                        let gap = (min - p[a]).max(p[a] - (min + r)).max(0.0);
+                        d2 += gap * gap;
+                    }
+                    if d2 >= clearance * clearance {
+                        continue;
+                    }
+                    let inside = (0..self.dims).all(|a| c[a] >= 0 && (c[a] as usize) < self.size[a]);
+                    if !inside || self.cell(i as usize, j as usize, k as usize) != Cell::Free {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    }
+
     /// The box the map covers.
     pub fn extent(&self) -> Bounds {
         let mut max = self.origin;
