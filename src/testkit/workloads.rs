@@ -284,3 +284,126 @@ pub fn with_random_map(mut scene: Scene, seed: u64) -> Scene {
     scene.factors.visibility.rays = if rng.random_bool(0.5) { None } else { Some(rng.random_range(1..12)) };
     scene
 }
+
+/// Seed of the maps workload.
+pub const MAPS_SEED: u64 = 2026;
+
+/// The maps workload (issue 13's benchmark): a 30 m × 15 m floor at 5 cm (600 × 300 cells) of
+/// 5 m rooms with 10 cm walls, a 1 m door in each wall, furniture blocks, and 10 targets in free
+/// space; only the visibility factor is on (`K = 8`), so ln Ψ times the ray casting.
+pub fn maps_scene(seed: u64) -> Scene {
+    use crate::scene::{Cell, OccupancyMap};
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (nx, ny, res) = (600usize, 300usize, 0.05);
+    let mut cells = vec![Cell::Free; nx * ny];
+    let fill = |cells: &mut [Cell], x0: usize, y0: usize, x1: usize, y1: usize| {
+        for j in y0..y1.min(ny) {
+            for i in x0..x1.min(nx) {
+                cells[j * nx + i] = Cell::Occupied;
+            }
+        }
+    };
+    // Outer walls, then the room walls every 100 cells with a 20-cell door at a random place.
+    fill(&mut cells, 0, 0, nx, 2);
+    fill(&mut cells, 0, ny - 2, nx, ny);
+    fill(&mut cells, 0, 0, 2, ny);
+    fill(&mut cells, nx - 2, 0, nx, ny);
+    for wx in (100..nx).step_by(100) {
+        for room in 0..ny / 100 {
+            let door = room * 100 + rng.random_range(10..70);
+            fill(&mut cells, wx - 1, room * 100, wx + 1, door);
+            fill(&mut cells, wx - 1, door + 20, wx + 1, (room + 1) * 100);
+        }
+    }
+    for wy in (100..ny).step_by(100) {
+        for room in 0..nx / 100 {
+            let door = room * 100 + rng.random_range(10..70);
+            fill(&mut cells, room * 100, wy - 1, door, wy + 1);
+            fill(&mut cells, door + 20, wy - 1, (room + 1) * 100, wy + 1);
+        }
+    }
+    // Furniture: two blocks per room.
+    for ry in 0..ny / 100 {
+        for rx in 0..nx / 100 {
+            for _ in 0..2 {
+                let (w, h) = (rng.random_range(8..30), rng.random_range(8..30));
+                let x0 = rx * 100 + rng.random_range(5..95 - w);
+                let y0 = ry * 100 + rng.random_range(5..95 - h);
+                fill(&mut cells, x0, y0, x0 + w, y0 + h);
+            }
+        }
+    }
+    let map = OccupancyMap::new(2, [nx, ny, 1], Vec3::zeros(), res, cells).expect("the maps workload's map is valid");
+    let bounds = map.extent();
+    let mut targets = Vec::new();
+    while targets.len() < 10 {
+        let p = Vec3::new(rng.random_range(0.5..29.5), rng.random_range(0.5..14.5), 0.0);
+        if map.is_free_within(&p, 0.3) {
+            let mut covariance = identity_block(2) * 0.3;
+            covariance[(0, 1)] = 0.05;
+            covariance[(1, 0)] = 0.05;
+            targets.push(Target { position: p, radius: 0.2, covariance, class_probs: Some(vec![0.5, 0.3, 0.2]) });
+        }
+    }
+    let mut factors = FactorConfig::default().with_families(false, false, false);
+    factors.visibility.enabled = true;
+    factors.visibility.rays = Some(8);
+    let scene = Scene {
+        dims: 2,
+        bounds,
+        targets,
+        occluders: Vec::new(),
+        lights: Vec::new(),
+        previous_poses: Vec::new(),
+        factors,
+        sensor: SensorConfig::default(),
+        map: Some(std::sync::Arc::new(map)),
+    };
+    scene.validate("<maps workload>").expect("the maps workload is a valid scene");
+    scene
+}
+
+/// `n` seeded candidates of the maps workload: uniform in the free cells, any heading.
+pub fn maps_candidates(scene: &Scene, n: usize, seed: u64) -> Vec<Viewpoint> {
+    let map = scene.map.as_ref().expect("a maps scene has a map");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let e = map.extent();
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        let p = Vec3::new(rng.random_range(e.min.x..e.max.x), rng.random_range(e.min.y..e.max.y), 0.0);
+        if map.is_free_at(&p) {
+            out.push(Viewpoint { position: p, yaw: rng.random_range(0.0..std::f64::consts::TAU), pitch: 0.0 });
+        }
+    }
+    out
+}
+
+/// Rays cast and cells visited by the visibility factor for `cands` (every pair with its target in
+/// range; a ray stops at its first blocking cell), counted with the reference traversal.
+pub fn visibility_work(scene: &Scene, cands: &[Viewpoint]) -> (u64, u64) {
+    use crate::model::visibility::{ray_targets, traverse};
+    let map = scene.map.as_ref().expect("a maps scene has a map");
+    let (mut rays, mut steps) = (0u64, 0u64);
+    for c in cands {
+        for k in 0..scene.targets.len() {
+            let Some(points) = ray_targets(scene, k, &c.position) else {
+                continue;
+            };
+            for s in &points {
+                rays += 1;
+                let mut blocked_seen = false;
+                traverse(map, &c.position, s, |cell| {
+                    steps += 1;
+                    let inside = (0..2).all(|a| cell[a] >= 0 && (cell[a] as usize) < map.size[a]);
+                    let blocks = !inside || map.blocks(map.cell(cell[0] as usize, cell[1] as usize, 0));
+                    let centre = map.cell_center(cell[0].max(0) as usize, cell[1].max(0) as usize, 0);
+                    let own = (centre - scene.targets[k].position).norm()
+                        <= scene.targets[k].radius + map.resolution * std::f64::consts::SQRT_2 / 2.0;
+                    blocked_seen = blocks && !own;
+                    blocked_seen
+                });
+            }
+        }
+    }
+    (rays, steps)
+}

@@ -12,7 +12,9 @@ use std::time::Instant;
 use serde::Serialize;
 
 use permap::testkit::Phases;
-use permap::testkit::workloads::{STANDARD_SEED, factors_per_pair, standard_candidates, standard_scene};
+use permap::testkit::workloads::{
+    MAPS_SEED, STANDARD_SEED, factors_per_pair, maps_candidates, maps_scene, standard_candidates, standard_scene, visibility_work,
+};
 use permap::{BackendChoice, Evaluator, Grid, Result, Scene, TargetSelection, Task};
 
 /// A benchmark workload.
@@ -27,6 +29,10 @@ pub enum Workload {
     Grid2d,
     /// `ln Ψ` of one target on a 3D grid of `size` cells.
     Grid3d,
+    /// The maps workload: `ln Ψ` with the visibility factor for every (candidate, target) pair.
+    MapsPsi,
+    /// The maps workload: the metric utility with the visibility factor and the argmax.
+    MapsUtility,
 }
 
 /// One measurement: the median of `repeats` timed runs after a warm-up.
@@ -40,6 +46,12 @@ pub struct Row {
     pub factor_evals_per_s: f64,
     pub items_per_s: f64,
     pub repeats: usize,
+    /// Maps rows: rays cast and grid cells visited per second (counted on every 100th candidate
+    /// with the reference traversal and scaled).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays_per_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cell_steps_per_s: Option<f64>,
     /// GPU rows: the median of each phase over `repeats` further calls with phase timing on
     /// (those calls wait for the device between phases, so the phases may sum to more than
     /// `seconds`).
@@ -76,7 +88,14 @@ impl Default for BenchConfig {
             grid2d_sides: vec![512, 2048],
             grid3d_sides: vec![128, 256],
             paths: vec![BackendChoice::Reference, BackendChoice::Cpu, BackendChoice::Gpu],
-            workloads: vec![Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d],
+            workloads: vec![
+                Workload::Psi,
+                Workload::Utility,
+                Workload::Grid2d,
+                Workload::Grid3d,
+                Workload::MapsPsi,
+                Workload::MapsUtility,
+            ],
             repeats: 5,
             reference_limit: 1_000_000,
         }
@@ -169,6 +188,8 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
             factor_evals_per_s: evals / seconds,
             items_per_s: size as f64 / seconds,
             repeats,
+            rays_per_s: None,
+            cell_steps_per_s: None,
             phases,
         };
         log(&format!(
@@ -230,6 +251,10 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
         }
     }
 
+    if config.workloads.contains(&Workload::MapsPsi) || config.workloads.contains(&Workload::MapsUtility) {
+        maps_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
+    }
+
     let grids: Vec<(Workload, &Scene, Grid)> = config
         .grid2d_sides
         .iter()
@@ -261,6 +286,63 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     }
 
     Ok(Report { machine: machine_description(), adapter, date: today(), rows })
+}
+
+/// The row pusher of [`run`].
+type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
+
+/// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
+/// and cell steps each call takes.
+fn maps_rows(
+    config: &BenchConfig,
+    evaluators: &mut [(BackendChoice, Evaluator)],
+    rows: &mut Vec<Row>,
+    log: &mut dyn FnMut(&str),
+    push: &Push<'_>,
+) -> Result<()> {
+    let scene = maps_scene(MAPS_SEED);
+    let nt = scene.targets.len();
+    for &n in &config.candidate_sizes {
+        let cands = maps_candidates(&scene, n, MAPS_SEED);
+        let sample: Vec<_> = cands.iter().step_by(100).copied().collect();
+        let (rays, steps) = visibility_work(&scene, &sample);
+        let scale = n as f64 / sample.len().max(1) as f64;
+        let (rays, steps) = (rays as f64 * scale, steps as f64 * scale);
+        log(&format!(
+            "maps workload, {n} candidates: about {rays:.3e} rays and {steps:.3e} cell steps per ln Ψ call (counted on every 100th candidate)"
+        ));
+        for (path, ev) in evaluators.iter_mut() {
+            let path = *path;
+            if path == BackendChoice::Reference && n * nt > config.reference_limit {
+                continue;
+            }
+            for workload in [Workload::MapsPsi, Workload::MapsUtility] {
+                if !config.workloads.contains(&workload) {
+                    continue;
+                }
+                let mut out = Vec::new();
+                let mut call = |ev: &mut Evaluator| {
+                    if workload == Workload::MapsPsi {
+                        ev.log_psi_candidates_into(&scene, &cands, &mut out)?;
+                        std::hint::black_box(&out);
+                    } else {
+                        std::hint::black_box(ev.best(&scene, &cands, Task::Metric)?);
+                    }
+                    Ok(())
+                };
+                let s = median_seconds(config.repeats, || call(ev))?;
+                let phases = median_phases(ev, config.repeats, &mut call)?;
+                push(rows, log, path, workload, n, s, (n * nt) as f64, phases);
+                if workload == Workload::MapsPsi {
+                    let row = rows.last_mut().expect("just pushed");
+                    row.rays_per_s = Some(rays / s);
+                    row.cell_steps_per_s = Some(steps / s);
+                    log(&format!("          {:.3e} rays/s, {:.3e} cell steps/s", rays / s, steps / s));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Ratios between paths measured in the same run: for each (workload, size), `reference / cpu`,
