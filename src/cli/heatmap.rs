@@ -1,8 +1,9 @@
 //! The heatmap PNG: a 2D field over the scene's bounds in viridis, a colour bar with labelled
-//! ticks, axes in metres, and the scene drawn on top (targets, occluders, lights, previous poses).
+//! ticks, axes in metres, the scene's map under the field, and the scene drawn on top (targets,
+//! occluders, lights, previous poses).
 
 use anyhow::{Result, anyhow};
-use permap::scene::{Light, Scene, Vec3, Viewpoint};
+use permap::scene::{Cell, Light, Scene, Vec3, Viewpoint};
 use permap::sim::plot_style::{FONT_FAMILY, register_fonts};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -115,7 +116,8 @@ fn draw(root: &DrawingArea<BitMapBackend, Shift>, map: &Heatmap, map_w: u32) -> 
         let y = f.y.1 - (py as f64 + 0.5) / h as f64 * (f.y.1 - f.y.0);
         for px in 0..w {
             let x = f.x.0 + (px as f64 + 0.5) / w as f64 * (f.x.1 - f.x.0);
-            pixels.draw_pixel((px, py), &colour_of(f.sample(x, y), lo, hi))?;
+            let colour = colour_of(f.sample(x, y), lo, hi);
+            pixels.draw_pixel((px, py), &with_occupancy(map.scene, x, y, colour))?;
         }
     }
     chart
@@ -164,6 +166,21 @@ fn draw(root: &DrawingArea<BitMapBackend, Shift>, map: &Heatmap, map_w: u32) -> 
         .label_style(font(13))
         .draw()?;
     Ok(())
+}
+
+/// A 2D scene's map drawn under the field at its own resolution: occupied cells black, unknown
+/// ones (and space outside the map) the field's colour half mixed with grey, free ones the field.
+fn with_occupancy(scene: &Scene, x: f64, y: f64, colour: RGBColor) -> RGBColor {
+    let Some(m) = scene.map.as_ref().filter(|m| m.dims == 2) else {
+        return colour;
+    };
+    let cell = m.cell_of(&Vec3::new(x, y, 0.0)).map(|[i, j, _]| m.cell(i, j, 0)).unwrap_or(Cell::Unknown);
+    let grey = |c: u8| ((c as u16 + 128) / 2) as u8;
+    match cell {
+        Cell::Free => colour,
+        Cell::Occupied => BLACK,
+        Cell::Unknown => RGBColor(grey(colour.0), grey(colour.1), grey(colour.2)),
+    }
 }
 
 /// The corner of the map whose neighbourhood holds the fewest scene objects (for the legend).
