@@ -436,6 +436,32 @@ fn experiment_writes_its_files() {
 }
 
 #[test]
+fn experiment_world_maps_runs_the_map_methods_and_circles_stay_the_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let maps = dir.path().join("maps");
+    let stdout = ok(&["experiment", "--world", "maps", "--envs", "1", "--steps", "2", "--out", s(&maps)]);
+    assert!(stdout.contains("CompleteVisibility"), "{stdout}");
+    let summary = read_json(&maps.join("summary.json"));
+    assert_eq!(summary["config"]["world_kind"], "maps", "{summary}");
+    assert_eq!(summary["config"]["methods"], serde_json::json!(["Basic", "Visibility", "Complete", "CompleteVisibility"]));
+    for name in ["env_metric_Visibility.png", "env_semantic_CompleteVisibility.png"] {
+        png_size(&maps.join(name));
+    }
+    // Without --world: the paper's circles and its five methods.
+    let circles = dir.path().join("circles");
+    ok(&["experiment", "--task", "metric", "--envs", "1", "--steps", "1", "--no-plots", "--out", s(&circles)]);
+    let summary = read_json(&circles.join("summary.json"));
+    assert_eq!(summary["config"]["world_kind"], "circles");
+    assert_eq!(summary["config"]["methods"].as_array().unwrap().len(), 5);
+    // The visibility methods need a map.
+    let none = dir.path().join("none");
+    fails(&["experiment", "--methods", "Basic,Visibility", "--out", s(&none)], &["Visibility", "--world maps"]);
+    assert!(!none.exists(), "nothing is written for a refused configuration");
+    let bad = run(&["experiment", "--world", "hexagons", "--out", s(&none)]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("hexagons"));
+}
+
+#[test]
 fn demo_writes_everything_it_lists() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");

@@ -30,6 +30,7 @@ fn world_with(occluders: Vec<Occluder>) -> World {
         lights: vec![],
         start: Viewpoint::planar(1.0, 5.0, 0.0),
         classes: 3,
+        plan: None,
     }
 }
 

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use permap::BackendChoice;
-use permap::sim::{ExperimentConfig, Method, MethodSummary, Summary, TaskSelection};
+use permap::sim::{ExperimentConfig, Method, MethodSummary, Summary, TaskSelection, WorldKind};
 
 use crate::cli::output;
 
@@ -17,7 +17,12 @@ pub struct ExperimentArgs {
     /// Which tasks to run.
     #[arg(long, value_enum, default_value_t = TaskSelection::All)]
     pub task: TaskSelection,
-    /// Number of random environments (10 × 10 m, 10 targets, 10 occluders, 2 lights).
+    /// The environments: circles (the paper's: 10 × 10 m, 10 targets, 10 disc occluders, 2 lights)
+    /// or maps (10 × 10 m floor plans: rooms, walls with doors, furniture, 10 targets, 2 lights, and
+    /// their 5 cm occupancy map).
+    #[arg(long, value_enum, default_value_t = WorldKind::Circles)]
+    pub world: WorldKind,
+    /// Number of random environments.
     #[arg(long, default_value_t = 50)]
     pub envs: usize,
     /// Planning steps per run.
@@ -26,7 +31,9 @@ pub struct ExperimentArgs {
     /// The seed of the environments and of every random stream.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The methods, comma-separated: Basic, Occlusions, Light, PreviousPoses, Complete (default: all).
+    /// The methods, comma-separated: Basic, Occlusions, Light, PreviousPoses, Complete, and with
+    /// --world maps also Visibility and CompleteVisibility (default: the paper's five on circles;
+    /// Basic, Visibility, Complete, CompleteVisibility on maps).
     #[arg(long, value_delimiter = ',')]
     pub methods: Vec<String>,
     /// Candidates per planning step.
@@ -48,7 +55,7 @@ impl ExperimentArgs {
     /// The simulator's configuration for these arguments (checked).
     pub fn config(&self) -> Result<ExperimentConfig> {
         let methods = if self.methods.is_empty() {
-            Method::ALL.to_vec()
+            self.world.default_methods()
         } else {
             self.methods
                 .iter()
@@ -61,6 +68,7 @@ impl ExperimentArgs {
             steps: self.steps,
             seed: self.seed,
             methods,
+            world_kind: self.world,
             candidates: self.candidates,
             plots: !self.no_plots,
             backend: self.backend,
@@ -106,6 +114,8 @@ pub fn run_config(config: &ExperimentConfig, out: &Path, show_progress: bool) ->
 pub fn summary_table(summary: &Summary) -> String {
     let mut s = String::new();
     let f = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
+    // The method column: 14 wide, or the longest name.
+    let w = summary.tasks.iter().flat_map(|t| &t.methods).map(|m| m.method.name().len()).max().unwrap_or(0).max(14);
     for t in &summary.tasks {
         // The heading, and the names and final values of the task's two metrics.
         type Finals = fn(&MethodSummary) -> [Option<f64>; 2];
@@ -121,11 +131,11 @@ pub fn summary_table(summary: &Summary) -> String {
             permap::Task::Semantic => ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy]),
         };
         let [a, b] = names;
-        s.push_str(&format!("{heading}\n  {:<14} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));
+        s.push_str(&format!("{heading}\n  {:<w$} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));
         for m in &t.methods {
             let [x, y] = finals(m);
             s.push_str(&format!(
-                "  {:<14} {:>10} {:>10} {:>10} {:>10}\n",
+                "  {:<w$} {:>10} {:>10} {:>10} {:>10}\n",
                 m.method.name(),
                 f(x),
                 f(y),
@@ -144,8 +154,9 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     let start = std::time::Instant::now();
     let summary = run_config(&config, &args.out, true)?;
     println!(
-        "experiment: {} environments × {} steps × {} methods, seed {} ({:.1} s; planner: {})",
+        "experiment: {} environments{} × {} steps × {} methods, seed {} ({:.1} s; planner: {})",
         config.envs,
+        if config.world_kind == WorldKind::Maps { " (floor plans)" } else { "" },
         config.steps,
         config.methods.len(),
         config.seed,

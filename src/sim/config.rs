@@ -6,11 +6,13 @@ use std::str::FromStr;
 
 use crate::error::{PermapError, Result};
 use crate::scene::{FactorConfig, SensorConfig};
+use crate::sim::floorplan::FloorPlanConfig;
 use crate::sim::truth::TruthModel;
 use crate::sim::world::WorldConfig;
 use crate::vocab::{BackendChoice, Task};
 
-/// The paper's ablations: which factor families a method uses, in planning and in fusion.
+/// The paper's ablations, and the map's visibility factor alone and with them: which factor
+/// families a method uses, in planning and in fusion.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Method {
     /// Ψ ≡ 1.
@@ -18,36 +20,64 @@ pub enum Method {
     Occlusions,
     Light,
     PreviousPoses,
-    /// All three families.
+    /// The visibility factor of the scene's map alone (MAPS.md); needs a map (`--world maps`).
+    Visibility,
+    /// The paper's three families.
     Complete,
+    /// The paper's three families and the visibility factor; needs a map (`--world maps`).
+    CompleteVisibility,
 }
 
 impl Method {
-    /// All methods, in the paper's order.
+    /// The paper's five methods, in its order (the default on the circle worlds).
     pub const ALL: [Method; 5] = [Method::Basic, Method::Occlusions, Method::Light, Method::PreviousPoses, Method::Complete];
 
-    /// The name used in files (`Basic`, `Occlusions`, `Light`, `PreviousPoses`, `Complete`).
+    /// The default methods on the floor-plan worlds (`--world maps`).
+    pub const MAPS: [Method; 4] = [Method::Basic, Method::Visibility, Method::Complete, Method::CompleteVisibility];
+
+    /// Every method.
+    pub const EVERY: [Method; 7] = [
+        Method::Basic,
+        Method::Occlusions,
+        Method::Light,
+        Method::PreviousPoses,
+        Method::Visibility,
+        Method::Complete,
+        Method::CompleteVisibility,
+    ];
+
+    /// The name used in files (`Basic`, `Occlusions`, `Light`, `PreviousPoses`, `Visibility`,
+    /// `Complete`, `CompleteVisibility`).
     pub fn name(self) -> &'static str {
         match self {
             Method::Basic => "Basic",
             Method::Occlusions => "Occlusions",
             Method::Light => "Light",
             Method::PreviousPoses => "PreviousPoses",
+            Method::Visibility => "Visibility",
             Method::Complete => "Complete",
+            Method::CompleteVisibility => "CompleteVisibility",
         }
     }
 
+    /// Whether the method uses the visibility factor, which needs the scene's map.
+    pub fn uses_map(self) -> bool {
+        matches!(self, Method::Visibility | Method::CompleteVisibility)
+    }
+
     /// The method's factor switches, with the paper's parameters (δ_o = 3, δ_l = 2, w_l = 3,
-    /// δ_p = 3, σ_p = 0.1).
+    /// δ_p = 3, σ_p = 0.1) and MAPS.md's for visibility (δ_v = 3, K = 8 rays).
     pub fn factors(self) -> FactorConfig {
         let (o, l, p) = match self {
-            Method::Basic => (false, false, false),
+            Method::Basic | Method::Visibility => (false, false, false),
             Method::Occlusions => (true, false, false),
             Method::Light => (false, true, false),
             Method::PreviousPoses => (false, false, true),
-            Method::Complete => (true, true, true),
+            Method::Complete | Method::CompleteVisibility => (true, true, true),
         };
-        FactorConfig::default().with_families(o, l, p)
+        let mut f = FactorConfig::default().with_families(o, l, p);
+        f.visibility.enabled = self.uses_map();
+        f
     }
 }
 
@@ -62,11 +92,50 @@ impl FromStr for Method {
     /// Case-insensitive; `previous-poses`, `previous_poses` and `previousposes` all work.
     fn from_str(s: &str) -> Result<Method> {
         let key: String = s.chars().filter(|c| c.is_ascii_alphanumeric()).collect::<String>().to_ascii_lowercase();
-        Method::ALL.into_iter().find(|m| m.name().to_ascii_lowercase() == key).ok_or_else(|| {
+        Method::EVERY.into_iter().find(|m| m.name().to_ascii_lowercase() == key).ok_or_else(|| {
             PermapError::InvalidRequest(format!(
-                "unknown method {s:?}; expected Basic, Occlusions, Light, PreviousPoses or Complete"
+                "unknown method {s:?}; expected Basic, Occlusions, Light, PreviousPoses, Visibility, Complete or CompleteVisibility"
             ))
         })
+    }
+}
+
+/// Which random environments an experiment runs in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum WorldKind {
+    /// The paper's: disc occluders in an open square ([`crate::sim::World::generate`]).
+    #[default]
+    Circles,
+    /// Floor plans: rooms, walls with doors and furniture, with their occupancy map
+    /// ([`crate::sim::floorplan`]).
+    Maps,
+}
+
+impl WorldKind {
+    pub const ALL: [WorldKind; 2] = [WorldKind::Circles, WorldKind::Maps];
+
+    /// The name the command line, `summary.json` and [`FromStr`] use.
+    pub fn name(self) -> &'static str {
+        match self {
+            WorldKind::Circles => "circles",
+            WorldKind::Maps => "maps",
+        }
+    }
+
+    /// The methods an experiment in these worlds runs unless told.
+    pub fn default_methods(self) -> Vec<Method> {
+        match self {
+            WorldKind::Circles => Method::ALL.to_vec(),
+            WorldKind::Maps => Method::MAPS.to_vec(),
+        }
+    }
+}
+
+impl FromStr for WorldKind {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<WorldKind> {
+        crate::vocab::parse_named(&WorldKind::ALL, WorldKind::name, s, "world")
     }
 }
 
@@ -150,7 +219,13 @@ pub struct ExperimentConfig {
     /// `1/(r² σ_b²)` explodes and the range-bearing EKF is inconsistent even with an exact noise
     /// model (measured: average NEES 83 after 50 steps with γ ≡ 1 and no stand-off).
     pub standoff: f64,
+    /// The kind of environment: the paper's circles (default) or floor plans.
+    pub world_kind: WorldKind,
+    /// The environment generator's parameters (for floor plans: the side, targets, lights and
+    /// classes; its occluder fields are not used).
     pub world: WorldConfig,
+    /// The floor-plan generator's parameters (`world_kind = Maps` only).
+    pub floorplan: FloorPlanConfig,
     pub truth: TruthModel,
     /// The planner's sensor model (range 5 m, 69° field of view, σ_d = 0.3, σ_b = 0.1).
     pub sensor: SensorConfig,
@@ -175,7 +250,9 @@ impl Default for ExperimentConfig {
             candidates: 100,
             budget: 2.0,
             standoff: 1.0,
+            world_kind: WorldKind::default(),
             world: WorldConfig::default(),
+            floorplan: FloorPlanConfig::default(),
             truth: TruthModel::default(),
             sensor: SensorConfig::default(),
             prior_sigma: 0.5,
@@ -212,13 +289,23 @@ impl ExperimentConfig {
         if self.world.targets == 0 {
             return bad("an environment needs at least one target".into());
         }
+        if self.world_kind == WorldKind::Circles
+            && let Some(m) = self.methods.iter().find(|m| m.uses_map())
+        {
+            return bad(format!(
+                "method {m} uses the map's visibility factor, and the circle worlds have no map: run it with --world maps"
+            ));
+        }
+        if self.world_kind == WorldKind::Maps {
+            self.floorplan.check(&self.world)?;
+        }
         Ok(())
     }
 
     /// The configuration as JSON (the `config` member of `summary.json`).
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.sensor;
-        serde_json::json!({
+        let mut json = serde_json::json!({
             "task": self.task.name(),
             "envs": self.envs,
             "steps": self.steps,
@@ -236,6 +323,19 @@ impl ExperimentConfig {
             },
             "factors": { "delta_o": 3.0, "delta_l": 2.0, "w_l": 3.0, "delta_p": 3.0, "sigma_p": 0.1, "occlusion_width": "2*(r_target + r_occluder)" },
             "planner": self.planner_description(),
-        })
+        });
+        json["world_kind"] = self.world_kind.name().into();
+        if self.world_kind == WorldKind::Maps {
+            // The floor plans use neither the disc occluders nor their radii.
+            if let Some(world) = json["world"].as_object_mut() {
+                world.remove("occluders");
+                world.remove("occluder_radius");
+            }
+            json["floorplan"] = serde_json::to_value(self.floorplan).unwrap_or_default();
+            json["factors"]["delta_v"] = 3.0.into();
+            json["factors"]["visibility_rays"] = 8.into();
+            json["factors"]["occluders"] = "discs covering each wall and furniture block (floorplan.disc_pitch)".into();
+        }
+        json
     }
 }

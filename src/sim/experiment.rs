@@ -25,7 +25,8 @@ use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
-use crate::sim::config::{ExperimentConfig, Method, planner_backend};
+use crate::sim::config::{ExperimentConfig, Method, WorldKind, planner_backend};
+use crate::sim::floorplan;
 use crate::sim::records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 use crate::sim::stats::nees_interval;
 use crate::sim::truth::Detection;
@@ -44,7 +45,10 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
     let choice = planner_backend(config.backend, config.candidates);
     let evaluators: Vec<Mutex<Evaluator>> =
         (0..rayon::current_num_threads()).map(|_| Evaluator::new(choice).map(Mutex::new)).collect::<Result<_>>()?;
-    let worlds = World::generate_many(&config.world, config.seed, config.envs)?;
+    let worlds = match config.world_kind {
+        WorldKind::Circles => World::generate_many(&config.world, config.seed, config.envs)?,
+        WorldKind::Maps => floorplan::generate_many(&config.world, &config.floorplan, config.seed, config.envs)?,
+    };
     let mut jobs = Vec::new();
     for task in config.task.tasks() {
         for &method in &config.methods {
@@ -153,7 +157,7 @@ fn run_one(
     records.push(with_metrics(blank.clone(), world, &estimators));
     for step in 1..=config.steps {
         let scene = scene_for(world, &estimators, &path, factors, sensor);
-        let cands = candidates(config, &scene, &pose, env, step);
+        let cands = candidates(config, world, &scene, &pose, env, step);
         let (index, utility) = if cands.is_empty() {
             (usize::MAX, 0.0)
         } else {
@@ -234,8 +238,16 @@ fn run_one(
 }
 
 /// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off
-/// from every target estimate: drawn in rounds of 4× the count, the first feasible ones kept.
-fn candidates(config: &ExperimentConfig, scene: &Scene, pose: &Viewpoint, env: usize, step: usize) -> Vec<Viewpoint> {
+/// from every target estimate and, in a floor plan, reachable in a straight line ([`World::can_move`]):
+/// drawn in rounds of 4× the count, the first feasible ones kept.
+fn candidates(
+    config: &ExperimentConfig,
+    world: &World,
+    scene: &Scene,
+    pose: &Viewpoint,
+    env: usize,
+    step: usize,
+) -> Vec<Viewpoint> {
     let far_enough = |c: &Viewpoint| {
         scene.targets.iter().all(|t| {
             let d = t.position - c.position;
@@ -246,7 +258,12 @@ fn candidates(config: &ExperimentConfig, scene: &Scene, pose: &Viewpoint, env: u
     for round in 0..8u64 {
         let seed = mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round]);
         let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
-        out.extend(drawn.into_iter().filter(|c| far_enough(c)).take(config.candidates - out.len()));
+        out.extend(
+            drawn
+                .into_iter()
+                .filter(|c| far_enough(c) && world.can_move(&pose.position, &c.position))
+                .take(config.candidates - out.len()),
+        );
         if out.len() == config.candidates {
             break;
         }

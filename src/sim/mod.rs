@@ -3,11 +3,13 @@
 //! feature, PNG) outputs.
 //!
 //! The order of the data: [`config`] → [`world`] and [`truth`] → [`experiment`] (the runs) →
-//! [`records`] (with [`stats`]) → [`output`] and `plots`. Entry point: [`run_experiment`] (or
+//! [`records`] (with [`stats`]) → [`output`] and `plots`; [`floorplan`] draws the worlds of
+//! `--world maps`. Entry point: [`run_experiment`] (or
 //! [`simulate`] to keep the results in memory).
 
 pub mod config;
 pub mod experiment;
+pub mod floorplan;
 pub mod output;
 #[cfg(feature = "plots")]
 pub mod plot_style;
@@ -18,7 +20,7 @@ pub mod stats;
 pub mod truth;
 pub mod world;
 
-pub use config::{ExperimentConfig, Method, TaskSelection};
+pub use config::{ExperimentConfig, Method, TaskSelection, WorldKind};
 pub use experiment::{Progress, run_experiment, simulate};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use world::{World, WorldConfig};

@@ -11,6 +11,7 @@ use plotters::prelude::*;
 
 use crate::error::{PermapError, Result};
 use crate::sim::config::Method;
+use crate::sim::floorplan::Rect;
 use crate::sim::plot_style::{FONT_FAMILY, register_fonts};
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, step_means};
 use crate::sim::world::World;
@@ -27,7 +28,9 @@ pub fn method_colour(m: Method) -> RGBColor {
         Method::Occlusions => RGBColor(31, 119, 180),
         Method::Light => RGBColor(255, 127, 14),
         Method::PreviousPoses => RGBColor(44, 160, 44),
+        Method::Visibility => RGBColor(148, 103, 189),
         Method::Complete => RGBColor(20, 20, 20),
+        Method::CompleteVisibility => RGBColor(23, 190, 207),
     }
 }
 
@@ -295,7 +298,7 @@ fn ellipse(cx: f64, cy: f64, a: f64, b: f64, c: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// A picture of `world` with one run's path and final estimates.
+/// A picture of `world` (its floor plan too) with one run's path and final estimates.
 pub fn environment_plot(path: &Path, world: &World, trace: &RunTrace) -> Result<()> {
     register_fonts();
     let root = BitMapBackend::new(path, (800, 840)).into_drawing_area();
@@ -324,6 +327,20 @@ fn draw_environment(
         ($x:expr) => {
             $x.map(|_| ()).map_err(|err| err.to_string())
         };
+    }
+    // A floor plan: walls (dark grey), furniture (brown), and, for a method with the occlusion
+    // family, the discs it sees in their place (grey outlines).
+    if let Some(plan) = &world.plan {
+        let rect = |r: &Rect, c: RGBColor| Rectangle::new([(r.min[0], r.min[1]), (r.max[0], r.max[1])], c.filled());
+        if trace.method.factors().occlusion.enabled {
+            e!(chart.draw_series(plan.discs.iter().map(|o| {
+                let mut ring = disc(o.position.x, o.position.y, o.radius);
+                ring.push(ring[0]);
+                PathElement::new(ring, RGBColor(170, 170, 170))
+            })))?;
+        }
+        e!(chart.draw_series(plan.walls.iter().map(|r| rect(r, RGBColor(60, 60, 60)))))?;
+        e!(chart.draw_series(plan.furniture.iter().map(|r| rect(r, RGBColor(150, 100, 60)))))?;
     }
     // Occluders (black), lights (yellow).
     e!(chart

@@ -9,7 +9,9 @@
 //!   `φ_t ± asin(r_t/d_t)`; an occluder whose centre is nearer than the target's hides the part of
 //!   that interval covered by its own bearing interval. Its *hidden fraction* `h_j ∈ [0, 1]` is the
 //!   covered length over the target's. The union over occluders decides *fully hidden* (never
-//!   detected). A robot inside an occluder sees nothing through it.
+//!   detected). A robot inside an occluder sees nothing through it. In a floor plan the walls and
+//!   furniture blocks are occluders in the same way, with their exact rectangles: a block hides the
+//!   target's bearings inside its own angular span when it is the nearer of the two along them.
 //! * **Back-lighting**: a target is back-lit by a light when the robot is in the cone behind the
 //!   target as the light sees it (the target between the robot and the light): the angle between
 //!   `q − t` and `t − L` is at most `backlight_half_angle`.
@@ -34,6 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::scene::{SensorConfig, Vec3, Viewpoint};
+use crate::sim::floorplan::Rect;
 use crate::sim::world::World;
 
 /// The parameters of the ground truth (see the module docs for the formulas).
@@ -207,6 +210,14 @@ pub fn occlusion_fractions(world: &World, k: usize, q: &Vec3) -> (Vec<(usize, f6
             intervals.push((lo, hi));
         }
     }
+    if let Some(plan) = &world.plan {
+        for (i, rect) in plan.obstacles().enumerate() {
+            if let Some((lo, hi)) = hidden_by_rect(rect, q, &t.position, t.radius, centre, half) {
+                per.push((world.occluders.len() + i, ((hi - lo) / (2.0 * half)).min(1.0)));
+                intervals.push((lo, hi));
+            }
+        }
+    }
     intervals.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut covered = 0.0;
     let mut current: Option<(f64, f64)> = None;
@@ -224,6 +235,47 @@ pub fn occlusion_fractions(world: &World, k: usize, q: &Vec3) -> (Vec<(usize, f6
         covered += chi - clo;
     }
     (per, (covered / (2.0 * half)).min(1.0))
+}
+
+/// The bearings (relative to `centre`, within `±half`) of the target disc `(t, radius)` that the
+/// rectangle hides from `q`, if any: the overlap of the two bearing intervals when the rectangle is
+/// the nearer of the two along it. Two disjoint convex shapes keep one order along every ray from a
+/// point that sees both, so one ray through the overlap decides. From inside the rectangle, all.
+fn hidden_by_rect(rect: &Rect, q: &Vec3, t: &Vec3, radius: f64, centre: f64, half: f64) -> Option<(f64, f64)> {
+    if rect.contains(q) {
+        return Some((-half, half));
+    }
+    // The rectangle's bearings around the direction to its centre (it spans less than π from outside).
+    let c = rect.centre() - q;
+    let base = c.y.atan2(c.x);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for corner in rect.corners() {
+        let d = corner - q;
+        let a = wrap_angle(d.y.atan2(d.x) - base);
+        lo = lo.min(a);
+        hi = hi.max(a);
+    }
+    let shift = wrap_angle(base - centre);
+    // The target's interval is shorter than π and the rectangle's too: at most one of its 2π copies meets it.
+    for m in [-1.0, 0.0, 1.0] {
+        let (a, b) = ((shift + lo + 2.0 * PI * m).max(-half), (shift + hi + 2.0 * PI * m).min(half));
+        if b > a {
+            let bearing = centre + 0.5 * (a + b);
+            let u = Vec3::new(bearing.cos(), bearing.sin(), 0.0);
+            let to_target = ray_disc_entry(q, &u, t, radius)?;
+            let to_rect = rect.entry(q, &u, f64::INFINITY)?;
+            return (to_rect < to_target).then_some((a, b));
+        }
+    }
+    None
+}
+
+/// The distance along the unit ray `q + s·u` to its first point in the disc `(c, r)`, if it meets it.
+fn ray_disc_entry(q: &Vec3, u: &Vec3, c: &Vec3, r: f64) -> Option<f64> {
+    let w = q - c;
+    let b = u.dot(&w);
+    let disc = b * b - (w.dot(&w) - r * r);
+    (disc >= 0.0).then(|| (-b - disc.sqrt()).max(0.0))
 }
 
 /// How many lights back-light target `k` seen from `q`.
@@ -387,6 +439,7 @@ mod tests {
             lights: vec![],
             start: Viewpoint::planar(0.0, 0.0, 0.0),
             classes: 3,
+            plan: None,
         }
     }
 

@@ -6,6 +6,9 @@
 //! which the detector mistakes it for another class (the paper's figure "Simulated semantic model").
 //! Targets do not hide each other: only the occluders do (documented choice: the planner's scene has
 //! one occluder list shared by every target, and a target cannot be an occluder of itself).
+//!
+//! The same type holds the floor-plan worlds of `--world maps` ([`crate::sim::floorplan`]): walls
+//! and furniture in [`World::plan`] instead of disc occluders.
 
 use std::f64::consts::PI;
 
@@ -14,8 +17,11 @@ use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use std::sync::Arc;
+
 use crate::error::{PermapError, Result};
 use crate::scene::{Bounds, FactorConfig, Light, Occluder, Scene, SensorConfig, Target, Vec3, Viewpoint};
+use crate::sim::floorplan::FloorPlan;
 
 /// The parameters of the environment generator (defaults: the paper's setup).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -76,12 +82,16 @@ pub struct TrueTarget {
 pub struct World {
     pub bounds: Bounds,
     pub targets: Vec<TrueTarget>,
+    /// The disc occluders of the ground truth (none in a floor plan).
     pub occluders: Vec<Occluder>,
     /// Point lights (positions on the border).
     pub lights: Vec<Vec3>,
     /// Where the robot starts.
     pub start: Viewpoint,
     pub classes: usize,
+    /// The floor plan of a `maps` world (walls, furniture and their map); `None` for the paper's
+    /// circle worlds.
+    pub plan: Option<Arc<FloorPlan>>,
 }
 
 /// The planner's belief about one target, as the scene carries it.
@@ -137,33 +147,9 @@ impl World {
         let mut targets = Vec::with_capacity(config.targets);
         for _ in 0..config.targets {
             let position = place(&mut rng, config.target_radius, &mut discs)?;
-            let class = rng.random_range(0..config.classes);
-            let mut confusing_class = rng.random_range(0..config.classes - 1);
-            if confusing_class >= class {
-                confusing_class += 1;
-            }
-            targets.push(TrueTarget {
-                position,
-                radius: config.target_radius,
-                class,
-                confusing_class,
-                confusing_direction: rng.random_range(0.0..2.0 * PI),
-                confusing_half_width: config.confusing_half_width,
-            });
+            targets.push(true_target(&mut rng, config, position));
         }
-        // Lights on distinct borders (left, right, bottom, top), away from the corners.
-        let mut sides: Vec<usize> = (0..4).collect();
-        let mut lights = Vec::with_capacity(config.lights);
-        for _ in 0..config.lights {
-            let side = sides.remove(rng.random_range(0..sides.len()));
-            let t = rng.random_range(lo..hi);
-            lights.push(match side {
-                0 => Vec3::new(0.0, t, 0.0),
-                1 => Vec3::new(config.size, t, 0.0),
-                2 => Vec3::new(t, 0.0, 0.0),
-                _ => Vec3::new(t, config.size, 0.0),
-            });
-        }
+        let lights = border_lights(&mut rng, config.lights, (0.0, config.size), (lo, hi));
         let start = {
             let mut found = None;
             for _ in 0..MAX_TRIES {
@@ -182,6 +168,7 @@ impl World {
             lights,
             start,
             classes: config.classes,
+            plan: None,
         })
     }
 
@@ -191,7 +178,9 @@ impl World {
     }
 
     /// The planner's scene: the beliefs in place of the true targets, the occluders and lights
-    /// (known to the planner), the previous poses, and the method's factor switches.
+    /// (known to the planner), the previous poses, and the method's factor switches. A floor plan
+    /// adds its map and, as occluders, its discs covering the walls and furniture
+    /// ([`FloorPlan::discs`]).
     pub fn to_scene(
         &self,
         beliefs: &[TargetBelief],
@@ -212,21 +201,72 @@ impl World {
                     class_probs: b.class_probs.clone(),
                 })
                 .collect(),
-            occluders: self.occluders.clone(),
+            occluders: match &self.plan {
+                None => self.occluders.clone(),
+                Some(plan) => self.occluders.iter().chain(&plan.discs).cloned().collect(),
+            },
             lights: self.lights.iter().map(|&position| Light::Point { position }).collect(),
             previous_poses: previous_poses.to_vec(),
             factors,
             sensor,
-            map: None,
+            map: self.plan.as_ref().map(|plan| plan.map.clone()),
         }
     }
 
-    /// Whether `p` is a free position for the robot (inside the bounds, outside every disc).
+    /// Whether `p` is a free position for the robot (inside the bounds, outside every disc, and in
+    /// a floor plan at least its robot clearance away from every wall and piece of furniture).
     pub fn is_free(&self, p: &Vec3) -> bool {
         self.bounds.contains(p, 2)
             && self.occluders.iter().all(|o| (p - o.position).norm() > o.radius)
             && self.targets.iter().all(|t| (p - t.position).norm() > t.radius)
+            && self.plan.as_ref().is_none_or(|plan| plan.is_free(p, plan.config.robot_clearance))
     }
+
+    /// Whether the robot may move straight from `from` to `to`: always in a circle world (the
+    /// paper's robot goes wherever the planner samples); in a floor plan `to` must be free and the
+    /// straight segment must cross no wall or furniture (through a door, not through a wall).
+    pub fn can_move(&self, from: &Vec3, to: &Vec3) -> bool {
+        match &self.plan {
+            None => true,
+            Some(plan) => self.is_free(to) && plan.segment_is_clear(from, to),
+        }
+    }
+}
+
+/// A target at `position` with a random true class, confusing class and confusing sector (three
+/// draws from `rng`, in that order).
+pub(crate) fn true_target(rng: &mut ChaCha8Rng, config: &WorldConfig, position: Vec3) -> TrueTarget {
+    let class = rng.random_range(0..config.classes);
+    let mut confusing_class = rng.random_range(0..config.classes - 1);
+    if confusing_class >= class {
+        confusing_class += 1;
+    }
+    TrueTarget {
+        position,
+        radius: config.target_radius,
+        class,
+        confusing_class,
+        confusing_direction: rng.random_range(0.0..2.0 * PI),
+        confusing_half_width: config.confusing_half_width,
+    }
+}
+
+/// `count` (at most 4) point lights on distinct borders (left, right, bottom, top) of the square
+/// `[side.0, side.1]²`, each at a uniform position in `along` along its border (away from the corners).
+pub(crate) fn border_lights(rng: &mut ChaCha8Rng, count: usize, side: (f64, f64), along: (f64, f64)) -> Vec<Vec3> {
+    let mut sides: Vec<usize> = (0..4).collect();
+    let mut lights = Vec::with_capacity(count);
+    for _ in 0..count {
+        let border = sides.remove(rng.random_range(0..sides.len()));
+        let t = rng.random_range(along.0..along.1);
+        lights.push(match border {
+            0 => Vec3::new(side.0, t, 0.0),
+            1 => Vec3::new(side.1, t, 0.0),
+            2 => Vec3::new(t, side.0, 0.0),
+            _ => Vec3::new(t, side.1, 0.0),
+        });
+    }
+    lights
 }
 
 /// The seed of environment `index` drawn from a base `seed`.
