@@ -19,7 +19,7 @@ struct MapParams {
     outside_blocks: u32,
     range_cells: f32,
     reach_extra: f32,
-    _pad: u32,
+    clearance_offset: u32, // the clearance bytes in map_cells, from this word
 }
 
 // Rust twin: layout::MapTarget (cells, relative to the map's min corner).
@@ -45,36 +45,65 @@ fn cell_blocks(c: vec3<i32>) -> bool {
     return ((map_cells[i >> 5u] >> (i & 31u)) & 1u) != 0u;
 }
 
+// The clearance of cell c: its Chebyshev distance in cells to the nearest blocking cell (0 outside
+// the map: no jumps there).
+fn cell_clearance(c: vec3<i32>) -> i32 {
+    let size = vec3<i32>(map_params.size);
+    let inside = all(c >= vec3<i32>(0)) && all(c < size);
+    if (!inside) {
+        return 0;
+    }
+    let i = u32((c.z * size.y + c.y) * size.x + c.x);
+    return i32((map_cells[map_params.clearance_offset + (i >> 2u)] >> (8u * (i & 3u))) & 0xffu);
+}
+
 // The ray parameter at which the boundary after `cell` along one axis is crossed.
 fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
     return select(NO_CROSSING, (f32(cell + select(0, 1, step > 0)) - p) * inv, step != 0);
 }
 
 // Whether the segment from p to s (cells) passes through a blocking cell that does not belong to
-// the target t (its centre within t.radius + reach_extra cells of the target).
+// the target t (its centre within t.radius + reach_extra cells of the target). The cells are those
+// of an exact traversal; runs of cells that the clearance field proves free are jumped over.
 fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget) -> bool {
     var cell = vec3<i32>(floor(p));
-    let d = s - p;
-    var step = vec3<i32>(select(vec3<i32>(0), vec3<i32>(1), d > vec3<f32>(0.0)) - select(vec3<i32>(0), vec3<i32>(1), d < vec3<f32>(0.0)));
-    let inv = select(vec3<f32>(0.0), vec3<f32>(1.0) / select(vec3<f32>(1.0), d, d != vec3<f32>(0.0)), d != vec3<f32>(0.0));
+    var end = vec3<i32>(floor(s));
+    var d = s - p;
     if (PLANAR) {
         cell.z = 0;
-        step.z = 0;
+        end.z = 0;
+        d.z = 0.0;
     }
+    let step = vec3<i32>(d > vec3<f32>(0.0)) - vec3<i32>(d < vec3<f32>(0.0));
+    let nonzero = d != vec3<f32>(0.0);
+    let inv = select(vec3<f32>(0.0), vec3<f32>(1.0) / select(vec3<f32>(1.0), d, nonzero), nonzero);
+    let d_max = max(abs(d.x), max(abs(d.y), abs(d.z)));
     var t_max = vec3<f32>(
         next_crossing(cell.x, step.x, p.x, inv.x),
         next_crossing(cell.y, step.y, p.y, inv.y),
         next_crossing(cell.z, step.z, p.z, inv.z),
     );
-    let end = vec3<i32>(floor(s));
-    var steps = abs(end.x - cell.x) + abs(end.y - cell.y);
-    if (!PLANAR) {
-        steps = steps + abs(end.z - cell.z);
-    }
     let reach = t.radius + map_params.reach_extra;
     let reach2 = reach * reach;
-    var n = 0;
+    var t_cell = 0.0; // the ray parameter at which the current cell was entered
     loop {
+        // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there.
+        let room = cell_clearance(cell) - 1;
+        if (room >= 2) {
+            let t_jump = t_cell + f32(room) / d_max;
+            if (t_jump >= 1.0) {
+                return false;
+            }
+            cell = vec3<i32>(floor(p + d * t_jump));
+            if (PLANAR) {
+                cell.z = 0;
+            }
+            t_max = vec3<f32>(
+                next_crossing(cell.x, step.x, p.x, inv.x),
+                next_crossing(cell.y, step.y, p.y, inv.y),
+                next_crossing(cell.z, step.z, p.z, inv.z),
+            );
+        }
         if (cell_blocks(cell)) {
             var off = vec3<f32>(cell) + 0.5 - t.position;
             if (PLANAR) {
@@ -84,21 +113,26 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget) -> bool {
                 return true;
             }
         }
-        if (n >= steps) {
+        if (all(cell == end)) {
             return false;
         }
         // The axis crossed first (ties: x, then y, then z, as the reference).
         if (t_max.x <= t_max.y && t_max.x <= t_max.z) {
+            t_cell = t_max.x;
             cell.x = cell.x + step.x;
             t_max.x = next_crossing(cell.x, step.x, p.x, inv.x);
         } else if (t_max.y <= t_max.z) {
+            t_cell = t_max.y;
             cell.y = cell.y + step.y;
             t_max.y = next_crossing(cell.y, step.y, p.y, inv.y);
         } else {
+            t_cell = t_max.z;
             cell.z = cell.z + step.z;
             t_max.z = next_crossing(cell.z, step.z, p.z, inv.z);
         }
-        n = n + 1;
+        if (t_cell >= 1.0) {
+            return false;
+        }
     }
     return false; // not reached: the loop returns (naga wants a return here)
 }

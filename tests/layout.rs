@@ -3,7 +3,7 @@
 
 use std::mem::{offset_of, size_of};
 
-use permap::testkit::layout::{ArgmaxPartial, Candidate, ClassBelief, Parabola, Params, Pose, Target};
+use permap::testkit::layout::{ArgmaxPartial, Candidate, ClassBelief, MapParams, MapTarget, Parabola, Params, Pose, Target};
 use permap::testkit::shaders::common_source;
 
 /// (name, size, [(member, offset)]) of a Rust struct, padding members left out.
@@ -35,6 +35,19 @@ fn shared_structs_match_naga_reflection() {
         rust_layout!(ClassBelief { x, x_ln_x }),
         rust_layout!(Candidate { position, yaw, position_lo, index }),
         rust_layout!(ArgmaxPartial { value, index }),
+        rust_layout!(MapParams {
+            origin,
+            inv_res,
+            origin_lo,
+            delta,
+            size,
+            rays,
+            outside_blocks,
+            range_cells,
+            reach_extra,
+            clearance_offset
+        }),
+        rust_layout!(MapTarget { position, radius }),
         rust_layout!(Params {
             n_targets,
             n_poses,

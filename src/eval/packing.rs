@@ -37,6 +37,63 @@ pub struct PackedMap {
     /// Per target of the scene.
     pub targets: Vec<MapTarget>,
     pub words: Vec<u32>,
+    /// Per cell, a byte (four a word, cell `i` in byte `i % 4` of word `i / 4`): the Chebyshev
+    /// distance in cells to the nearest blocking cell (or to the outside, where it blocks), at
+    /// most 255. A ray in a cell at distance `D` passes only free cells for its next `D − 1`
+    /// cells of travel along every axis, which the traversal skips.
+    pub clearance: Vec<u32>,
+}
+
+/// The Chebyshev distance of every cell to the nearest blocking cell (two chamfer passes over the
+/// 8- or 26-neighbourhood, exact for that metric), capped at 255; the outside counts as blocking
+/// when `outside_blocks`.
+fn clearance_field(size: [usize; 3], blocks: impl Fn(usize) -> bool, outside_blocks: bool) -> Vec<u8> {
+    let [nx, ny, nz] = size;
+    let n = nx * ny * nz;
+    let mut d = vec![255u8; n];
+    let idx = |i: usize, j: usize, k: usize| (k * ny + j) * nx + i;
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let c = idx(i, j, k);
+                if blocks(c) {
+                    d[c] = 0;
+                } else if outside_blocks {
+                    let mut edge = (i + 1).min(nx - i).min(j + 1).min(ny - j);
+                    if nz > 1 {
+                        edge = edge.min(k + 1).min(nz - k);
+                    }
+                    d[c] = edge.min(255) as u8;
+                }
+            }
+        }
+    }
+    let offsets: Vec<[i64; 3]> = (-1..=1i64)
+        .flat_map(|dk| (-1..=1i64).flat_map(move |dj| (-1..=1i64).map(move |di| [di, dj, dk])))
+        .filter(|o| *o != [0, 0, 0] && (nz > 1 || o[2] == 0))
+        .collect();
+    // Forward: neighbours earlier in memory order; backward: later ones.
+    let earlier = |o: &[i64; 3]| (o[2], o[1], o[0]) < (0, 0, 0);
+    for pass in 0..2 {
+        let forward = pass == 0;
+        let order: Box<dyn Iterator<Item = usize>> = if forward { Box::new(0..n) } else { Box::new((0..n).rev()) };
+        for c in order {
+            if d[c] == 0 {
+                continue;
+            }
+            let (i, j, k) = ((c % nx) as i64, ((c / nx) % ny) as i64, (c / (nx * ny)) as i64);
+            let mut best = d[c];
+            for o in offsets.iter().filter(|o| earlier(o) == forward) {
+                let (a, b, e) = (i + o[0], j + o[1], k + o[2]);
+                if a < 0 || b < 0 || e < 0 || a >= nx as i64 || b >= ny as i64 || e >= nz as i64 {
+                    continue;
+                }
+                best = best.min(d[idx(a as usize, b as usize, e as usize)].saturating_add(1));
+            }
+            d[c] = best;
+        }
+    }
+    d
 }
 
 impl PackedMap {
@@ -56,6 +113,10 @@ impl PackedMap {
                 words[i / 32] |= 1 << (i % 32);
             }
         }
+        let outside_blocks = map.blocks(crate::scene::Cell::Unknown);
+        let field = clearance_field(map.size, |i| map.blocks(map.cells[i]), outside_blocks);
+        let clearance =
+            field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))).collect();
         let res = map.resolution;
         let (o, o_lo) = rel_split(&map.origin, origin);
         let targets = scene
@@ -73,12 +134,12 @@ impl PackedMap {
             delta: scene.factors.visibility.delta as f32,
             size: [map.size[0] as u32, map.size[1] as u32, map.size[2] as u32],
             rays: scene.visibility_rays() as u32,
-            outside_blocks: map.blocks(crate::scene::Cell::Unknown) as u32,
+            outside_blocks: outside_blocks as u32,
             range_cells: (scene.sensor.range / res) as f32,
             reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
-            _pad: 0,
+            clearance_offset: words.len() as u32,
         };
-        Ok(PackedMap { params, targets, words })
+        Ok(PackedMap { params, targets, words, clearance })
     }
 }
 

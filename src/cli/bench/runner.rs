@@ -46,8 +46,8 @@ pub struct Row {
     pub factor_evals_per_s: f64,
     pub items_per_s: f64,
     pub repeats: usize,
-    /// Maps rows: rays cast and grid cells visited per second (counted on every 100th candidate
-    /// with the reference traversal and scaled).
+    /// Maps rows: rays cast and grid cells a plain traversal visits, per second (counted on every
+    /// 100th candidate with the reference traversal and scaled).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rays_per_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -309,7 +309,7 @@ fn maps_rows(
         let scale = n as f64 / sample.len().max(1) as f64;
         let (rays, steps) = (rays as f64 * scale, steps as f64 * scale);
         log(&format!(
-            "maps workload, {n} candidates: about {rays:.3e} rays and {steps:.3e} cell steps per ln Ψ call (counted on every 100th candidate)"
+            "maps workload, {n} candidates: about {rays:.3e} rays and {steps:.3e} cell steps of a plain traversal per ln Ψ call (counted on every 100th candidate; the fast paths jump over runs of free cells)"
         ));
         for (path, ev) in evaluators.iter_mut() {
             let path = *path;

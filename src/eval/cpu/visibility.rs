@@ -21,6 +21,18 @@ fn cell_blocks(map: &PackedMap, c: [i32; 3]) -> bool {
     (map.words[i >> 5] >> (i & 31)) & 1 != 0
 }
 
+/// Twin of `cell_clearance`: the clearance of cell `c` (0 outside the map: no skipping there).
+#[inline(always)]
+fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
+    let s = map.params.size;
+    let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
+    if !inside {
+        return 0;
+    }
+    let i = ((c[2] as u32 * s[1] + c[1] as u32) * s[0] + c[0] as u32) as usize;
+    ((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32
+}
+
 /// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
 #[inline(always)]
 fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
@@ -30,33 +42,45 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
 const BIG: f32 = 3.0e38;
 
 /// Twin of `ray_blocked`: whether the segment from `p` to `s` (cells) passes through a blocking
-/// cell that does not belong to the target `t`.
+/// cell that does not belong to the target `t`. The cells are those of an exact traversal; runs of
+/// cells that the clearance field proves free are jumped over.
 #[inline(always)]
 fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &MapTarget) -> bool {
     let axes = if D3 { 3 } else { 2 };
     let mut cell = [0i32; 3];
+    let mut end = [0i32; 3];
     let mut step = [0i32; 3];
+    let mut d = [0.0f32; 3];
     let mut inv = [0.0f32; 3];
     let mut t_max = [BIG; 3];
-    let mut steps = 0i32;
+    let mut d_max = 0.0f32;
     for a in 0..axes {
         cell[a] = p[a].floor() as i32;
-        let d = s[a] - p[a];
-        step[a] = if d > 0.0 {
-            1
-        } else if d < 0.0 {
-            -1
-        } else {
-            0
-        };
-        inv[a] = if d != 0.0 { 1.0 / d } else { 0.0 };
+        end[a] = s[a].floor() as i32;
+        d[a] = s[a] - p[a];
+        d_max = d_max.max(d[a].abs());
+        step[a] = (d[a] > 0.0) as i32 - (d[a] < 0.0) as i32;
+        inv[a] = if d[a] != 0.0 { 1.0 / d[a] } else { 0.0 };
         t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
-        steps += (s[a].floor() as i32 - cell[a]).abs();
     }
     let reach = t.radius + map.params.reach_extra;
     let reach2 = reach * reach;
-    let mut n = 0;
+    // The ray parameter at which the current cell was entered.
+    let mut t_cell = 0.0f32;
     loop {
+        // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there
+        // and go on from the cell that holds that point.
+        let room = cell_clearance(map, cell) - 1;
+        if room >= 2 {
+            let t_jump = t_cell + room as f32 / d_max;
+            if t_jump >= 1.0 {
+                return false;
+            }
+            for a in 0..axes {
+                cell[a] = (p[a] + d[a] * t_jump).floor() as i32;
+                t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+            }
+        }
         if cell_blocks(map, cell) {
             let dx = cell[0] as f32 + 0.5 - t.position[0];
             let dy = cell[1] as f32 + 0.5 - t.position[1];
@@ -65,7 +89,7 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
                 return true;
             }
         }
-        if n >= steps {
+        if (0..axes).all(|a| cell[a] == end[a]) {
             return false;
         }
         // The axis crossed first (ties: x, then y, then z, as the reference).
@@ -76,9 +100,12 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
         } else {
             2
         };
+        t_cell = t_max[a];
+        if t_cell >= 1.0 {
+            return false;
+        }
         cell[a] += step[a];
         t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
-        n += 1;
     }
 }
 

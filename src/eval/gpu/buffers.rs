@@ -80,15 +80,21 @@ impl GpuContext {
     /// and selects the kernels with or without the factor.
     fn upload_map(&mut self, scene: &PackedScene) -> Result<()> {
         self.visibility = scene.map.is_some();
+        // The cells' bits, then their clearance bytes (MapParams::clearance_offset).
+        let words: Vec<u32>;
         let (params, targets, cells) = match &scene.map {
-            Some(m) => (m.params, bytemuck::cast_slice(&m.targets), bytemuck::cast_slice(&m.words)),
+            Some(m) => {
+                words = [m.words.as_slice(), m.clearance.as_slice()].concat();
+                (m.params, bytemuck::cast_slice(&m.targets), bytemuck::cast_slice(&words))
+            }
             None => (MapParams::default(), &[][..], &[][..]),
         };
         self.ensure(Slot::MapParams, size_of::<MapParams>() as u64)?;
         self.queue.write_buffer(self.buffer(Slot::MapParams), 0, bytemuck::bytes_of(&params));
-        for (slot, bytes, what) in
-            [(Slot::MapTargets, targets, "the map's targets"), (Slot::MapCells, cells, "the map's cells (a bit each)")]
-        {
+        for (slot, bytes, what) in [
+            (Slot::MapTargets, targets, "the map's targets"),
+            (Slot::MapCells, cells, "the map's cells (a bit and a clearance byte each)"),
+        ] {
             self.check_binding(what, bytes.len() as u64)?;
             self.ensure(slot, bytes.len() as u64)?;
             if !bytes.is_empty() {
