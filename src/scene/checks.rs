@@ -192,6 +192,24 @@ impl Scene {
         ck.positive("factors.light.width", f.light.width)?;
         ck.non_negative("factors.redundancy.delta", f.redundancy.delta)?;
         ck.positive("factors.redundancy.sigma", f.redundancy.sigma)?;
+        ck.non_negative("factors.visibility.delta", f.visibility.delta)?;
+        if let Some(k) = f.visibility.rays
+            && !(1..=MAX_VISIBILITY_RAYS).contains(&k)
+        {
+            return Err(ck.err("factors.visibility.rays", format!("{k} is outside 1..={MAX_VISIBILITY_RAYS}")));
+        }
+        match &self.map {
+            None if f.visibility.enabled => {
+                return Err(ck.err(
+                    "factors.visibility.enabled",
+                    "is true but the scene has no map; the visibility factor casts rays through a \"map\" (add one, or disable the factor)",
+                ));
+            }
+            Some(m) if m.dims != self.dims => {
+                return Err(ck.err("map", format!("is a {}D map in a {}D scene", m.dims, self.dims)));
+            }
+            _ => {}
+        }
         let s = &self.sensor;
         ck.positive("sensor.range", s.range)?;
         for (name, v) in [("sensor.fov_deg", s.fov_deg), ("sensor.vfov_deg", s.vfov_deg)] {

@@ -1,7 +1,8 @@
 //! The scene's JSON format (SCENE.md): reading a file or text into a validated [`Scene`] (errors
 //! name the file and the JSON path) and writing a scene back.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
@@ -26,6 +27,26 @@ struct RawScene {
     factors: RawFactors,
     #[serde(default)]
     sensor: RawSensor,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    map: Option<RawMap>,
+}
+
+/// The `"map"` block (MAPS.md): exactly one of the three files.
+#[derive(Deserialize, Serialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawMap {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    occupancy: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    voxels: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    points: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    origin: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    resolution: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    unknown: Option<UnknownAs>,
 }
 
 #[derive(Deserialize, Serialize)]
@@ -94,6 +115,7 @@ struct RawFactors {
 #[derive(Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawVisibility {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     enabled: Option<bool>,
     delta: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -137,15 +159,21 @@ struct RawSensor {
 }
 
 impl Scene {
-    /// Reads and validates a scene file.
+    /// Reads and validates a scene file; its map's files are found relative to its folder.
     pub fn load(path: impl AsRef<Path>) -> Result<Scene> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| PermapError::io(path, e))?;
-        Scene::from_json_str(&text, &path.display().to_string())
+        Scene::from_json_str_in(&text, &path.display().to_string(), path.parent().unwrap_or(Path::new("")))
     }
 
     /// Parses and validates a scene; `source_name` names it in errors (a file name, or `<scene>`).
+    /// Map files are found relative to the current directory.
     pub fn from_json_str(text: &str, source_name: &str) -> Result<Scene> {
+        Scene::from_json_str_in(text, source_name, Path::new(""))
+    }
+
+    /// As [`Scene::from_json_str`], with the map's files found relative to `base_dir`.
+    pub fn from_json_str_in(text: &str, source_name: &str, base_dir: &Path) -> Result<Scene> {
         let mut de = serde_json::Deserializer::from_str(text);
         let raw: RawScene = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
@@ -153,10 +181,10 @@ impl Scene {
             PermapError::scene(source_name, path, e.into_inner().to_string())
         })?;
         de.end().map_err(|e| PermapError::scene(source_name, "(root)", e.to_string()))?;
-        Scene::from_raw(raw, source_name)
+        Scene::from_raw(raw, source_name, base_dir)
     }
 
-    fn from_raw(raw: RawScene, source: &str) -> Result<Scene> {
+    fn from_raw(raw: RawScene, source: &str, base_dir: &Path) -> Result<Scene> {
         if raw.dims != 2 && raw.dims != 3 {
             return Err(PermapError::scene(source, "dims", format!("is {}; expected 2 or 3", raw.dims)));
         }
@@ -233,6 +261,15 @@ impl Scene {
             })
             .collect::<Result<Vec<_>>>()?;
 
+        let given_bounds = match &raw.bounds {
+            Some(b) => Some(Bounds { min: ck.vector("bounds.min", &b.min)?, max: ck.vector("bounds.max", &b.max)? }),
+            None => None,
+        };
+        let map = match &raw.map {
+            Some(m) => Some(Arc::new(load_map(&ck, m, given_bounds.as_ref(), base_dir)?)),
+            None => None,
+        };
+
         let d = FactorConfig::default();
         let f = &raw.factors;
         let factors = FactorConfig {
@@ -252,7 +289,7 @@ impl Scene {
                 sigma: f.redundancy.sigma.unwrap_or(d.redundancy.sigma),
             },
             visibility: VisibilityConfig {
-                enabled: f.visibility.enabled.unwrap_or(d.visibility.enabled),
+                enabled: f.visibility.enabled.unwrap_or(map.is_some()),
                 delta: f.visibility.delta.unwrap_or(d.visibility.delta),
                 rays: f.visibility.rays,
             },
@@ -270,20 +307,26 @@ impl Scene {
             confidence_far: s.confidence_far.unwrap_or(ds.confidence_far),
         };
 
-        let bounds = match &raw.bounds {
-            Some(b) => Bounds { min: ck.vector("bounds.min", &b.min)?, max: ck.vector("bounds.max", &b.max)? },
-            None => Bounds::around(dims, &targets, &occluders, &lights, &previous_poses),
+        let bounds = match (given_bounds, &map) {
+            (Some(b), _) => b,
+            (None, Some(m)) => m.extent(),
+            (None, None) => Bounds::around(dims, &targets, &occluders, &lights, &previous_poses),
         };
 
-        let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor, map: None };
+        let scene = Scene { dims, bounds, targets, occluders, lights, previous_poses, factors, sensor, map };
         scene.validate(source)?;
         Ok(scene)
     }
 
     /// The scene as JSON in the format of SCENE.md (round-trips through [`Scene::from_json_str`]).
+    /// A map read from a file is written as its block with the file's absolute path; a map built
+    /// in code ([`MapSource::Memory`]) has no file and is left out, with the visibility factor's
+    /// `enabled` left out too (its parameters are kept), so that the text reads back as the scene
+    /// without its map.
     pub fn to_json(&self) -> String {
         let d = self.dims;
         let v = |x: &Vec3| x.iter().take(d).copied().collect::<Vec<f64>>();
+        let map = self.map.as_deref().and_then(raw_map);
         let raw = RawScene {
             dims: d as u32,
             bounds: Some(RawBounds { min: v(&self.bounds.min), max: v(&self.bounds.max) }),
@@ -334,7 +377,7 @@ impl Scene {
                     sigma: Some(self.factors.redundancy.sigma),
                 },
                 visibility: RawVisibility {
-                    enabled: Some(self.factors.visibility.enabled),
+                    enabled: map.is_some().then_some(self.factors.visibility.enabled),
                     delta: Some(self.factors.visibility.delta),
                     rays: self.factors.visibility.rays,
                 },
@@ -349,6 +392,7 @@ impl Scene {
                 confidence_near: Some(self.sensor.confidence_near),
                 confidence_far: Some(self.sensor.confidence_far),
             },
+            map,
         };
         serde_json::to_string_pretty(&raw).expect("a scene always serialises")
     }
@@ -383,6 +427,96 @@ impl Bounds {
             }
         }
         Bounds { min, max }
+    }
+}
+
+/// Reads the map that a scene's `"map"` block names (files relative to `base_dir`); errors in the
+/// block are scene errors at `map.<key>`, errors in the files map errors.
+fn load_map(ck: &Checker, m: &RawMap, bounds: Option<&Bounds>, base_dir: &Path) -> Result<OccupancyMap> {
+    let path = |key: &str, p: &str| -> Result<PathBuf> {
+        if p.is_empty() {
+            return Err(ck.err(format!("map.{key}"), "is empty; expected a file path"));
+        }
+        let joined = base_dir.join(p);
+        Ok(std::path::absolute(&joined).unwrap_or(joined))
+    };
+    let refuse = |key: &str, present: bool, why: &str| -> Result<()> {
+        if present { Err(ck.err(format!("map.{key}"), why.to_string())) } else { Ok(()) }
+    };
+    let mut map = match (&m.occupancy, &m.voxels, &m.points) {
+        (Some(yaml), None, None) => {
+            if ck.dims != 2 {
+                return Err(ck.err("map.occupancy", "is a 2D map; a 3D scene takes \"voxels\" or \"points\""));
+            }
+            let why = "is given in the occupancy map's YAML file, not in the scene";
+            refuse("origin", m.origin.is_some(), why)?;
+            refuse("resolution", m.resolution.is_some(), why)?;
+            map_files::load_occupancy(path("occupancy", yaml)?)?
+        }
+        (None, Some(npy), None) => {
+            if ck.dims != 3 {
+                return Err(ck.err("map.voxels", "is a 3D map; a 2D scene takes \"occupancy\""));
+            }
+            let origin = m
+                .origin
+                .as_ref()
+                .ok_or_else(|| ck.err("map.origin", "is missing; a voxels map needs its min corner [x, y, z]"))?;
+            let origin = ck.vector("map.origin", origin)?;
+            let resolution = m
+                .resolution
+                .ok_or_else(|| ck.err("map.resolution", "is missing; a voxels map needs the voxels' size in metres"))?;
+            let resolution = ck.positive("map.resolution", resolution)?;
+            map_files::load_voxels(path("voxels", npy)?, origin, resolution)?
+        }
+        (None, None, Some(ply)) => {
+            if ck.dims != 3 {
+                return Err(ck.err("map.points", "is a 3D map; a 2D scene takes \"occupancy\""));
+            }
+            refuse("origin", m.origin.is_some(), "is not taken by a points map: it is voxelised from bounds.min")?;
+            let resolution = m
+                .resolution
+                .ok_or_else(|| ck.err("map.resolution", "is missing; a points map is voxelised at this size in metres"))?;
+            let resolution = ck.positive("map.resolution", resolution)?;
+            let bounds =
+                bounds.ok_or_else(|| ck.err("bounds", "is missing; a points map is voxelised over the scene's bounds"))?;
+            for i in 0..3 {
+                if bounds.min[i] >= bounds.max[i] {
+                    return Err(ck.err(
+                        format!("bounds.max[{i}]"),
+                        format!(
+                            "{} is not above bounds.min[{i}] = {}; the box must have a positive size",
+                            bounds.max[i], bounds.min[i]
+                        ),
+                    ));
+                }
+            }
+            map_files::load_points(path("points", ply)?, bounds, resolution)?.map
+        }
+        _ => {
+            return Err(ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\" or \"points\" (3D)"));
+        }
+    };
+    map.unknown = m.unknown.unwrap_or_default();
+    Ok(map)
+}
+
+/// The `"map"` block of a map read from a file (`None` for one built in code).
+fn raw_map(m: &OccupancyMap) -> Option<RawMap> {
+    let text = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()).to_string_lossy().into_owned();
+    let unknown = Some(m.unknown);
+    match &m.source {
+        MapSource::Occupancy { yaml } => Some(RawMap { occupancy: Some(text(yaml)), unknown, ..RawMap::default() }),
+        MapSource::Voxels { npy } => Some(RawMap {
+            voxels: Some(text(npy)),
+            origin: Some(m.origin.iter().copied().collect()),
+            resolution: Some(m.resolution),
+            unknown,
+            ..RawMap::default()
+        }),
+        MapSource::Points { ply } => {
+            Some(RawMap { points: Some(text(ply)), resolution: Some(m.resolution), unknown, ..RawMap::default() })
+        }
+        MapSource::Memory => None,
     }
 }
 

@@ -14,6 +14,7 @@ mod checks;
 pub mod grid;
 mod json;
 pub mod map;
+pub mod map_files;
 
 pub use grid::Grid;
 pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
@@ -130,6 +131,9 @@ pub struct VisibilityConfig {
     /// `K`; `None`: 8 in 2D, 9 in 3D.
     pub rays: Option<u32>,
 }
+
+/// The most visibility rays `K` a scene may ask for.
+pub const MAX_VISIBILITY_RAYS: u32 = 64;
 
 /// Which factors are on, and their parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]

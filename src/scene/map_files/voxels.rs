@@ -1,0 +1,73 @@
+//! `.npy` voxel grids (MAPS.md): shape `(nz, ny, nx)`, `bool` (true occupied) or `uint8` (0 free,
+//! 255 unknown, anything else occupied), C order; origin and resolution come from the scene.
+
+use std::path::Path;
+
+use npyz::{DType, NpyFile, NpyHeader, Order, TypeChar};
+
+use super::{cell_count, check_memory, read_file};
+use crate::error::{PermapError, Result};
+use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
+
+/// Reads a voxel grid whose min corner is `origin` and whose voxels are `resolution` wide.
+pub fn load_voxels(npy: impl AsRef<Path>, origin: Vec3, resolution: f64) -> Result<OccupancyMap> {
+    let npy = npy.as_ref();
+    let bytes = read_file(npy, "(file)")?;
+    let mut map = voxels_from_bytes(&bytes, npy, origin, resolution)?;
+    map.source = MapSource::Voxels { npy: npy.to_path_buf() };
+    Ok(map)
+}
+
+/// Reads a voxel grid from the bytes of a `.npy` file (`file` names it in errors).
+pub fn voxels_from_bytes(bytes: &[u8], file: &Path, origin: Vec3, resolution: f64) -> Result<OccupancyMap> {
+    let err = |key: &str, msg: String| PermapError::map(file, key, msg);
+    // Reading the header advances `data` to the first value.
+    let mut data: &[u8] = bytes;
+    let header = NpyHeader::from_reader(&mut data).map_err(|e| err("(header)", format!("is not a readable .npy header: {e}")))?;
+    let shape = header.shape().to_vec();
+    if shape.len() != 3 {
+        return Err(err("shape", format!("{shape:?} has {} axes; expected 3, (nz, ny, nx)", shape.len())));
+    }
+    if header.order() == Order::Fortran {
+        return Err(err("fortran_order", "is True; expected a C-order array (np.ascontiguousarray)".into()));
+    }
+    let kind = match header.dtype() {
+        DType::Plain(t) if t.size_field() == 1 && t.type_char() == TypeChar::Bool => Kind::Bool,
+        DType::Plain(t) if t.size_field() == 1 && t.type_char() == TypeChar::Uint => Kind::U8,
+        other => return Err(err("descr", format!("{} is not a voxel type; expected bool or uint8", other.descr()))),
+    };
+    let n = cell_count(&shape, file, "shape")?;
+    check_memory(n as u128, file, "shape", &format!("a {shape:?} voxel grid"))?;
+    // The header's shape must match the data before anything is allocated for it.
+    if data.len() != n {
+        let why = if data.len() < n { "the file is truncated" } else { "the header's shape is wrong" };
+        return Err(err("(data)", format!("holds {} bytes; the shape {shape:?} needs {n} ({why})", data.len())));
+    }
+    let npy = NpyFile::with_header(header, data);
+    let cells: Vec<Cell> = match kind {
+        Kind::Bool => npy
+            .into_vec::<bool>()
+            .map_err(|e| err("(data)", format!("cannot be read: {e}")))?
+            .into_iter()
+            .map(|b| if b { Cell::Occupied } else { Cell::Free })
+            .collect(),
+        Kind::U8 => npy
+            .into_vec::<u8>()
+            .map_err(|e| err("(data)", format!("cannot be read: {e}")))?
+            .into_iter()
+            .map(|v| match v {
+                0 => Cell::Free,
+                255 => Cell::Unknown,
+                _ => Cell::Occupied,
+            })
+            .collect(),
+    };
+    let size = [shape[2] as usize, shape[1] as usize, shape[0] as usize];
+    OccupancyMap::new(3, size, origin, resolution, cells).map_err(|e| err("(file)", e.to_string()))
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Bool,
+    U8,
+}
