@@ -9,6 +9,7 @@
 //! problem of 100 candidates × 10 targets on the fast CPU path; `reference` runs the `f64` model).
 //! The outputs do not depend on the thread count.
 
+use std::ops::Range;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -28,8 +29,9 @@ use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
 use crate::sim::config::{ExperimentConfig, Method, planner_backend};
 use crate::sim::records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 use crate::sim::stats::nees_interval;
+use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
 use crate::sim::truth::Detection;
-use crate::sim::world::{TargetBelief, World, mix_seed};
+use crate::sim::world::{TargetBelief, World, mix_seed, world_seed};
 use crate::vocab::Task;
 
 /// The progress callback: `(runs done, runs in all)`, a run being one (task, method, environment).
@@ -38,17 +40,25 @@ pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 /// Runs the experiment in memory (environments in parallel; the result does not depend on the
 /// thread count).
 pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Result<ExperimentResults> {
+    merge(vec![simulate_envs(config, 0..config.envs, progress)?])
+}
+
+/// Runs environments `envs` (indices into `0..config.envs`) of the experiment: the same runs, with
+/// the same random streams, as those environments get in [`simulate`], so that [`merge`] of parts
+/// covering every environment equals one run.
+pub fn simulate_envs(config: &ExperimentConfig, envs: Range<usize>, progress: Option<Progress<'_>>) -> Result<ExperimentPart> {
     config.check()?;
+    check_env_range(&envs, config.envs)?;
     // One evaluator per worker thread, made before any run starts (so that e.g. `gpu` without an
     // adapter fails at once): every run on a thread reuses its pipelines and buffers.
     let choice = planner_backend(config.backend, config.candidates);
     let evaluators: Vec<Mutex<Evaluator>> =
         (0..rayon::current_num_threads()).map(|_| Evaluator::new(choice).map(Mutex::new)).collect::<Result<_>>()?;
-    let worlds = World::generate_many(&config.world, config.seed, config.envs)?;
+    let worlds = envs.clone().map(|e| World::generate(&config.world, world_seed(config.seed, e))).collect::<Result<Vec<_>>>()?;
     let mut jobs = Vec::new();
     for task in config.task.tasks() {
         for &method in &config.methods {
-            for env in 0..config.envs {
+            for env in envs.clone() {
                 jobs.push((task, method, env));
             }
         }
@@ -64,7 +74,7 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
             // Each worker thread locks only its own evaluator, so the lock is never contended.
             let slot = rayon::current_thread_index().unwrap_or(0) % evaluators.len();
             let mut evaluator = evaluators[slot].lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-            let out = run_one(config, &worlds[env], task, method, env, &mut evaluator);
+            let out = run_one(config, &worlds[env - envs.start], task, method, env, &mut evaluator);
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             if let Some(p) = progress {
                 p(n, total);
@@ -80,8 +90,7 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
             traces.push(trace);
         }
     }
-    let summary = summarise(config, &records);
-    Ok(ExperimentResults { config: config.clone(), worlds, records, traces, summary })
+    Ok(ExperimentPart { config: config.clone(), envs, worlds, records, traces })
 }
 
 /// Runs the experiment and writes `steps.csv`, `means.csv`, `summary.json` and (feature `cli`,
@@ -322,7 +331,9 @@ fn with_metrics(mut rec: StepRecord, world: &World, estimators: &[Estimator]) ->
     rec
 }
 
-fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Summary {
+/// The summary of `records`, which hold every environment of `config` in record order (task,
+/// method, environment, step).
+pub(crate) fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Summary {
     let last = config.steps;
     let mut tasks = Vec::new();
     for task in config.task.tasks() {

@@ -4,7 +4,8 @@
 //!
 //! The order of the data: [`config`] → [`world`] and [`truth`] → [`experiment`] (the runs) →
 //! [`records`] (with [`stats`]) → [`output`] and `plots`. Entry point: [`run_experiment`] (or
-//! [`simulate`] to keep the results in memory).
+//! [`simulate`] to keep the results in memory; [`simulate_envs`] and [`merge`] in [`sweep`] split
+//! one experiment by environment).
 
 pub mod config;
 pub mod experiment;
@@ -15,10 +16,12 @@ pub mod plot_style;
 pub mod plots;
 pub mod records;
 pub mod stats;
+pub mod sweep;
 pub mod truth;
 pub mod world;
 
 pub use config::{ExperimentConfig, Method, TaskSelection};
-pub use experiment::{Progress, run_experiment, simulate};
+pub use experiment::{Progress, run_experiment, simulate, simulate_envs};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
+pub use sweep::{ExperimentPart, merge};
 pub use world::{World, WorldConfig};
