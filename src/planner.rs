@@ -54,6 +54,27 @@ pub struct Plan {
     pub backend: String,
 }
 
+impl Plan {
+    /// The plan as the JSON `permap plan --out` writes: `{"best": {"index", "position", "heading"
+    /// (2D) or "yaw" and "pitch" (3D), "utility", "gains"}, "candidates", "task", "backend"}`.
+    pub fn to_json(&self, dims: usize, task: Task) -> serde_json::Value {
+        let v = &self.view;
+        let mut best = serde_json::json!({
+            "index": self.index,
+            "position": v.position.iter().take(dims).copied().collect::<Vec<f64>>(),
+            "utility": self.utility,
+            "gains": self.gains,
+        });
+        if dims == 2 {
+            best["heading"] = serde_json::json!(v.yaw);
+        } else {
+            best["yaw"] = serde_json::json!(v.yaw);
+            best["pitch"] = serde_json::json!(v.pitch);
+        }
+        serde_json::json!({ "best": best, "candidates": self.candidates, "task": task.name(), "backend": self.backend })
+    }
+}
+
 /// Whether a candidate position is allowed: inside the bounds and not strictly inside an occluder
 /// or a target (at its estimated position): a camera cannot stand inside an object.
 pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {

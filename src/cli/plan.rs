@@ -7,7 +7,6 @@ use anyhow::{Result, bail};
 use clap::Args;
 use permap::planner::{self, Plan, PlanBatch, PlanOptions};
 use permap::scene::Viewpoint;
-use serde_json::json;
 
 use crate::cli::common::{check_task, evaluator, load_candidates, load_scene, parse_pose};
 use crate::cli::output;
@@ -50,20 +49,7 @@ pub struct PlanArgs {
 
 /// The JSON of a plan (the format `permap plan --out` writes).
 pub fn plan_json(plan: &Plan, dims: usize, task: Task) -> serde_json::Value {
-    let v = &plan.view;
-    let mut best = json!({
-        "index": plan.index,
-        "position": v.position.iter().take(dims).copied().collect::<Vec<f64>>(),
-        "utility": plan.utility,
-        "gains": plan.gains,
-    });
-    if dims == 2 {
-        best["heading"] = json!(v.yaw);
-    } else {
-        best["yaw"] = json!(v.yaw);
-        best["pitch"] = json!(v.pitch);
-    }
-    json!({ "best": best, "candidates": plan.candidates, "task": task.name(), "backend": plan.backend })
+    plan.to_json(dims, task)
 }
 
 /// A viewpoint as short text: `(x, y) heading h` or `(x, y, z) yaw a pitch b`.

@@ -1,0 +1,123 @@
+//! `permap.plan` (the next best view from a pose, as `permap plan` chooses it),
+//! `permap.sample_candidates` (the candidates it draws) and `permap.standard_workload` (the seeded
+//! workload of `permap bench`).
+
+use std::sync::Arc;
+
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray2};
+use permap::planner::{self, PlanOptions};
+use permap::{Scene, Task};
+use pyo3::prelude::*;
+
+use crate::arrays::{pose as read_pose, viewpoint_rows};
+use crate::errors::{library, value_error};
+use crate::evaluator::{PyEvaluator, parse};
+use crate::scene::PyScene;
+
+/// A pose of `scene` that lies inside its bounds.
+fn pose_in(scene: &Scene, obj: &Bound<'_, PyAny>) -> PyResult<permap::Viewpoint> {
+    let p = read_pose(obj, scene.dims, "pose")?;
+    if !scene.bounds.contains(&p.position, scene.dims) {
+        let at: Vec<f64> = p.position.iter().take(scene.dims).copied().collect();
+        return Err(value_error(format!("pose: the position {at:?} is outside the scene's bounds")));
+    }
+    Ok(p)
+}
+
+/// Candidates as a `(N, 3)` / `(N, 5)` float64 array.
+fn rows<'py>(py: Python<'py>, cands: &[permap::Viewpoint], dims: usize) -> Bound<'py, PyArray2<f64>> {
+    let columns = if dims == 2 { 3 } else { 5 };
+    Array2::from_shape_vec((cands.len(), columns), viewpoint_rows(cands, dims)).expect("rows of viewpoints").into_pyarray(py)
+}
+
+/// The next best view from ``pose`` (2D: x, y, heading; 3D: x, y, z, yaw, pitch) among
+/// ``samples`` candidates drawn within ``radius`` metres with ``seed``, as ``permap plan``
+/// chooses it: a dict with the content of its ``best.json`` (``best``: ``index``, ``position``,
+/// ``heading`` or ``yaw`` and ``pitch``, ``utility``, ``gains``; ``candidates``, ``task``,
+/// ``backend``). Any ``samples`` runs in constant memory. ``evaluator`` reuses an open
+/// ``Evaluator`` (and its device) instead of opening one for ``backend``.
+#[pyfunction]
+#[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn plan<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    pose: &Bound<'py, PyAny>,
+    samples: usize,
+    radius: f64,
+    seed: u64,
+    task: &str,
+    backend: &str,
+    evaluator: Option<&PyEvaluator>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let task: Task = parse(task, "task")?;
+    let inner: Arc<Scene> = scene.inner.clone();
+    let view = pose_in(&inner, pose)?;
+    if samples == 0 {
+        return Err(value_error("samples: must be at least 1"));
+    }
+    let opened;
+    let ev = match evaluator {
+        Some(ev) if backend != "auto" => {
+            return Err(value_error(format!(
+                "backend={backend:?} and evaluator: give one of them, not both (got {})",
+                ev.requested()
+            )));
+        }
+        Some(ev) => ev,
+        None => {
+            opened = PyEvaluator::open(py, backend)?;
+            &opened
+        }
+    };
+    let options = PlanOptions { samples, budget: radius, seed };
+    let json = library(py, || {
+        let plan = planner::plan_from_pose(&mut ev.lock(), &inner, &view, &options, task)?;
+        Ok(plan.to_json(inner.dims, task).to_string())
+    })?;
+    py.import("json")?.call_method1("loads", (json,))
+}
+
+/// The ``n`` candidates ``permap.plan`` draws around ``pose`` within ``radius`` metres with
+/// ``seed``: inside the bounds and outside every occluder and target, as a float64 array of
+/// shape ``(n, 3)`` (2D) or ``(n, 5)`` (3D).
+#[pyfunction]
+#[pyo3(signature = (scene, pose, n, radius = 2.0, seed = 0))]
+pub fn sample_candidates<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    pose: &Bound<'py, PyAny>,
+    n: usize,
+    radius: f64,
+    seed: u64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let inner = scene.inner.clone();
+    let view = pose_in(&inner, pose)?;
+    let cands = library(py, || planner::sample_candidates_checked(&inner, &view, radius, n, seed))?;
+    Ok(rows(py, &cands, inner.dims))
+}
+
+/// The seeded workload of ``permap bench`` (10 targets, 10 occluders, 2 lights, 50 previous
+/// poses in a 10 m room): its scene in ``dims`` dimensions and ``n`` candidates, as
+/// ``(Scene, candidates)``.
+#[pyfunction]
+#[pyo3(signature = (n, dims = 2, seed = permap::testkit::workloads::STANDARD_SEED))]
+pub fn standard_workload<'py>(
+    py: Python<'py>,
+    n: usize,
+    dims: usize,
+    seed: u64,
+) -> PyResult<(PyScene, Bound<'py, PyArray2<f64>>)> {
+    use permap::testkit::workloads::{standard_candidates, standard_scene};
+    if dims != 2 && dims != 3 {
+        return Err(value_error(format!("dims: {dims}; expected 2 or 3")));
+    }
+    let (scene, cands) = library(py, || {
+        let scene = standard_scene(dims, seed);
+        let cands = standard_candidates(&scene, n, seed);
+        Ok((scene, cands))
+    })?;
+    let array = rows(py, &cands, dims);
+    Ok((PyScene { inner: Arc::new(scene) }, array))
+}

@@ -1,0 +1,56 @@
+"""Long calls release the GIL: a Python thread keeps running while the evaluator, the planner and
+the experiment work."""
+import threading
+import time
+
+import pytest
+
+import permap
+
+
+def ticks_during(call):
+    """Runs `call` while a Python thread counts; returns (seconds the call took, ticks the thread
+    made inside the middle 80% of the call)."""
+    stamps = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            stamps.append(time.perf_counter())
+            time.sleep(0.001)
+
+    t = threading.Thread(target=count)
+    t.start()
+    time.sleep(0.05)
+    start = time.perf_counter()
+    call()
+    end = time.perf_counter()
+    stop.set()
+    t.join()
+    span = end - start
+    inside = [s for s in stamps if start + 0.1 * span < s < end - 0.1 * span]
+    return span, len(inside)
+
+
+@pytest.fixture(scope="module")
+def workload():
+    return permap.standard_workload(100_000)
+
+
+@pytest.mark.parametrize("call", ["utility", "log_psi", "best", "grid", "plan", "experiment"])
+def test_a_python_thread_runs_during_a_long_call(workload, call):
+    scene, cands = workload
+    ev = permap.Evaluator("reference")
+    calls = {
+        "utility": lambda: ev.utility(scene, cands),
+        "log_psi": lambda: ev.log_psi(scene, cands),
+        "best": lambda: ev.best(scene, cands),
+        "grid": lambda: ev.log_psi_grid(scene, resolution=300),
+        "plan": lambda: permap.plan(scene, (5.0, 5.0, 0.0), samples=100_000, evaluator=ev),
+        "experiment": lambda: permap.experiment(task="metric", envs=4, steps=50, backend="reference", plots=False),
+    }
+    span, ticks = ticks_during(calls[call])
+    assert span > 0.2, f"the call took {span:.3f} s, too short to tell"
+    # With the GIL held the thread would make no tick at all inside the call; sleeping 1 ms a
+    # tick, it makes hundreds a second when it runs.
+    assert ticks >= 0.8 * span * 100, f"{ticks} ticks in {span:.3f} s"
