@@ -1,11 +1,12 @@
 //! NumPy inputs as a user passes them (any real dtype, views, lists) read into the library's types,
 //! with errors naming the argument and the expected shape; and results out as new arrays.
 
-use numpy::ndarray::{ArrayViewD, Axis};
+use numpy::ndarray::{ArrayView2, ArrayViewD, Ix2};
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn};
 use permap::scene::{Vec3, Viewpoint};
 use pyo3::prelude::*;
 use pyo3::types::PyAnyMethods;
+use rayon::prelude::*;
 
 use crate::errors::value_error;
 
@@ -52,11 +53,19 @@ pub fn shape_text(shape: &[usize]) -> String {
     }
 }
 
-/// The first non-finite entry of `a`, as (row, column, value) of its 2D shape.
-fn first_non_finite(a: &ArrayViewD<'_, f64>) -> Option<(usize, usize, f64)> {
-    a.axis_iter(Axis(0))
-        .enumerate()
-        .find_map(|(i, row)| row.iter().enumerate().find(|(_, v)| !v.is_finite()).map(|(j, v)| (i, j, *v)))
+/// The first non-finite entry of a `(N, C)` array, as (row, column, value).
+fn first_non_finite(a: &ArrayView2<'_, f64>) -> Option<(usize, usize, f64)> {
+    if let Some(flat) = a.as_slice() {
+        let c = a.ncols();
+        // Parts of the slice in parallel (a per-element parallel search costs more than the scan).
+        const PART: usize = 1 << 15;
+        let bad = |v: &f64| !v.is_finite();
+        return flat.par_chunks(PART).position_first(|part| part.iter().any(bad)).map(|p| {
+            let i = p * PART + flat[p * PART..].iter().position(bad).expect("the part holds one");
+            (i / c, i % c, flat[i])
+        });
+    }
+    a.outer_iter().enumerate().find_map(|(i, row)| row.iter().enumerate().find(|(_, v)| !v.is_finite()).map(|(j, v)| (i, j, *v)))
 }
 
 /// The columns of a viewpoint in a scene of `dims` dimensions.
@@ -64,27 +73,36 @@ pub fn pose_columns(dims: usize) -> (usize, &'static str) {
     if dims == 2 { (3, "x, y, heading") } else { (5, "x, y, z, yaw, pitch") }
 }
 
+/// A viewpoint from one row of `(N, 3)` (2D) or `(N, 5)` (3D) numbers.
+fn viewpoint(r: &[f64]) -> Viewpoint {
+    match *r {
+        [x, y, heading] => Viewpoint::planar(x, y, heading),
+        [x, y, z, yaw, pitch] => Viewpoint { position: Vec3::new(x, y, z), yaw, pitch },
+        _ => unreachable!("rows have 3 or 5 columns"),
+    }
+}
+
 /// Candidate viewpoints from a `(N, 3)` (2D: x, y, heading) or `(N, 5)` (3D: x, y, z, yaw,
-/// pitch) array of finite numbers. Runs without the GIL (the view is borrowed read-only).
-pub fn viewpoints(a: &ArrayViewD<'_, f64>, dims: usize, name: &str) -> PyResult<Vec<Viewpoint>> {
+/// pitch) array of finite numbers, into `out` (which keeps its memory: a loop that passes the same
+/// vector touches no new pages). Runs without the GIL (the view is borrowed read-only); a
+/// C-contiguous array is read as one slice.
+pub fn viewpoints_into(a: &ArrayViewD<'_, f64>, dims: usize, name: &str, out: &mut Vec<Viewpoint>) -> PyResult<()> {
+    out.clear();
     let (columns, names) = pose_columns(dims);
     let expected = format!("shape (N, {columns}) for a {dims}D scene ({names} per row)");
     shape_2d(a, name, columns, &expected)?;
-    if let Some((i, j, v)) = first_non_finite(a) {
+    let a = a.view().into_dimensionality::<Ix2>().expect("checked to be 2D");
+    if let Some((i, j, v)) = first_non_finite(&a) {
         return Err(value_error(format!(
             "{name}: row {i}, column {j} ({}) is {v}; expected finite numbers, {expected}",
             names.split(", ").nth(j).unwrap_or("?")
         )));
     }
-    Ok(a.axis_iter(Axis(0))
-        .map(|r| {
-            if dims == 2 {
-                Viewpoint::planar(r[0], r[1], r[2])
-            } else {
-                Viewpoint { position: Vec3::new(r[0], r[1], r[2]), yaw: r[3], pitch: r[4] }
-            }
-        })
-        .collect())
+    match a.as_slice() {
+        Some(flat) => out.par_extend(flat.par_chunks_exact(columns).map(viewpoint)),
+        None => out.extend(a.outer_iter().map(|r| viewpoint(&r.to_vec()))),
+    }
+    Ok(())
 }
 
 /// A finite vector of exactly `len` numbers (`what` describes them, for errors).

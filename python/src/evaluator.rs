@@ -8,7 +8,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayDyn};
 use permap::{BackendChoice, Evaluator, Grid, Reduction, TargetSelection, Task};
 use pyo3::prelude::*;
 
-use crate::arrays::{float_array, viewpoints};
+use crate::arrays::{float_array, viewpoints_into};
 use crate::errors::{detached, library, to_py, value_error};
 use crate::scene::PyScene;
 
@@ -28,42 +28,67 @@ pub fn parse<T: std::str::FromStr<Err = permap::PermapError>>(text: &str, name: 
 /// candidate sets and software adapters run on the CPU), ``"gpu"`` (an error without an
 /// adapter), ``"cpu"`` (the fast multi-core ``f32`` path) or ``"reference"`` (the slow ``f64``
 /// model). Candidates are ``(N, 3)`` arrays (2D: x, y, heading) or ``(N, 5)`` (3D: x, y, z, yaw,
-/// pitch) of any real dtype, views and lists included. Calls release the GIL; one evaluator may be
-/// shared by threads (its calls then run one at a time).
+/// pitch) of any real dtype, views and lists included; the evaluator keeps the memory of the largest
+/// candidate set it was given for the next call. Calls release the GIL; one evaluator may be shared
+/// by threads (its calls then run one at a time).
 #[pyclass(module = "permap", name = "Evaluator", frozen)]
 pub struct PyEvaluator {
-    inner: Mutex<Evaluator>,
+    inner: Mutex<State>,
     choice: BackendChoice,
 }
 
+/// What one evaluator keeps across calls: the library's evaluator (device, pipelines, buffers)
+/// and the candidates of the last call, whose memory the next call reuses.
+pub struct State {
+    pub ev: Evaluator,
+    cands: Vec<permap::Viewpoint>,
+}
+
+impl std::ops::Deref for State {
+    type Target = Evaluator;
+    fn deref(&self) -> &Evaluator {
+        &self.ev
+    }
+}
+
+impl std::ops::DerefMut for State {
+    fn deref_mut(&mut self) -> &mut Evaluator {
+        &mut self.ev
+    }
+}
+
 impl PyEvaluator {
-    /// The evaluator, whatever a panic in an earlier call left (its state is rebuilt per call).
-    pub fn lock(&self) -> MutexGuard<'_, Evaluator> {
+    /// The evaluator, whatever a panic in an earlier call left (no request keeps state in it
+    /// that a later one relies on).
+    pub fn lock(&self) -> MutexGuard<'_, State> {
         self.inner.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
     pub fn open(py: Python<'_>, backend: &str) -> PyResult<PyEvaluator> {
         let choice: BackendChoice = parse(backend, "backend")?;
-        let inner = library(py, || Evaluator::new(choice))?;
-        Ok(PyEvaluator { inner: Mutex::new(inner), choice })
+        let ev = library(py, || Evaluator::new(choice))?;
+        Ok(PyEvaluator { inner: Mutex::new(State { ev, cands: Vec::new() }), choice })
     }
-}
 
-/// Candidates of `scene` read from `candidates` and `run` on them, without the GIL.
-fn with_candidates<T: Send>(
-    py: Python<'_>,
-    scene: &PyScene,
-    candidates: &Bound<'_, PyAny>,
-    run: impl FnOnce(&permap::Scene, &[permap::Viewpoint]) -> permap::Result<T> + Send,
-) -> PyResult<T> {
-    let scene = scene.inner.clone();
-    let (columns, _) = crate::arrays::pose_columns(scene.dims);
-    let array = float_array(candidates, "candidates", &format!("shape (N, {columns}) for a {}D scene", scene.dims))?;
-    let view = array.as_array();
-    detached(py, || {
-        let cands = viewpoints(&view, scene.dims, "candidates")?;
-        run(&scene, &cands).map_err(to_py)
-    })
+    /// Candidates of `scene` read from `candidates` and `run` on them, without the GIL.
+    fn with_candidates<T: Send>(
+        &self,
+        py: Python<'_>,
+        scene: &PyScene,
+        candidates: &Bound<'_, PyAny>,
+        run: impl FnOnce(&mut Evaluator, &permap::Scene, &[permap::Viewpoint]) -> permap::Result<T> + Send,
+    ) -> PyResult<T> {
+        let scene = scene.inner.clone();
+        let (columns, _) = crate::arrays::pose_columns(scene.dims);
+        let array = float_array(candidates, "candidates", &format!("shape (N, {columns}) for a {}D scene", scene.dims))?;
+        let view = array.as_array();
+        detached(py, || {
+            let mut state = self.lock();
+            let State { ev, cands } = &mut *state;
+            viewpoints_into(&view, scene.dims, "candidates", cands)?;
+            run(ev, &scene, cands).map_err(to_py)
+        })
+    }
 }
 
 #[pymethods]
@@ -130,8 +155,8 @@ impl PyEvaluator {
         task: &str,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let task: Task = parse(task, "task")?;
-        let values = with_candidates(py, scene, candidates, |scene, cands| {
-            let u = self.lock().utilities(scene, cands, task)?;
+        let values = self.with_candidates(py, scene, candidates, |ev, scene, cands| {
+            let u = ev.utilities(scene, cands, task)?;
             Ok(u.into_iter().map(f64::from).collect::<Vec<f64>>())
         })?;
         Ok(values.into_pyarray(py))
@@ -141,7 +166,7 @@ impl PyEvaluator {
     #[pyo3(signature = (scene, candidates, task = "metric"))]
     fn best(&self, py: Python<'_>, scene: &PyScene, candidates: &Bound<'_, PyAny>, task: &str) -> PyResult<(usize, f64)> {
         let task: Task = parse(task, "task")?;
-        let best = with_candidates(py, scene, candidates, |scene, cands| self.lock().best(scene, cands, task))?;
+        let best = self.with_candidates(py, scene, candidates, |ev, scene, cands| ev.best(scene, cands, task))?;
         Ok((best.index, best.utility))
     }
 
@@ -193,8 +218,8 @@ impl PyEvaluator {
         exp: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let targets = scene.inner.targets.len();
-        let values = with_candidates(py, scene, candidates, |scene, cands| {
-            let l = self.lock().log_psi_candidates(scene, cands)?;
+        let values = self.with_candidates(py, scene, candidates, |ev, scene, cands| {
+            let l = ev.log_psi_candidates(scene, cands)?;
             let values: Vec<f64> =
                 if exp { l.into_iter().map(|v| (v as f64).exp()).collect() } else { l.into_iter().map(f64::from).collect() };
             Ok(Array2::from_shape_vec((cands.len(), targets), values).expect("one value per (candidate, target) pair"))

@@ -47,7 +47,7 @@ def test_a_python_thread_runs_during_a_long_call(workload, call):
         "best": lambda: ev.best(scene, cands),
         "grid": lambda: ev.log_psi_grid(scene, resolution=300),
         "plan": lambda: permap.plan(scene, (5.0, 5.0, 0.0), samples=100_000, evaluator=ev),
-        "experiment": lambda: permap.experiment(task="metric", envs=4, steps=50, backend="reference", plots=False),
+        "experiment": lambda: permap.experiment(task="metric", envs=10, steps=50, backend="reference", plots=False),
     }
     span, ticks = ticks_during(calls[call])
     assert span > 0.2, f"the call took {span:.3f} s, too short to tell"
