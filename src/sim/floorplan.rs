@@ -323,7 +323,7 @@ impl CellRect {
 const MAX_TRIES: usize = 100_000;
 const SPLIT_TRIES: usize = 64;
 const FURNITURE_TRIES: usize = 200;
-const FLOORPLAN: u64 = 0x0046_4c4f_4f52;
+pub(crate) const FLOORPLAN: u64 = 0x0046_4c4f_4f52;
 
 /// A uniform integer in `lo..=hi`, or `None` when the range is empty.
 fn pick(rng: &mut ChaCha8Rng, lo: i64, hi: i64) -> Option<i64> {
