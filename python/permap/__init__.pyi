@@ -145,8 +145,11 @@ def plan(
     task: TaskName = "metric",
     backend: Backend = "auto",
     evaluator: Optional[Evaluator] = None,
+    clearance: float = 0.0,
 ) -> dict[str, Any]:
-    """The next best view from pose, as permap plan chooses it: the content of best.json."""
+    """The next best view from pose, as permap plan chooses it: the content of best.json.
+
+    With a map, candidates lie in free cells with `clearance` metres of free space around them."""
 
 def sample_candidates(scene: Scene, pose: ArrayLike, n: int, radius: float = 2.0, seed: int = 0) -> Float64Array:
     """The n candidates permap.plan draws around pose: (n, 3) in 2D, (n, 5) in 3D."""

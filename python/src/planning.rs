@@ -38,7 +38,7 @@ fn rows<'py>(py: Python<'py>, cands: &[permap::Viewpoint], dims: usize) -> Bound
 /// ``backend``). Any ``samples`` runs in constant memory. ``evaluator`` reuses an open
 /// ``Evaluator`` (and its device) instead of opening one for ``backend``.
 #[pyfunction]
-#[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None))]
+#[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None, clearance = 0.0))]
 #[allow(clippy::too_many_arguments)]
 pub fn plan<'py>(
     py: Python<'py>,
@@ -50,8 +50,12 @@ pub fn plan<'py>(
     task: &str,
     backend: &str,
     evaluator: Option<&PyEvaluator>,
+    clearance: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let task: Task = parse(task, "task")?;
+    if !(clearance.is_finite() && clearance >= 0.0) {
+        return Err(value_error(format!("clearance: {clearance} is not a finite distance >= 0 (metres)")));
+    }
     let inner: Arc<Scene> = scene.inner.clone();
     let view = pose_in(&inner, pose)?;
     if samples == 0 {
@@ -71,7 +75,7 @@ pub fn plan<'py>(
             &opened
         }
     };
-    let options = PlanOptions { samples, budget: radius, seed };
+    let options = PlanOptions { samples, budget: radius, seed, clearance };
     let json = library(py, || {
         let plan = planner::plan_from_pose(&mut ev.lock(), &inner, &view, &options, task)?;
         Ok(plan.to_json(inner.dims, task).to_string())
