@@ -400,13 +400,16 @@ fn bench_measures_every_requested_row_and_writes_json() {
     assert!(report["machine"].as_str().is_some_and(|m| !m.is_empty()));
     assert!(report["adapter"].is_string());
     let rows = report["rows"].as_array().unwrap();
-    // 2 paths × (psi, utility at 200 candidates, grid2d, grid3d).
-    assert_eq!(rows.len(), 8, "{rows:?}");
+    // 2 paths × (psi, utility, maps-psi, maps-utility at 200 candidates, grid2d, grid3d).
+    assert_eq!(rows.len(), 12, "{rows:?}");
     for row in rows {
         assert!(["reference", "cpu"].contains(&row["path"].as_str().unwrap()));
-        assert!(["psi", "utility", "grid2d", "grid3d"].contains(&row["workload"].as_str().unwrap()));
+        let workload = row["workload"].as_str().unwrap();
+        assert!(["psi", "utility", "grid2d", "grid3d", "maps-psi", "maps-utility"].contains(&workload), "{workload}");
         assert!(row["seconds"].as_f64().unwrap() > 0.0);
         assert!(row["factor_evals_per_s"].as_f64().unwrap() > 0.0);
+        // The maps ln Ψ rows say how many rays and cell steps a second they took.
+        assert_eq!(row["rays_per_s"].as_f64().is_some_and(|r| r > 0.0), workload == "maps-psi", "{row:?}");
     }
     assert!(!run(&["bench", "--paths", "quantum"]).status.success(), "an unknown path is an error");
 }

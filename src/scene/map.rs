@@ -18,7 +18,7 @@ pub enum Cell {
 }
 
 /// How unknown cells (and space outside the map) count: as walls (the default) or as free space.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum UnknownAs {
     #[default]

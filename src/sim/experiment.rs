@@ -98,7 +98,9 @@ pub fn simulate_envs(config: &ExperimentConfig, envs: Range<usize>, progress: Op
 pub(crate) fn environment(config: &ExperimentConfig, e: usize) -> Result<World> {
     match config.world_kind {
         WorldKind::Circles => World::generate(&config.world, world_seed(config.seed, e)),
-        WorldKind::Maps => floorplan::generate(&config.world, &config.floorplan, mix_seed(config.seed, &[floorplan::FLOORPLAN, e as u64])),
+        WorldKind::Maps => {
+            floorplan::generate(&config.world, &config.floorplan, mix_seed(config.seed, &[floorplan::FLOORPLAN, e as u64]))
+        }
     }
 }
 

@@ -56,12 +56,12 @@ pub fn run_bench(args: &BenchArgs) -> Result<()> {
         reference_limit: args.reference_limit,
     };
     println!("machine: {}", runner::machine_description());
-    println!("{:<9} {:<8} {:>10} {:>13} {:>20} {:>28}", "path", "workload", "size", "median", "items/s", "factor evals/s");
+    println!("{:<9} {:<12} {:>10} {:>13} {:>20} {:>28}", "path", "workload", "size", "median", "items/s", "factor evals/s");
     let report: Report = run(&config, |line| println!("{line}"))?;
     println!("adapter: {}", report.adapter);
     println!("ratios (same run; > 1 means the second path is faster):");
     for (workload, size, name, ratio) in ratios(&report) {
-        println!("  {:<8} {:>10}  {:<14} {:>9.2}", format!("{workload:?}").to_lowercase(), size, name, ratio);
+        println!("  {:<12} {:>10}  {:<14} {:>9.2}", workload.name(), size, name, ratio);
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report).context("serialising the report")?;

@@ -19,7 +19,7 @@ use permap::{BackendChoice, Evaluator, Grid, Result, Scene, TargetSelection, Tas
 
 /// A benchmark workload.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum Workload {
     /// `ln Ψ` for every (candidate, target) pair, left in memory.
     Psi,
@@ -33,6 +33,13 @@ pub enum Workload {
     MapsPsi,
     /// The maps workload: the metric utility with the visibility factor and the argmax.
     MapsUtility,
+}
+
+impl Workload {
+    /// The name the command line and the JSON use (`maps-psi`).
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self).map_or_else(String::new, |v| v.get_name().to_string())
+    }
 }
 
 /// One measurement: the median of `repeats` timed runs after a warm-up.
@@ -193,9 +200,9 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
             phases,
         };
         log(&format!(
-            "{:<9} {:<8} {:>10} {:>10.3} ms {:>12.3e} items/s {:>12.3e} factor evals/s",
+            "{:<9} {:<12} {:>10} {:>10.3} ms {:>12.3e} items/s {:>12.3e} factor evals/s",
             path.name(),
-            format!("{:?}", workload).to_lowercase(),
+            workload.name(),
             size,
             seconds * 1e3,
             row.items_per_s,
