@@ -242,6 +242,7 @@ fn every_bad_image_names_the_image_file() {
         ("empty", Vec::new(), "is not an image"),
         ("bad header", b"P5\n3 x\n255\n".to_vec(), "is not a readable image"),
         ("truncated PNG", png(4, 4, image::ExtendedColorType::L8, &[7; 16])[..40].to_vec(), "image"),
+        ("header beyond the data", b"P5\n1000 1000\n255\n0123456789".to_vec(), "claims 1000 x 1000 pixels"),
         ("too many cells", b"P5\n1000000 1000000\n255\n".to_vec(), "cells; expected a smaller map"),
         ("more than the memory", b"P6\n260000 260000\n255\n".to_vec(), "not enough memory"),
     ];
@@ -335,6 +336,7 @@ fn every_bad_npy_names_the_file_and_what_is_wrong() {
         ("too many cells", npy("|u1", false, "(100000, 100000, 100000)", &[]), "shape", "expected a smaller map"),
         ("more than the memory", npy("|u1", false, "(4000, 4000, 4290)", &[]), "shape", "not enough memory"),
         ("not npy", b"hello".to_vec(), "(header)", "is not a readable .npy header"),
+        ("header longer than the file", b"\x93NUMPY\x02\x00\x00\x00\x00\x80{'descr'".to_vec(), "(header)", "claims a header of 2147483648 bytes"),
     ];
     for (name, bytes, key, says) in cases {
         let path = dir.path().join(format!("{}.npy", name.replace(' ', "_")));

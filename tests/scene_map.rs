@@ -250,3 +250,37 @@ fn a_scene_built_in_code_with_a_map_of_other_dims_is_refused() {
     let msg = s.validate("code").unwrap_err().to_string();
     assert!(msg.starts_with("code: map: is a 2D map in a 3D scene"), "{msg}");
 }
+
+#[test]
+fn the_office_example_loads_with_its_targets_in_free_space() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let s = Scene::load(root.join("examples/scenes/office.json")).unwrap();
+    let m = s.map.as_ref().unwrap();
+    assert_eq!((m.size, m.origin, m.resolution), ([400, 240, 1], Vec3::zeros(), 0.05));
+    assert_eq!((s.bounds.min, s.bounds.max), (Vec3::zeros(), Vec3::new(20.0, 12.0, 0.0)));
+    assert!(s.visibility_active());
+    s.check_task(permap::Task::Semantic).unwrap();
+    let at = |x: f64, y: f64| m.cell_of(&Vec3::new(x, y, 0.0)).map(|[i, j, k]| m.cell(i, j, k));
+    // Outside the building, the corridor, a partition between rooms, a door in the corridor wall.
+    assert_eq!(at(0.2, 0.2), Some(Cell::Unknown));
+    assert_eq!(at(10.0, 6.0), Some(Cell::Free));
+    assert_eq!(at(6.5, 3.5), Some(Cell::Occupied));
+    assert_eq!(at(2.5, 5.0), Some(Cell::Free));
+    assert_eq!(at(4.0, 5.0), Some(Cell::Occupied));
+    // Every cell that a target's disc (grown by a cell) touches is free.
+    for (k, t) in s.targets.iter().enumerate() {
+        let r = t.radius + m.resolution;
+        let mut steps = 0;
+        for dx in -10..=10 {
+            for dy in -10..=10 {
+                let p = t.position + Vec3::new(dx as f64, dy as f64, 0.0) * (r / 10.0);
+                if (p - t.position).norm() <= r {
+                    assert_eq!(at(p.x, p.y), Some(Cell::Free), "targets[{k}] at {p:?}");
+                    steps += 1;
+                }
+            }
+        }
+        assert!(steps > 300);
+    }
+    assert_eq!(s.targets.len(), 5);
+}

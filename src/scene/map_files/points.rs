@@ -88,6 +88,10 @@ fn read_element<E: PropertyAccess>(
     def: &ElementDef,
     each: &mut impl FnMut(E),
 ) -> std::result::Result<(), String> {
+    // A binary element without properties takes no bytes: any count of them reads as nothing.
+    if def.properties.is_empty() && header.encoding != Encoding::Ascii {
+        return Ok(());
+    }
     let parser = Parser::<E>::new();
     let mut line = String::new();
     for i in 0..def.count {

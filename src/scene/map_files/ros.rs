@@ -12,6 +12,10 @@ use super::{cell_count, check_memory, read_file, read_yaml_text};
 use crate::error::{PermapError, Result};
 use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
 
+/// The most decoded bytes per file byte any supported image format can give (deflate's ratio is at
+/// most 1032:1).
+const MAX_EXPANSION: u64 = 1100;
+
 /// How pixel values become cells (map_server's `mode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MapMode {
@@ -137,6 +141,11 @@ pub fn decode_image(meta: &RosMapYaml, bytes: &[u8], image_file: &Path) -> Resul
     let (w, h) = decoder.dimensions();
     let n = cell_count(&[w as u64, h as u64], image_file, "image")?;
     check_memory(decoder.total_bytes() as u128 + n as u128, image_file, "image", &format!("a {w} x {h} map"))?;
+    // No image format packs more than ~1 000 pixel bytes into one file byte (deflate's limit), so
+    // a header claiming more is a truncated file, refused before its buffer is allocated.
+    if decoder.total_bytes() > MAX_EXPANSION * bytes.len() as u64 {
+        return Err(err(format!("claims {w} x {h} pixels, more than its {} bytes can hold (it is truncated)", bytes.len())));
+    }
     let img = DynamicImage::from_decoder(decoder).map_err(|e| err(format!("cannot be decoded: {e}")))?;
     let cells = classify(meta, &img)
         .ok_or_else(|| err(format!("has the pixel type {:?}; expected 8- or 16-bit grey or RGB(A)", img.color())))?;

@@ -21,6 +21,14 @@ pub fn load_voxels(npy: impl AsRef<Path>, origin: Vec3, resolution: f64) -> Resu
 /// Reads a voxel grid from the bytes of a `.npy` file (`file` names it in errors).
 pub fn voxels_from_bytes(bytes: &[u8], file: &Path, origin: Vec3, resolution: f64) -> Result<OccupancyMap> {
     let err = |key: &str, msg: String| PermapError::map(file, key, msg);
+    // npyz allocates the header length it reads (up to 4 GiB in versions 2 and 3) before reading
+    // the header: a length beyond the file is refused first.
+    if let [0x93, b'N', b'U', b'M', b'P', b'Y', 2 | 3, _, a, b, c, d, ..] = *bytes {
+        let len = u32::from_le_bytes([a, b, c, d]) as usize;
+        if len > bytes.len() - 12 {
+            return Err(err("(header)", format!("claims a header of {len} bytes; the file holds {}", bytes.len())));
+        }
+    }
     // Reading the header advances `data` to the first value.
     let mut data: &[u8] = bytes;
     let header = NpyHeader::from_reader(&mut data).map_err(|e| err("(header)", format!("is not a readable .npy header: {e}")))?;

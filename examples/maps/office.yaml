@@ -1,0 +1,8 @@
+# The office example map (scripts/draw_office_map.py), in ROS map_server format.
+image: office.pgm
+mode: trinary
+resolution: 0.05
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
