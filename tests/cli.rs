@@ -485,9 +485,20 @@ fn demo_writes_everything_it_lists() {
     let plan = read_json(&out.join("teaser_plan_metric.json"));
     assert!(plan["best"]["utility"].as_f64().unwrap() > 0.0, "{plan}");
     assert!(out.join("experiment").join("summary.json").exists());
-    for name in ["teaser_psi.png", "teaser_log_psi.png", "room3d_psi_slice.png", "room3d_psi_max.png", "teaser_utility.png"] {
+    for name in [
+        "teaser_psi.png",
+        "teaser_log_psi.png",
+        "room3d_psi_slice.png",
+        "room3d_psi_max.png",
+        "teaser_utility.png",
+        "office_log_psi.png",
+        "office_utility.png",
+    ] {
         assert!(listed.iter().any(|p| p.ends_with(name)), "{name} not listed in {stdout}");
     }
+    // The office scene written beside its map reads back as the example does.
+    let office = Scene::load(out.join("office/scenes/office.json")).unwrap();
+    assert_eq!(office.map.as_ref().unwrap().size, [400, 240, 1]);
 }
 
 #[test]

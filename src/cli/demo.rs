@@ -129,6 +129,29 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         demo.map(scene, &format!("{name}.json"), &file, req)?;
     }
 
+    // The office floor plan (a ROS map_server map): ln Ψ with the visibility factor over the map,
+    // and the metric utility map with the next best view. Its files are copied into the output so
+    // that the scene there reads its map as a user's scene would.
+    let office = office_example(&args.out)?;
+    demo.written.push(Written {
+        path: args.out.join("office"),
+        what: "the office example's scene and its ROS map (map_server YAML + PGM)".into(),
+    });
+    let sel = TargetSelection::Reduce(Reduction::Mean);
+    demo.map(&office, "office.json", "office_log_psi.png", psi(sel, true, res2, View3d::Slice(None)))?;
+    let pose = free_pose_near_centre(&office).context("the office map has no free cell")?;
+    let options = planner::PlanOptions { samples: 2_000, budget: 3.0, seed: 0, clearance: 0.2 };
+    let best = planner::plan_from_pose(&mut demo.ev, &office, &pose, &options, Task::Metric)?;
+    let req = MapRequest {
+        quantity: Quantity::Utility { task: Task::Metric, heading: None, headings: 16 },
+        resolution: res_u,
+        view: View3d::Slice(None),
+        want_values: false,
+        current_pose: Some(pose),
+        next_best_view: Some(best.view),
+    };
+    demo.map(&office, "office.json", "office_utility.png", req)?;
+
     // A short experiment, both tasks, all five methods.
     let exp_dir = args.out.join("experiment");
     let config = ExperimentConfig { task: TaskSelection::All, envs: 4, steps: 20, seed: 0, ..ExperimentConfig::default() };
@@ -149,4 +172,33 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         println!("  wrote {}  ({})", w.path.display(), w.what);
     }
     Ok(())
+}
+
+/// The office example's scene, map YAML and image, embedded like the other examples.
+const OFFICE: [(&str, &[u8]); 3] = [
+    ("scenes/office.json", include_bytes!("../../examples/scenes/office.json")),
+    ("maps/office.yaml", include_bytes!("../../examples/maps/office.yaml")),
+    ("maps/office.pgm", include_bytes!("../../examples/maps/office.pgm")),
+];
+
+/// Writes the office example under `out/office/` (its scene names its map by a relative path)
+/// and reads its scene from there.
+fn office_example(out: &Path) -> Result<Scene> {
+    let dir = out.join("office");
+    for (file, bytes) in OFFICE {
+        output::write_atomic(&dir.join(file), bytes)?;
+    }
+    Ok(Scene::load(dir.join("scenes/office.json"))?)
+}
+
+/// The free cell (with 0.3 m of free space around it) nearest the centre of a scene's map.
+fn free_pose_near_centre(scene: &Scene) -> Option<Viewpoint> {
+    let map = scene.map.as_ref()?;
+    let centre = (scene.bounds.min + scene.bounds.max) * 0.5;
+    let (nx, ny) = (map.size[0], map.size[1]);
+    (0..nx * ny)
+        .map(|i| map.cell_center(i % nx, i / nx, 0))
+        .filter(|p| map.is_free_within(p, 0.3))
+        .min_by(|a, b| (a - centre).norm().total_cmp(&(b - centre).norm()))
+        .map(|p| Viewpoint::planar(p.x, p.y, 0.0))
 }
