@@ -4,8 +4,8 @@ run, and against a vectorised NumPy implementation of the same utility (scripts/
 
 The workload is `permap bench`'s utility workload: its seeded standard scene (2D, 10 targets, 10
 occluders, 2 lights, 50 previous poses) and N seeded candidates (permap.standard_workload). For
-each path it runs rounds of: `permap bench --workloads utility` (Evaluator::best, median of 5
-after a warm-up), then from Python `ev.best` (the same call) and `ev.utility` (every candidate's
+each path it runs rounds of: `permap bench --workloads utility,utilities` (Evaluator::best and
+Evaluator::utilities, median of 5 after a warm-up), then from Python `ev.best` (the same call) and `ev.utility` (every candidate's
 utility back as a float64 array), each the median of 5 after a warm-up, from a float64 (N, 3)
 array; it reports the median over the rounds (and each round, to show the machine's drift). Then the NumPy utility
 (median of 3) and its largest difference from `ev.utility`.
@@ -42,13 +42,17 @@ def median_seconds(f, repeats):
 
 
 def cli_bench(binary, n, path):
+    """The bench's `utility` (Evaluator::best) and `utilities` (Evaluator::utilities) rows."""
     with tempfile.TemporaryDirectory() as d:
         out = pathlib.Path(d) / "bench.json"
-        subprocess.run([binary, "bench", "--workloads", "utility", "--sizes", str(n), "--paths", path, "--repeats", "5", "--json", str(out)],
-                       check=True, capture_output=True, text=True)
+        subprocess.run([binary, "bench", "--workloads", "utility,utilities", "--sizes", str(n), "--paths", path, "--repeats", "5",
+                        "--json", str(out)], check=True, capture_output=True, text=True)
         report = json.loads(out.read_text())
-    (row,) = [r for r in report["rows"] if r["path"] == path and r["workload"] == "utility" and r["size"] == n]
-    return row["seconds"], report
+    seconds = {}
+    for workload in ("utility", "utilities"):
+        (row,) = [r for r in report["rows"] if r["path"] == path and r["workload"] == workload and r["size"] == n]
+        seconds[workload] = row["seconds"]
+    return seconds, report
 
 
 def main():
@@ -60,7 +64,7 @@ def main():
     args = p.parse_args()
     scene, cands = permap.standard_workload(args.n)
     print(f"python {platform.python_version()}, numpy {np.__version__}, permap {permap.__version__}; {args.n} candidates")
-    print(f"{'path':<5} {'call':<36} {'median':>10}  ratio to the bench")
+    print(f"{'path':<5} {'call':<36} {'median':>10}  ratio to the bench row it repeats")
     utilities = None
     for path in args.paths.split(","):
         try:
@@ -69,18 +73,22 @@ def main():
             print(f"{path}: skipped ({e})")
             continue
         # Rounds of (the bench, then the package), so that both see the same machine load.
-        rows = {"permap bench utility": [], "ev.best(scene, cands)": [], "ev.utility(scene, cands)": []}
+        # Each Python call and the bench row timing the same Evaluator call.
+        pairs = [("ev.best(scene, cands)", "permap bench utility"), ("ev.utility(scene, cands)", "permap bench utilities")]
+        rows = {name: [] for pair in pairs for name in pair}
         for _ in range(args.rounds):
             seconds, report = cli_bench(args.permap, args.n, path)
-            rows["permap bench utility"].append(seconds)
+            rows["permap bench utility"].append(seconds["utility"])
+            rows["permap bench utilities"].append(seconds["utilities"])
             rows["ev.best(scene, cands)"].append(median_seconds(lambda: ev.best(scene, cands), 5))
             rows["ev.utility(scene, cands)"].append(median_seconds(lambda: ev.utility(scene, cands), 5))
         print(f"# {path}: {ev.describe()}; machine: {report['machine']}; load average {os.getloadavg()[0]:.1f}")
-        bench = statistics.median(rows["permap bench utility"])
-        for name, values in rows.items():
-            s = statistics.median(values)
-            each = ", ".join(f"{v * 1e3:.0f}" for v in values)
-            print(f"{path:<5} {name:<36} {s * 1e3:>8.1f} ms  {s / bench:5.2f}   (rounds: {each} ms)")
+        for py, bench_name in pairs:
+            bench = statistics.median(rows[bench_name])
+            for name in (bench_name, py):
+                s = statistics.median(rows[name])
+                each = ", ".join(f"{v * 1e3:.0f}" for v in rows[name])
+                print(f"{path:<5} {name:<36} {s * 1e3:>8.1f} ms  {s / bench:5.2f}   (rounds: {each} ms)")
         if utilities is None:
             utilities = ev.utility(scene, cands)
     sd = scene.to_dict()

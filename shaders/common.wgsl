@@ -230,9 +230,15 @@ fn expm1_taylor(x: vec4<f32>) -> vec4<f32> {
     return p * x;
 }
 
-// One previous pose's redundancy factor at four points (shared by all targets). Exponents above
-// params.redundancy_cutoff (<= REDUNDANCY_CUTOFF) give a factor of 1.
-fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
+// One previous pose's redundancy factor at four points (shared by all targets): exponents above
+// params.redundancy_cutoff (<= REDUNDANCY_CUTOFF) give a factor of 1, and factors below
+// 1 + SMALL_REDUNDANCY come back as a logarithm to sum instead (a factor of 1).
+struct PoseTerms {
+    factor: vec4<f32>,
+    small_log: vec4<f32>,
+}
+
+fn pose_terms(q: Points, pose: vec3<f32>) -> PoseTerms {
     let dx = (q.x + q.x_lo) - pose.x;
     let dy = (q.y + q.y_lo) - pose.y;
     var d2 = dx * dx + dy * dy;
@@ -242,7 +248,9 @@ fn pose_factor(q: Points, pose: vec3<f32>) -> vec4<f32> {
     }
     let e = d2 * params.redundancy_inv_two_sigma2;
     let keep = e <= vec4<f32>(params.redundancy_cutoff);
-    return select(vec4<f32>(1.0), 1.0 + params.redundancy_scale * exp(-e), keep);
+    let y = select(vec4<f32>(0.0), params.redundancy_scale * exp(-e), keep);
+    let is_small = y < vec4<f32>(SMALL_REDUNDANCY);
+    return PoseTerms(select(1.0 + y, vec4<f32>(1.0), is_small), select(vec4<f32>(0.0), y - 0.5 * y * y, is_small));
 }
 
 // Writes v[j] to output[(first + j) * stride + offset] for the points that exist (first + j < n_items).

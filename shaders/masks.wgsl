@@ -31,6 +31,11 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, group_at: u32) -> Halves {
     let at = group_at + params.n_targets * params.reach_words;
     var acc_a = log_acc_new();
     var acc_b = log_acc_new();
+    // The logs of the small factors, summed with Kahan's compensation.
+    var small_a = vec4<f32>(0.0);
+    var small_b = vec4<f32>(0.0);
+    var comp_a = vec4<f32>(0.0);
+    var comp_b = vec4<f32>(0.0);
     var w = 0u;
     loop {
         var mask = side[at + w];
@@ -40,15 +45,25 @@ fn marked_redundancy_log_psi8(qa: Points, qb: Points, group_at: u32) -> Halves {
             }
             let pose = poses[w * 32u + firstTrailingBit(mask)].position;
             mask = mask & (mask - 1u);
-            log_acc_mul(&acc_a, pose_factor(qa, pose));
-            log_acc_mul(&acc_b, pose_factor(qb, pose));
+            let ta = pose_terms(qa, pose);
+            let tb = pose_terms(qb, pose);
+            log_acc_mul(&acc_a, ta.factor);
+            log_acc_mul(&acc_b, tb.factor);
+            let term_a = ta.small_log - comp_a;
+            let term_b = tb.small_log - comp_b;
+            let sum_a = small_a + term_a;
+            let sum_b = small_b + term_b;
+            comp_a = (sum_a - small_a) - term_a;
+            comp_b = (sum_b - small_b) - term_b;
+            small_a = sum_a;
+            small_b = sum_b;
         }
         continuing {
             w = w + 1u;
             break if w >= pose_words();
         }
     }
-    return Halves(log_acc_value(acc_a), log_acc_value(acc_b));
+    return Halves(log_acc_value(acc_a) + small_a, log_acc_value(acc_b) + small_b);
 }
 
 // ln Psi_k at eight points: the parabolas of target k marked in the workgroup's masks (from word

@@ -16,6 +16,19 @@ use clap::{Parser, Subcommand};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// The most memory any one request may take (e.g. 512MiB, 4G; K, M, G are powers of 1024). A
+    /// larger request is refused before it starts; without it, what the machine has available.
+    #[arg(long, global = true, value_name = "SIZE", value_parser = parse_memory)]
+    max_memory: Option<u64>,
+}
+
+/// A size such as `512MiB`, `4G` or `1000000` (bytes).
+fn parse_memory(text: &str) -> Result<u64, String> {
+    let bytes = parse_size::Config::new()
+        .with_binary()
+        .parse_size(text)
+        .map_err(|e| format!("'{text}' is not a size such as 512MiB or 4G ({e})"))?;
+    if bytes == 0 { Err("a memory limit of 0 bytes allows nothing".into()) } else { Ok(bytes) }
 }
 
 #[derive(Subcommand, Debug)]
@@ -57,6 +70,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    permap::set_process_memory_limit(cli.max_memory);
     let result = match &cli.command {
         Command::Map(args) => cli::map::run(args),
         Command::Eval(args) => cli::eval::run(args),

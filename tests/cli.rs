@@ -793,3 +793,37 @@ fn map_of_an_overflowing_psi_prints_sensible_numbers() {
     assert!(range.len() < 40 && range.contains('e'), "a short, scientific range: {range:?}");
     assert!(png_size(&png).0 > 0);
 }
+
+#[test]
+fn max_memory_refuses_larger_requests_before_they_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let teaser = examples("teaser.json");
+    let png = dir.path().join("m.png");
+    // A 400 x 400 map of ln Psi needs more than 100 KiB; with 1 GiB it runs.
+    fails(
+        &["map", "--scene", s(&teaser), "--out", s(&png), "--backend", "cpu", "--max-memory", "100KiB"],
+        &["not enough memory", "needs", "100.0 KiB is the memory limit"],
+    );
+    assert!(!png.exists(), "nothing written");
+    ok(&["map", "--scene", s(&teaser), "--out", s(&png), "--backend", "cpu", "--max-memory", "1GiB"]);
+    assert!(png.exists());
+    // The office map's image is read under the same limit.
+    let office = examples("office.json");
+    fails(
+        &["map", "--scene", s(&office), "--out", s(&dir.path().join("o.png")), "--max-memory", "10KiB"],
+        &["office.pgm", "not enough memory"],
+    );
+    fails(&["map", "--scene", s(&teaser), "--out", s(&png), "--max-memory", "lots"], &["--max-memory", "'lots' is not a size"]);
+    fails(&["map", "--scene", s(&teaser), "--out", s(&png), "--max-memory", "0"], &["--max-memory", "0 bytes"]);
+}
+
+#[test]
+fn an_experiment_larger_than_the_memory_is_refused_before_it_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    fails(
+        &["experiment", "--envs", "1000000000", "--steps", "1000000000", "--out", s(&out), "--backend", "cpu"],
+        &["not enough memory", "an experiment of 10000000000 runs of 1000000000 steps needs"],
+    );
+    assert!(!out.exists(), "no folder made");
+}

@@ -79,7 +79,15 @@ fn every_kept_ros_map_input_reads_or_fails_cleanly() {
         }
         for mode in [MapMode::Trinary, MapMode::Scale, MapMode::Raw] {
             let image = "/fuzz/map.pgm".into();
-            metas.push(RosMapYaml { image, resolution: 0.05, origin: [0.0; 3], negate: false, occupied_thresh: 0.65, free_thresh: 0.196, mode });
+            metas.push(RosMapYaml {
+                image,
+                resolution: 0.05,
+                origin: [0.0; 3],
+                negate: false,
+                occupied_thresh: 0.65,
+                free_thresh: 0.196,
+                mode,
+            });
         }
         for meta in &metas {
             if let Ok(map) = ros::decode_image(meta, image, &meta.image) {

@@ -336,7 +336,12 @@ fn every_bad_npy_names_the_file_and_what_is_wrong() {
         ("too many cells", npy("|u1", false, "(100000, 100000, 100000)", &[]), "shape", "expected a smaller map"),
         ("more than the memory", npy("|u1", false, "(4000, 4000, 4290)", &[]), "shape", "not enough memory"),
         ("not npy", b"hello".to_vec(), "(header)", "is not a readable .npy header"),
-        ("header longer than the file", b"\x93NUMPY\x02\x00\x00\x00\x00\x80{'descr'".to_vec(), "(header)", "claims a header of 2147483648 bytes"),
+        (
+            "header longer than the file",
+            b"\x93NUMPY\x02\x00\x00\x00\x00\x80{'descr'".to_vec(),
+            "(header)",
+            "claims a header of 2147483648 bytes",
+        ),
     ];
     for (name, bytes, key, says) in cases {
         let path = dir.path().join(format!("{}.npy", name.replace(' ', "_")));

@@ -23,7 +23,15 @@ fn split_runs_equal_the_unsplit_run() {
     };
     assert_eq!(split.gpu().unwrap().max_binding_bytes(), 4096);
     for i in 0..4 {
-        let (scene, _, _, _) = verify::workload(5, i);
+        let (mut scene, _, _, _) = verify::workload(5, i);
+        if scene.map.is_some() {
+            // A map is bound whole: under 4 KiB bindings it does not fit, and says so.
+            let cands = workloads::random_candidates(&scene, 10, 17);
+            let err = split.log_psi_candidates(&scene, &cands).unwrap_err();
+            assert!(matches!(&err, PermapError::DoesNotFit(m) if m.contains("map's cells")), "{err}");
+            scene.map = None;
+            scene.factors.visibility.enabled = false;
+        }
         // 100 x 90 cells = 9000 values: 9 chunks of at most 1024, each a 2D dispatch.
         let grid = Grid::new(scene.dims, scene.bounds, 100, 30, 3).unwrap();
         for sel in [TargetSelection::Target(0), TargetSelection::Reduce(Reduction::Mean)] {

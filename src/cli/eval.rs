@@ -44,6 +44,10 @@ fn csv_rows(first: usize, log_psi: &[f32], targets: usize) -> String {
     s
 }
 
+/// Beyond this `ln Ψ`, Ψ exceeds the range of `f32` and the fast paths hold only `ln Ψ` to the
+/// tolerance (MODEL.md, the project note on numerics).
+const LN_F32_MAX: f32 = 88.7;
+
 /// `permap eval`: the candidates are read, evaluated and written batch by batch into a staged
 /// file, which replaces `--out` only once the whole file has been read without an error.
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -54,6 +58,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut out = output::Staged::create(&args.out)?;
     out.write(HEADER.as_bytes())?;
     let (mut cands, mut values) = (Vec::new(), Vec::new());
+    let mut beyond_f32 = 0usize;
     loop {
         cands.clear();
         let first = reader.rows_read();
@@ -61,6 +66,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             break;
         }
         ev.log_psi_candidates_into(&scene, &cands, &mut values)?;
+        beyond_f32 += values.iter().filter(|&&l| l > LN_F32_MAX).count();
         out.write(csv_rows(first, &values, scene.targets.len()).as_bytes())?;
     }
     if reader.rows_read() == 0 {
@@ -69,6 +75,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     output::commit_all(vec![out])?;
     let n = reader.rows_read();
     println!("{}: Ψ for {} candidates × {} targets ({})", args.out.display(), n, scene.targets.len(), ev.describe());
+    if beyond_f32 > 0 && ev.backend() != BackendChoice::Reference {
+        println!(
+            "  note: ln Ψ > {LN_F32_MAX} (Ψ beyond f32's range) at {beyond_f32} pairs: there the f32 paths give ln Ψ to 1e-4 \
+             relative and Ψ only to about ln Ψ · 1e-6 relative; --backend reference gives Ψ in f64"
+        );
+    }
     Ok(())
 }
 

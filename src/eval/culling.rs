@@ -89,6 +89,19 @@ pub struct ReachMasks {
 }
 
 impl ReachMasks {
+    /// The most loop iterations an invocation spends visiting its group's masks: a word each and
+    /// a factor each marked bit, over every target and the poses (an upper bound).
+    pub fn most_visits(&self) -> usize {
+        if self.stride == 0 {
+            return 0;
+        }
+        self.words
+            .chunks(self.stride)
+            .map(|g| g.len() + g.iter().map(|w| w.count_ones() as usize).sum::<usize>())
+            .max()
+            .unwrap_or(0)
+    }
+
     /// The masks of the groups of `group` consecutive points of the `n` points `point(i)`
     /// (positions relative to the scene's origin), each group's ball around its points, in
     /// parallel (reusing the memory).

@@ -30,6 +30,10 @@ pub const FOLD_THRESHOLD: f32 = 1.152_921_5e18;
 /// A redundancy exponent `d²/(2σ²)` above this is always skipped (`e^{-87}` underflows `f32`);
 /// [`Params::redundancy_cutoff`] is lower where `δ` makes the factor round to 1 sooner.
 pub const REDUNDANCY_CUTOFF: f32 = 87.0;
+/// A redundancy factor `1 + y` with `y` below this is summed into ln Ψ as `y - y²/2` instead of
+/// multiplied into the product, where it would fall below half an ulp and be lost (a million
+/// poses' tails add up).
+pub const SMALL_REDUNDANCY: f32 = 1.0 / 4096.0;
 /// Above this `w²` the smooth profile is evaluated as the paper's (they differ by < δ·2e-9).
 pub const SMOOTH_AS_PAPER_W2: f64 = 20.0;
 /// The largest factor strength `δ` the `f32` paths accept: `(1 + δ)·2^60` must stay finite.
@@ -62,6 +66,7 @@ pub fn wgsl_constants() -> String {
          const REDUCE_SIZE: u32 = {REDUCE_SIZE}u;\n\
          const FOLD_THRESHOLD: f32 = {FOLD_THRESHOLD:e};\n\
          const REDUNDANCY_CUTOFF: f32 = {REDUNDANCY_CUTOFF:.1};\n\
+         const SMALL_REDUNDANCY: f32 = {SMALL_REDUNDANCY:e};\n\
          const SELECT_REDUCE: u32 = {SELECT_REDUCE}u;\n\
          const REDUCE_MIN: u32 = {REDUCE_MIN}u;\n\
          const REDUCE_MAX: u32 = {REDUCE_MAX}u;\n\
@@ -267,12 +272,13 @@ pub struct MapTarget {
 }
 const _: () = assert!(size_of::<MapTarget>() == 16);
 
-/// The exponent beyond which a redundancy factor of strength `delta` is exactly 1 in `f32`.
-pub fn redundancy_cutoff(delta: f64) -> f32 {
+/// The exponent beyond which the redundancy factors of strength `delta` of `poses` previous poses
+/// are skipped: together they would add at most `2^-25` to ln Ψ.
+pub fn redundancy_cutoff(delta: f64, poses: usize) -> f32 {
     if delta <= 0.0 {
         return 0.0;
     }
-    ((delta.ln() + 25.0 * std::f64::consts::LN_2) as f32).clamp(0.0, REDUNDANCY_CUTOFF)
+    ((delta.ln() + (poses.max(1) as f64).ln() + 25.0 * std::f64::consts::LN_2) as f32).clamp(0.0, REDUNDANCY_CUTOFF)
 }
 
 /// The (`selection`, `reduction`) codes of [`Params`] for a target selection.

@@ -2,7 +2,24 @@
 //! `/proc/meminfo` on Linux), or a smaller limit the caller sets. A request larger than that is
 //! refused before anything is allocated, instead of being killed or aborted on allocation.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use crate::error::{PermapError, Result};
+
+/// The process-wide limit of [`set_process_memory_limit`] (`u64::MAX`: none).
+static PROCESS_LIMIT: AtomicU64 = AtomicU64::new(u64::MAX);
+
+/// Caps every request of this process (Evaluator requests, map files, experiments) at `bytes`, as
+/// the command line's `--max-memory` does; `None` removes the cap.
+pub fn set_process_memory_limit(bytes: Option<u64>) {
+    PROCESS_LIMIT.store(bytes.unwrap_or(u64::MAX), Ordering::Relaxed);
+}
+
+/// The limit of [`set_process_memory_limit`], if one is set.
+pub fn process_memory_limit() -> Option<u64> {
+    let l = PROCESS_LIMIT.load(Ordering::Relaxed);
+    (l != u64::MAX).then_some(l)
+}
 
 /// The bytes this machine can still give a process without swapping (Linux `MemAvailable`), if
 /// known.
@@ -17,9 +34,13 @@ pub fn available() -> Option<u64> {
 /// more than a small request itself).
 const UNCHECKED_BYTES: u128 = 64 << 20;
 
-/// Checks that a request taking `bytes` for `what` fits in the smaller of `limit` and the memory
-/// available.
+/// Checks that a request taking `bytes` for `what` fits in the smallest of `limit`, the process's
+/// limit and the memory available.
 pub fn check(bytes: u128, limit: Option<u64>, what: &str) -> Result<()> {
+    let limit = match (limit, process_memory_limit()) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    };
     let machine = if bytes > UNCHECKED_BYTES { available() } else { None };
     let (budget, source) = match (limit, machine) {
         (Some(l), Some(a)) if a < l => (a, "available on this machine"),

@@ -302,7 +302,7 @@ impl PackedScene {
             dims: scene.dims as u32,
             redundancy_scale: f.redundancy.delta as f32,
             redundancy_inv_two_sigma2: (1.0 / (2.0 * sigma * sigma)) as f32,
-            redundancy_cutoff: redundancy_cutoff(f.redundancy.delta),
+            redundancy_cutoff: redundancy_cutoff(f.redundancy.delta, poses.len()),
             n_classes: n_classes as u32,
             range: s.range as f32,
             cos_half_fov: if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() as f32 },

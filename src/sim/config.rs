@@ -299,6 +299,11 @@ impl ExperimentConfig {
         if self.world_kind == WorldKind::Maps {
             self.floorplan.check(&self.world)?;
         }
+        // Every step's record is kept until the files are written.
+        let runs = self.task.tasks().len() as u128 * self.methods.len() as u128 * self.envs as u128;
+        let records = runs * (self.steps as u128 + 1);
+        let what = format!("an experiment of {runs} runs of {} steps", self.steps);
+        crate::eval::memory::check(records * std::mem::size_of::<crate::sim::StepRecord>() as u128, None, &what)?;
         Ok(())
     }
 

@@ -23,6 +23,10 @@ pub const TOLERANCE: f64 = 1e-4;
 /// a reference gain of exactly 0 comes out as ±1.8e-7; a utility of 8.4e-3 was 1.07e-6 off on
 /// lavapipe), so a purely relative check is not attainable for utilities near 0.
 pub const UTILITY_FLOOR: f64 = 0.1;
+/// Ψ's relative error is checked where the reference `ln Ψ` is at most this (Ψ fits an `f32`):
+/// beyond it the fast paths' output is `ln Ψ` alone, held to [`TOLERANCE`] relative, and one
+/// rounding of an `f32` `ln Ψ` near 10³ is already 6·10⁻⁵ of Ψ.
+pub const PSI_CHECKED_UP_TO_LN: f64 = 88.7;
 /// The largest share of points that may be excluded as near a parabola or field-of-view boundary (0.1%).
 pub const MAX_EXCLUDED_SHARE: f64 = 1e-3;
 /// The largest share of points that may be excluded as near a traversal boundary of the map
@@ -138,7 +142,13 @@ pub fn compare(what: &str, reference: &[f64], got: &[f32], excluded: &[bool], lo
         } else {
             f64::INFINITY
         };
-        let psi_rel = if log_valued { if rel.is_finite() { diff.exp_m1().abs() } else { f64::INFINITY } } else { 0.0 };
+        let psi_rel = if !log_valued || r > PSI_CHECKED_UP_TO_LN {
+            0.0
+        } else if rel.is_finite() {
+            diff.exp_m1().abs()
+        } else {
+            f64::INFINITY
+        };
         if rel > c.worst_rel_error || c.worst.is_none() {
             c.worst = Some(format!("{what}[{i}]: got {g:.9e}, reference {r:.9e}, difference {diff:.3e}"));
         }

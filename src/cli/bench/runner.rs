@@ -25,6 +25,9 @@ pub enum Workload {
     Psi,
     /// The full metric utility of every candidate and the argmax (only the best comes back).
     Utility,
+    /// The metric utility of every candidate, every value back in host memory (what Python's
+    /// `ev.utility` returns); not in the default set.
+    Utilities,
     /// `ln Ψ` of one target on a 2D grid of `size` cells.
     Grid2d,
     /// `ln Ψ` of one target on a 3D grid of `size` cells.
@@ -224,6 +227,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 
     let want_psi = config.workloads.contains(&Workload::Psi);
     let want_utility = config.workloads.contains(&Workload::Utility);
+    let want_utilities = config.workloads.contains(&Workload::Utilities);
     for &n in &config.candidate_sizes {
         let cands = standard_candidates(&scene2, n, STANDARD_SEED);
         let evals = (n * n_targets * per_pair) as f64;
@@ -254,6 +258,15 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
                 let s = median_seconds(repeats, || utility(ev))?;
                 let phases = median_phases(ev, repeats, utility)?;
                 push(&mut rows, &mut log, path, Workload::Utility, n, s, evals, phases);
+            }
+            if want_utilities {
+                let utilities = |ev: &mut Evaluator| {
+                    std::hint::black_box(ev.utilities(&scene2, &cands, Task::Metric)?);
+                    Ok(())
+                };
+                let s = median_seconds(repeats, || utilities(ev))?;
+                let phases = median_phases(ev, repeats, utilities)?;
+                push(&mut rows, &mut log, path, Workload::Utilities, n, s, evals, phases);
             }
         }
     }

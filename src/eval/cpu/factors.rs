@@ -7,7 +7,9 @@ use super::maths::{exp_f32, exp_lanes, expm1_f32, ln_f32};
 use super::visibility::hidden_lanes;
 use super::{F, LANES};
 use crate::eval::culling::Reach;
-use crate::eval::layout::{FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE};
+use crate::eval::layout::{
+    FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, SMALL_REDUNDANCY,
+};
 use crate::eval::packing::{PackedMap, PackedScene, split};
 use crate::scene::Viewpoint;
 
@@ -126,11 +128,15 @@ fn parabola_factor<const D3: bool>(q: &Lanes, q_lo: &Lanes, p: &Parabola, acc: &
     }
 }
 
-/// Twin of `redundancy_log_psi`: ln of the product of the redundancy factors at every lane.
+/// Twin of `redundancy_log_psi`: ln of the product of the redundancy factors at every lane; the
+/// factors below `1 + SMALL_REDUNDANCY` are summed as logarithms instead, with Kahan's
+/// compensation (a million poses' tails each fall below an ulp of their sum).
 #[inline(always)]
 pub(super) fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, reach: &Reach, q: &Lanes) -> F {
     let params = &scene.params;
     let mut acc = LogAcc::new();
+    let mut small = [0.0f32; LANES];
+    let mut compensation = [0.0f32; LANES];
     for &i in reach.poses() {
         let pose = &scene.poses[i as usize];
         let mut e = [0.0f32; LANES];
@@ -145,12 +151,22 @@ pub(super) fn redundancy_log_psi<const D3: bool>(scene: &PackedScene, reach: &Re
         if any {
             let mut f = [1.0f32; LANES];
             for l in 0..LANES {
-                f[l] = if e[l] <= params.redundancy_cutoff { 1.0 + params.redundancy_scale * exp_f32(-e[l]) } else { 1.0 };
+                let y = if e[l] <= params.redundancy_cutoff { params.redundancy_scale * exp_f32(-e[l]) } else { 0.0 };
+                let is_small = y < SMALL_REDUNDANCY;
+                f[l] = if is_small { 1.0 } else { 1.0 + y };
+                let term = (if is_small { y - 0.5 * y * y } else { 0.0 }) - compensation[l];
+                let sum = small[l] + term;
+                compensation[l] = (sum - small[l]) - term;
+                small[l] = sum;
             }
             acc.mul(&f);
         }
     }
-    acc.value()
+    let mut out = acc.value();
+    for l in 0..LANES {
+        out[l] += small[l];
+    }
+    out
 }
 
 /// Twin of `target_log_psi8` (visibility.wgsl): ln Ψ_k at every lane, given the redundancy term,

@@ -12,7 +12,25 @@ use crate::eval::layout::{Candidate, MapParams, Params};
 use crate::eval::packing::PackedScene;
 use crate::eval::scatter::DisjointSlots;
 
+/// Loop iterations the mask visits of one invocation may take on a software adapter: lavapipe
+/// (Mesa's llvmpipe) ends all of a shader's loops after 65 535 iterations in all
+/// (`LP_MAX_TGSI_LOOP_ITERATIONS`), which would cut the factor loops short; the rest is left to
+/// the kernels' other loops.
+pub(super) const SOFTWARE_MASK_VISITS: usize = 60_000;
+
 impl GpuContext {
+    /// Refuses masks whose visits a software adapter would cut short (see [`SOFTWARE_MASK_VISITS`]).
+    pub(super) fn check_mask_visits(&self, masks: &crate::eval::culling::ReachMasks) -> Result<()> {
+        let visits = masks.most_visits();
+        if self.is_software() && visits > SOFTWARE_MASK_VISITS {
+            return Err(PermapError::DoesNotFit(format!(
+                "a workgroup visits up to {visits} factors (previous poses and parabolas) per invocation, and this \
+                 software adapter (lavapipe) ends a shader's loops after 65 535 iterations; the fast CPU path has no such limit"
+            )));
+        }
+        Ok(())
+    }
+
     /// Makes the buffer of `slot` at least `bytes` long (growing it only when needed).
     pub(super) fn ensure(&mut self, slot: Slot, bytes: u64) -> Result<()> {
         let bytes = bytes.max(MIN_BUFFER_BYTES).next_multiple_of(16);

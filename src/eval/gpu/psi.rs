@@ -60,6 +60,7 @@ impl GpuContext {
                 [block_first[0] + g % cx, block_first[1] + (g / cx) % cy, block_first[2] + g / (cx * cy)]
             };
             masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
+            ctx.check_mask_visits(&masks)?;
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             let params = Params {
@@ -111,6 +112,7 @@ impl GpuContext {
             })?;
             ctx.output_rows = rows;
             masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+            ctx.check_mask_visits(&masks)?;
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             Ok((n, Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base }))

@@ -83,10 +83,12 @@ impl GpuContext {
             let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
             if direct {
                 masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+                self.check_mask_visits(&masks)?;
                 self.clock_mark(Phase::Pack)?;
                 self.upload_side(&[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
             } else {
                 masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), group);
+                self.check_mask_visits(&masks)?;
                 self.clock_mark(Phase::Pack)?;
                 self.upload_candidates(&packed[s..e], &[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
             }
