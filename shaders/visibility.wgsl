@@ -62,17 +62,53 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
     return select(NO_CROSSING, (f32(cell + select(0, 1, step > 0)) - p) * inv, step != 0);
 }
 
-// Whether the segment from p to s (cells) passes through a blocking cell that does not belong to
-// the target t (its centre within t.radius + reach_extra cells of the target). The cells are those
-// of an exact traversal; runs of cells that the clearance field proves free are jumped over.
-fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget) -> bool {
-    var cell = vec3<i32>(floor(p));
-    var end = vec3<i32>(floor(s));
+// Cells of f32 rounding kept between a fan of rays and the room the clearance field proves.
+const PREFIX_MARGIN: f32 = 0.01;
+
+// A ray parameter up to which every ray from p to a point within `spread` cells of c is proven
+// free by the clearance field (1: all of them, to their ends), found by jumping along the ray to c,
+// from tau_start (proven already), while the fan of rays fits in the free room.
+fn free_prefix(p: vec3<f32>, c: vec3<f32>, spread: f32, tau_start: f32) -> f32 {
+    var d = c - p;
+    if (PLANAR) {
+        d.z = 0.0;
+    }
+    let d_max = max(abs(d.x), max(abs(d.y), abs(d.z)));
+    var tau = tau_start;
+    loop {
+        var cell = vec3<i32>(floor(p + d * tau));
+        if (PLANAR) {
+            cell.z = 0;
+        }
+        // Every cell within `room` (max-norm) of this one is free; a ray's point at parameter
+        // tau + delta is within (tau + delta) * spread + delta * d_max of this point.
+        let room = f32(cell_clearance(cell) - 1) - PREFIX_MARGIN;
+        let delta = (room - tau * spread) / (spread + d_max);
+        if (delta * d_max < 2.0) {
+            return tau;
+        }
+        tau = tau + delta;
+        if (tau >= 1.0) {
+            return 1.0;
+        }
+    }
+    return tau; // not reached: the loop returns (naga wants a return here)
+}
+
+// Whether the segment from p to s (cells), from the ray parameter t_start on (the cells before it
+// are known to be free), passes through a blocking cell that does not belong to the target t (its
+// centre within t.radius + reach_extra cells of the target). The cells are those of an exact
+// traversal; runs of cells that the clearance field proves free are jumped over.
+fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     var d = s - p;
+    if (PLANAR) {
+        d.z = 0.0;
+    }
+    var cell = vec3<i32>(floor(p + d * t_start));
+    var end = vec3<i32>(floor(s));
     if (PLANAR) {
         cell.z = 0;
         end.z = 0;
-        d.z = 0.0;
     }
     let step = vec3<i32>(d > vec3<f32>(0.0)) - vec3<i32>(d < vec3<f32>(0.0));
     let nonzero = d != vec3<f32>(0.0);
@@ -85,7 +121,7 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget) -> bool {
     );
     let reach = t.radius + map_params.reach_extra;
     let reach2 = reach * reach;
-    var t_cell = 0.0; // the ray parameter at which the current cell was entered
+    var t_cell = t_start; // the ray parameter at which the current cell was entered (or a point of it reached)
     loop {
         // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there.
         let room = cell_clearance(cell) - 1;
@@ -153,13 +189,24 @@ fn hidden_fraction(q: vec3<f32>, q_lo: vec3<f32>, k: u32) -> f32 {
     }
     let u = d / l;
     let rays = map_params.rays;
+    // The rays share their start: jump along the middle one while all of them are in free room.
+    // Their ends lie within `spread` (max-norm) of the target's centre: in 2D on the segment
+    // along n of half-length radius * (1 - 1/K).
+    var spread = t.radius;
+    if (PLANAR) {
+        spread = t.radius * (1.0 - 1.0 / f32(rays)) * max(abs(u.x), abs(u.y));
+    }
+    let t0 = free_prefix(p, t.position, spread, 0.0);
+    if (t0 >= 1.0) {
+        return 0.0;
+    }
     var blocked = 0u;
     if (PLANAR) {
         let n = vec3<f32>(-u.y, u.x, 0.0);
         for (var i = 0u; i < rays; i = i + 1u) {
             let o = f32(2u * i + 1u) / f32(rays) - 1.0;
             let s = vec3<f32>(t.position.xy + n.xy * (t.radius * o), 0.0);
-            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t));
+            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t, t0));
         }
     } else {
         // n1 = normalize(u x z), or x itself for a vertical view; n2 = u x n1.
@@ -167,12 +214,12 @@ fn hidden_fraction(q: vec3<f32>, q_lo: vec3<f32>, k: u32) -> f32 {
         let cl = length(c);
         let n1 = select(c / max(cl, 1e-30), vec3<f32>(1.0, 0.0, 0.0), cl < 1e-6);
         let n2 = cross(u, n1);
-        blocked = select(0u, 1u, ray_blocked(p, t.position, t));
+        blocked = select(0u, 1u, ray_blocked(p, t.position, t, t0));
         let rim = 0.7 * t.radius;
         for (var i = 1u; i < rays; i = i + 1u) {
             let phi = 6.283185307179586 * f32(i - 1u) / f32(rays - 1u);
             let s = t.position + (n1 * cos(phi) + n2 * sin(phi)) * rim;
-            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t));
+            blocked = blocked + select(0u, 1u, ray_blocked(p, s, t, t0));
         }
     }
     return f32(blocked) / f32(rays);

@@ -41,11 +41,12 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
 
 const BIG: f32 = 3.0e38;
 
-/// Twin of `ray_blocked`: whether the segment from `p` to `s` (cells) passes through a blocking
-/// cell that does not belong to the target `t`. The cells are those of an exact traversal; runs of
-/// cells that the clearance field proves free are jumped over.
+/// Twin of `ray_blocked`: whether the segment from `p` to `s` (cells), from the ray parameter
+/// `t_start` on (the cells before it are known to be free), passes through a blocking cell that
+/// does not belong to the target `t`. The cells are those of an exact traversal; runs of cells
+/// that the clearance field proves free are jumped over.
 #[inline(always)]
-fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &MapTarget) -> bool {
+fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &MapTarget, t_start: f32) -> bool {
     let axes = if D3 { 3 } else { 2 };
     let mut cell = [0i32; 3];
     let mut end = [0i32; 3];
@@ -55,18 +56,18 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     let mut t_max = [BIG; 3];
     let mut d_max = 0.0f32;
     for a in 0..axes {
-        cell[a] = p[a].floor() as i32;
         end[a] = s[a].floor() as i32;
         d[a] = s[a] - p[a];
         d_max = d_max.max(d[a].abs());
         step[a] = (d[a] > 0.0) as i32 - (d[a] < 0.0) as i32;
         inv[a] = if d[a] != 0.0 { 1.0 / d[a] } else { 0.0 };
+        cell[a] = (p[a] + d[a] * t_start).floor() as i32;
         t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
     }
     let reach = t.radius + map.params.reach_extra;
     let reach2 = reach * reach;
-    // The ray parameter at which the current cell was entered.
-    let mut t_cell = 0.0f32;
+    // The ray parameter at which the current cell was entered (or a point of it reached).
+    let mut t_cell = t_start;
     loop {
         // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there
         // and go on from the cell that holds that point.
@@ -109,6 +110,42 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     }
 }
 
+/// Twin of `free_prefix`: a ray parameter up to which every ray from `p` to a point within
+/// `spread` cells of `c` is proven free by the clearance field (1: all of them, to their ends),
+/// found by jumping along the ray to `c`, from `tau_start` (proven already), while the fan of rays
+/// fits in the free room.
+#[inline(always)]
+fn free_prefix<const D3: bool>(map: &PackedMap, p: [f32; 3], c: [f32; 3], spread: f32, tau_start: f32) -> f32 {
+    let axes = if D3 { 3 } else { 2 };
+    let mut d = [0.0f32; 3];
+    let mut d_max = 0.0f32;
+    for a in 0..axes {
+        d[a] = c[a] - p[a];
+        d_max = d_max.max(d[a].abs());
+    }
+    let mut tau = tau_start;
+    loop {
+        let mut cell = [0i32; 3];
+        for a in 0..axes {
+            cell[a] = (p[a] + d[a] * tau).floor() as i32;
+        }
+        // Every cell within `room` (max-norm) of this one is free; a ray's point at parameter
+        // tau + delta is within tau_end * spread + delta * d_max of this point.
+        let room = (cell_clearance(map, cell) - 1) as f32 - PREFIX_MARGIN;
+        let delta = (room - tau * spread) / (spread + d_max);
+        if delta * d_max < 2.0 {
+            return tau;
+        }
+        tau += delta;
+        if tau >= 1.0 {
+            return 1.0;
+        }
+    }
+}
+
+/// Cells of `f32` rounding kept between a fan of rays and the room the clearance field proves.
+const PREFIX_MARGIN: f32 = 0.01;
+
 /// Twin of `hidden_fraction`: `h` of target `k` from the point `q + q_lo` (relative to the scene's
 /// origin): 0 inside the target or beyond the sensor's range.
 #[inline(always)]
@@ -126,13 +163,21 @@ fn hidden_fraction<const D3: bool>(map: &PackedMap, k: usize, q: [f32; 3], q_lo:
     }
     let u = [d[0] / l, d[1] / l, d[2] / l];
     let rays = mp.rays;
+    // The rays share their start: jump along the middle one while all of them are in free room.
+    // Their ends lie within `spread` (max-norm) of the target's centre: in 2D on the segment
+    // along n of half-length radius * (1 - 1/K).
+    let spread = if D3 { t.radius } else { t.radius * (1.0 - 1.0 / rays as f32) * u[0].abs().max(u[1].abs()) };
+    let t0 = free_prefix::<D3>(map, p, t.position, spread, 0.0);
+    if t0 >= 1.0 {
+        return 0.0;
+    }
     let mut blocked = 0u32;
     if !D3 {
         let n = [-u[1], u[0]];
         for i in 0..rays {
             let o = (2 * i + 1) as f32 / rays as f32 - 1.0;
             let s = [t.position[0] + n[0] * (t.radius * o), t.position[1] + n[1] * (t.radius * o), 0.0];
-            blocked += ray_blocked::<false>(map, p, s, t) as u32;
+            blocked += ray_blocked::<false>(map, p, s, t, t0) as u32;
         }
     } else {
         // n1 = normalize(u × ẑ), or x̂ for a vertical view; n2 = u × n1.
@@ -140,13 +185,13 @@ fn hidden_fraction<const D3: bool>(map: &PackedMap, k: usize, q: [f32; 3], q_lo:
         let cl = (c[0] * c[0] + c[1] * c[1]).sqrt();
         let n1 = if cl < 1e-6 { [1.0, 0.0, 0.0] } else { [c[0] / cl, c[1] / cl, 0.0] };
         let n2 = [u[1] * n1[2] - u[2] * n1[1], u[2] * n1[0] - u[0] * n1[2], u[0] * n1[1] - u[1] * n1[0]];
-        blocked += ray_blocked::<true>(map, p, t.position, t) as u32;
+        blocked += ray_blocked::<true>(map, p, t.position, t, t0) as u32;
         let rim = 0.7 * t.radius;
         for i in 1..rays {
             let phi = std::f32::consts::TAU * (i - 1) as f32 / (rays - 1) as f32;
             let (sp, cp) = sin_cos_f32(phi);
             let s: [f32; 3] = std::array::from_fn(|a| t.position[a] + (n1[a] * cp + n2[a] * sp) * rim);
-            blocked += ray_blocked::<true>(map, p, s, t) as u32;
+            blocked += ray_blocked::<true>(map, p, s, t, t0) as u32;
         }
     }
     blocked as f32 / rays as f32
