@@ -20,6 +20,11 @@ pub enum PermapError {
     #[error("{}: {key}: {message}", file.display())]
     Map { file: PathBuf, key: String, message: String },
 
+    /// A measurement log (JSON Lines, LOG.md) that is malformed: `line` counts from 1, `field` is the
+    /// JSON path of the offending field in that line (`z.range`).
+    #[error("{source_name}: line {line}: {field}: {message}")]
+    Log { source_name: String, line: usize, field: String, message: String },
+
     /// A request that is invalid in itself (a target index out of range, an empty grid...).
     #[error("invalid request: {0}")]
     InvalidRequest(String),
@@ -62,6 +67,11 @@ impl PermapError {
     /// A map-file error in `file` at `key`.
     pub fn map(file: impl Into<PathBuf>, key: impl Into<String>, message: impl Into<String>) -> Self {
         PermapError::Map { file: file.into(), key: key.into(), message: message.into() }
+    }
+
+    /// A measurement-log error at `field` of line `line` in the log called `source_name`.
+    pub fn log(source_name: &str, line: usize, field: impl Into<String>, message: impl Into<String>) -> Self {
+        PermapError::Log { source_name: source_name.to_string(), line, field: field.into(), message: message.into() }
     }
 
     /// An I/O error on `path`.

@@ -28,6 +28,7 @@
 //! # Ok::<(), permap::PermapError>(())
 //! ```
 
+pub mod calibrate;
 pub mod error;
 pub(crate) mod geometry;
 pub mod model;

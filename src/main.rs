@@ -32,6 +32,8 @@ enum Command {
     Plan(cli::plan::PlanArgs),
     /// Run the paper's simulated experiments (metric and semantic tasks, five methods).
     Experiment(cli::experiment::ExperimentArgs),
+    /// Fit the factors' parameters to a measurement log (simulated, or a robot's with --log).
+    Calibrate(cli::calibrate::CalibrateArgs),
     /// Write the heatmaps of the example scenes, a utility map and a short experiment.
     Demo(cli::demo::DemoArgs),
     /// Time the standard workload on the reference, fast CPU and GPU paths.
@@ -64,6 +66,7 @@ fn main() -> ExitCode {
         Command::Verify(args) => cli::verify::run(args),
         Command::Plan(args) => cli::plan::run(args),
         Command::Experiment(args) => cli::experiment::run(args),
+        Command::Calibrate(args) => cli::calibrate::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Bench(args) => cli::bench::run_bench(args),
     };

@@ -31,7 +31,8 @@ pub struct ExperimentArgs {
     /// The seed of the environments and of every random stream.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The methods, comma-separated: Basic, Occlusions, Light, PreviousPoses, Complete, and with
+    /// The methods, comma-separated: Basic, Occlusions, Light, PreviousPoses, Complete, Calibrated
+    /// (factors fitted on --train-envs training environments, or read from --factors), and with
     /// --world maps also Visibility and CompleteVisibility (default: the paper's five on circles;
     /// Basic, Visibility, Complete, CompleteVisibility on maps).
     #[arg(long, value_delimiter = ',')]
@@ -49,6 +50,17 @@ pub struct ExperimentArgs {
     /// The folder to write steps.csv, means.csv, summary.json and the plots into.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also write the measurement log of every run (JSON Lines, docs/design/LOG.md) to this file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// The Calibrated method's factors from a `permap calibrate` output (its task) or a scene
+    /// (every task): repeat it for the metric and the semantic file. A task without one is fitted.
+    #[arg(long)]
+    pub factors: Vec<PathBuf>,
+    /// The number of training environments the Calibrated method is fitted on (their seed stream
+    /// is derived from --seed and disjoint from the evaluated environments').
+    #[arg(long, default_value_t = 20)]
+    pub train_envs: usize,
 }
 
 impl ExperimentArgs {
@@ -62,7 +74,19 @@ impl ExperimentArgs {
                 .map(|m| m.trim().parse::<Method>().map_err(|e| anyhow::anyhow!("--methods: {e}")))
                 .collect::<Result<Vec<_>>>()?
         };
+        let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, ..Default::default() };
+        for path in &self.factors {
+            let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+            let (task, f) = permap::calibrate::fit::parse_factors(&text, &path.display().to_string())?;
+            if matches!(task, None | Some(permap::Task::Metric)) {
+                calibration.metric = Some(f);
+            }
+            if matches!(task, None | Some(permap::Task::Semantic)) {
+                calibration.semantic = Some(f);
+            }
+        }
         let config = ExperimentConfig {
+            calibration,
             task: self.task,
             envs: self.envs,
             steps: self.steps,
@@ -83,7 +107,24 @@ impl ExperimentArgs {
 /// The files are written into a temporary folder next to `out` and moved in once all are
 /// complete, so a failure leaves no half-written file in `out`.
 pub fn run_config(config: &ExperimentConfig, out: &Path, show_progress: bool) -> Result<Summary> {
+    run_config_logged(config, out, show_progress, None)
+}
+
+/// [`run_config`], and with `log` the measurement log of every run written (atomically) to it.
+pub fn run_config_logged(config: &ExperimentConfig, out: &Path, show_progress: bool, log: Option<&Path>) -> Result<Summary> {
     output::check_output_dir(out)?;
+    let simulate = |progress: Option<permap::sim::Progress<'_>>| -> Result<(permap::sim::ExperimentResults, Option<Vec<u8>>)> {
+        let (part, logged) = permap::sim::simulate_envs_logged(config, 0..config.envs, progress, log.is_some())?;
+        let bytes = match log {
+            Some(_) => {
+                let mut bytes = Vec::new();
+                logged.write(&mut bytes)?;
+                Some(bytes)
+            }
+            None => None,
+        };
+        Ok((permap::sim::merge(vec![part])?, bytes))
+    };
     let results = if show_progress && std::io::stderr().is_terminal() {
         let bar = indicatif::ProgressBar::new(0);
         bar.set_style(
@@ -96,17 +137,21 @@ pub fn run_config(config: &ExperimentConfig, out: &Path, show_progress: bool) ->
             bar.set_length(total as u64);
             bar.set_position(done as u64);
         };
-        let r = permap::sim::simulate(config, Some(&update));
+        let r = simulate(Some(&update));
         bar.finish_and_clear();
         r?
     } else {
-        permap::sim::simulate(config, None)?
+        simulate(None)?
     };
+    let (results, log_bytes) = results;
     let staging = output::staging_dir(out)?;
     let written = permap::sim::output::write_all(&results, &staging);
     let moved = written.map_err(anyhow::Error::from).and_then(|()| output::move_contents(&staging, out));
     let _ = std::fs::remove_dir_all(&staging);
     moved?;
+    if let (Some(path), Some(bytes)) = (log, log_bytes) {
+        output::write_atomic(path, &bytes)?;
+    }
     Ok(results.summary)
 }
 
@@ -151,8 +196,11 @@ pub fn summary_table(summary: &Summary) -> String {
 pub fn run(args: &ExperimentArgs) -> Result<()> {
     let config = args.config()?;
     output::check_output_dir(&args.out)?;
+    if let Some(log) = &args.log {
+        output::check_output_file(log, "--log", &["jsonl"])?;
+    }
     let start = std::time::Instant::now();
-    let summary = run_config(&config, &args.out, true)?;
+    let summary = run_config_logged(&config, &args.out, true, args.log.as_deref())?;
     println!(
         "experiment: {} environments{} × {} steps × {} methods, seed {} ({:.1} s; planner: {})",
         config.envs,

@@ -1,6 +1,7 @@
 //! The command-line tool's modules (binary only): one module per subcommand, plus rendering and I/O.
 
 pub mod bench;
+pub mod calibrate;
 pub mod common;
 pub mod demo;
 pub mod eval;

@@ -78,7 +78,8 @@ pub fn parabolas_of(scene: &Scene, k: usize) -> Vec<(Vec3, Vec3, f64, f64)> {
     out
 }
 
-/// `ln Ψ_k(q)`: the sum of the logarithms of every enabled factor (never overflows).
+/// `ln Ψ_k(q)`: the sum of the logarithms of every enabled factor (never overflows), times the
+/// scene's `psi_power` (1 unless calibrated).
 pub fn log_psi(scene: &Scene, k: usize, q: &Vec3) -> f64 {
     let f = &scene.factors;
     let mut sum = 0.0;
@@ -90,7 +91,7 @@ pub fn log_psi(scene: &Scene, k: usize, q: &Vec3) -> f64 {
             sum += redundancy_factor(q, &pose.position, f.redundancy.delta, f.redundancy.sigma).ln();
         }
     }
-    sum + super::visibility::visibility_factor(scene, k, q).ln()
+    f.psi_power as f64 * (sum + super::visibility::visibility_factor(scene, k, q).ln())
 }
 
 /// `Ψ_k(q)`.

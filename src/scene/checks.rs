@@ -193,6 +193,9 @@ impl Scene {
         ck.non_negative("factors.redundancy.delta", f.redundancy.delta)?;
         ck.positive("factors.redundancy.sigma", f.redundancy.sigma)?;
         ck.non_negative("factors.visibility.delta", f.visibility.delta)?;
+        if !(1..=2).contains(&f.psi_power) {
+            return Err(ck.err("factors.psi_power", format!("is {}; expected 1 (R·Ψ) or 2 (R·Ψ²)", f.psi_power)));
+        }
         if let Some(k) = f.visibility.rays
             && !(1..=MAX_VISIBILITY_RAYS).contains(&k)
         {

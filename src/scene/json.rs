@@ -110,6 +110,8 @@ struct RawFactors {
     visibility: RawVisibility,
     #[serde(default)]
     profile: Profile,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    psi_power: Option<u32>,
 }
 
 #[derive(Deserialize, Serialize, Default)]
@@ -294,6 +296,7 @@ impl Scene {
                 rays: f.visibility.rays,
             },
             profile: f.profile,
+            psi_power: f.psi_power.unwrap_or(d.psi_power),
         };
         let ds = SensorConfig::default();
         let s = &raw.sensor;
@@ -382,6 +385,7 @@ impl Scene {
                     rays: self.factors.visibility.rays,
                 },
                 profile: self.factors.profile,
+                psi_power: (self.factors.psi_power != 1).then_some(self.factors.psi_power),
             },
             sensor: RawSensor {
                 range: Some(self.sensor.range),

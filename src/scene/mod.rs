@@ -143,6 +143,10 @@ pub struct FactorConfig {
     pub redundancy: RedundancyConfig,
     pub visibility: VisibilityConfig,
     pub profile: Profile,
+    /// The power `p` Ψ is raised to wherever it is used (`R·Ψ^p`, `α = 1/Ψ^p`): 1, the paper's,
+    /// inflates the variance; 2 the standard deviation (a project addition that `permap calibrate`
+    /// chooses between; MODEL.md "Calibrated factors").
+    pub psi_power: u32,
 }
 
 impl Default for FactorConfig {
@@ -153,6 +157,7 @@ impl Default for FactorConfig {
             redundancy: RedundancyConfig { enabled: true, delta: 3.0, sigma: 0.1 },
             visibility: VisibilityConfig { enabled: false, delta: 3.0, rays: None },
             profile: Profile::Paper,
+            psi_power: 1,
         }
     }
 }

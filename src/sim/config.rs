@@ -26,6 +26,10 @@ pub enum Method {
     Complete,
     /// The paper's three families and the visibility factor; needs a map (`--world maps`).
     CompleteVisibility,
+    /// The paper's three families with parameters (and the power of Ψ) fitted by `permap
+    /// calibrate` on training environments disjoint from the evaluated ones
+    /// ([`ExperimentConfig::calibration`]); opt-in, not in the default methods.
+    Calibrated,
 }
 
 impl Method {
@@ -36,7 +40,7 @@ impl Method {
     pub const MAPS: [Method; 4] = [Method::Basic, Method::Visibility, Method::Complete, Method::CompleteVisibility];
 
     /// Every method.
-    pub const EVERY: [Method; 7] = [
+    pub const EVERY: [Method; 8] = [
         Method::Basic,
         Method::Occlusions,
         Method::Light,
@@ -44,10 +48,11 @@ impl Method {
         Method::Visibility,
         Method::Complete,
         Method::CompleteVisibility,
+        Method::Calibrated,
     ];
 
     /// The name used in files (`Basic`, `Occlusions`, `Light`, `PreviousPoses`, `Visibility`,
-    /// `Complete`, `CompleteVisibility`).
+    /// `Complete`, `CompleteVisibility`, `Calibrated`).
     pub fn name(self) -> &'static str {
         match self {
             Method::Basic => "Basic",
@@ -57,6 +62,7 @@ impl Method {
             Method::Visibility => "Visibility",
             Method::Complete => "Complete",
             Method::CompleteVisibility => "CompleteVisibility",
+            Method::Calibrated => "Calibrated",
         }
     }
 
@@ -66,14 +72,15 @@ impl Method {
     }
 
     /// The method's factor switches, with the paper's parameters (δ_o = 3, δ_l = 2, w_l = 3,
-    /// δ_p = 3, σ_p = 0.1) and MAPS.md's for visibility (δ_v = 3, K = 8 rays).
+    /// δ_p = 3, σ_p = 0.1) and MAPS.md's for visibility (δ_v = 3, K = 8 rays). `Calibrated` gets
+    /// Complete's here; its fitted ones come from [`ExperimentConfig::factors_for`].
     pub fn factors(self) -> FactorConfig {
         let (o, l, p) = match self {
             Method::Basic | Method::Visibility => (false, false, false),
             Method::Occlusions => (true, false, false),
             Method::Light => (false, true, false),
             Method::PreviousPoses => (false, false, true),
-            Method::Complete | Method::CompleteVisibility => (true, true, true),
+            Method::Complete | Method::CompleteVisibility | Method::Calibrated => (true, true, true),
         };
         let mut f = FactorConfig::default().with_families(o, l, p);
         f.visibility.enabled = self.uses_map();
@@ -94,7 +101,7 @@ impl FromStr for Method {
         let key: String = s.chars().filter(|c| c.is_ascii_alphanumeric()).collect::<String>().to_ascii_lowercase();
         Method::EVERY.into_iter().find(|m| m.name().to_ascii_lowercase() == key).ok_or_else(|| {
             PermapError::InvalidRequest(format!(
-                "unknown method {s:?}; expected Basic, Occlusions, Light, PreviousPoses, Visibility, Complete or CompleteVisibility"
+                "unknown method {s:?}; expected Basic, Occlusions, Light, PreviousPoses, Visibility, Complete, CompleteVisibility or Calibrated"
             ))
         })
     }
@@ -199,6 +206,43 @@ fn planner_description(backend: BackendChoice) -> &'static str {
     }
 }
 
+/// How the `Calibrated` method gets its factors: given (`permap experiment --factors`), or fitted
+/// by maximum likelihood (`crate::calibrate`) to the ground-truth log of Complete's runs in
+/// `train_envs` training environments. Those are drawn like the evaluated ones but from the seed
+/// [`Calibration::training_seed`] of the run's seed, a stream of its own, so that no evaluated
+/// environment is trained on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    pub train_envs: usize,
+    /// The metric task's factors, if given.
+    pub metric: Option<FactorConfig>,
+    /// The semantic task's factors, if given.
+    pub semantic: Option<FactorConfig>,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Calibration { train_envs: 20, metric: None, semantic: None }
+    }
+}
+
+impl Calibration {
+    /// The seed the training environments are drawn from: `mix_seed(seed, ["TRAINING"])`, so
+    /// training environment `e` is `world_seed(training_seed(seed), e)` where evaluated environment
+    /// `e` is `world_seed(seed, e)`.
+    pub fn training_seed(seed: u64) -> u64 {
+        crate::sim::world::mix_seed(seed, &[0x5452_4149_4e49_4e47])
+    }
+
+    /// The given factors of `task`.
+    pub fn given(&self, task: Task) -> Option<FactorConfig> {
+        match task {
+            Task::Metric => self.metric,
+            Task::Semantic => self.semantic,
+        }
+    }
+}
+
 /// Everything an experiment depends on (defaults: the paper's setup).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExperimentConfig {
@@ -237,6 +281,8 @@ pub struct ExperimentConfig {
     /// Which evaluator computes the planner's utilities ([`crate::Evaluator::best`]; under `auto`
     /// the paper's small per-step sets run on the fast CPU path).
     pub backend: BackendChoice,
+    /// The `Calibrated` method's factors (used only when it runs).
+    pub calibration: Calibration,
 }
 
 impl Default for ExperimentConfig {
@@ -258,6 +304,7 @@ impl Default for ExperimentConfig {
             prior_sigma: 0.5,
             plots: true,
             backend: BackendChoice::default(),
+            calibration: Calibration::default(),
         }
     }
 }
@@ -266,6 +313,14 @@ impl ExperimentConfig {
     /// How the planner is named in `summary.json` and the run's summary line.
     pub fn planner_description(&self) -> &'static str {
         planner_description(self.backend)
+    }
+
+    /// The factors `method` runs `task` with: Calibrated's given ones, or the method's own.
+    pub fn factors_for(&self, method: Method, task: Task) -> FactorConfig {
+        match (method, self.calibration.given(task)) {
+            (Method::Calibrated, Some(f)) => f,
+            _ => method.factors(),
+        }
     }
 
     /// Rejects configurations that cannot run.
@@ -299,6 +354,12 @@ impl ExperimentConfig {
         if self.world_kind == WorldKind::Maps {
             self.floorplan.check(&self.world)?;
         }
+        if self.methods.contains(&Method::Calibrated)
+            && self.calibration.train_envs == 0
+            && self.task.tasks().iter().any(|&t| self.calibration.given(t).is_none())
+        {
+            return bad("the Calibrated method is fitted on training environments: --train-envs must be at least 1".into());
+        }
         Ok(())
     }
 
@@ -325,6 +386,19 @@ impl ExperimentConfig {
             "planner": self.planner_description(),
         });
         json["world_kind"] = self.world_kind.name().into();
+        if self.methods.contains(&Method::Calibrated) {
+            let mut c = serde_json::json!({
+                "train_envs": self.calibration.train_envs,
+                "training_seed": Calibration::training_seed(self.seed),
+                "gathered_by": "Complete",
+            });
+            for task in self.task.tasks() {
+                if let Some(f) = self.calibration.given(task) {
+                    c[task.name()] = crate::calibrate::fit::factors_block(&f);
+                }
+            }
+            json["calibration"] = c;
+        }
         if self.world_kind == WorldKind::Maps {
             // The floor plans use neither the disc occluders nor their radii.
             if let Some(world) = json["world"].as_object_mut() {

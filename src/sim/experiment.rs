@@ -19,6 +19,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
+use crate::calibrate::fit;
+use crate::calibrate::log::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::categorical;
@@ -26,7 +28,7 @@ use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
-use crate::sim::config::{ExperimentConfig, Method, WorldKind, planner_backend};
+use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind, planner_backend};
 use crate::sim::floorplan;
 use crate::sim::records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 use crate::sim::stats::nees_interval;
@@ -48,8 +50,22 @@ pub fn simulate(config: &ExperimentConfig, progress: Option<Progress<'_>>) -> Re
 /// the same random streams, as those environments get in [`simulate`], so that [`merge`] of parts
 /// covering every environment equals one run.
 pub fn simulate_envs(config: &ExperimentConfig, envs: Range<usize>, progress: Option<Progress<'_>>) -> Result<ExperimentPart> {
+    simulate_envs_logged(config, envs, progress, false).map(|(part, _)| part)
+}
+
+/// [`simulate_envs`], and with `log` the measurement log of every run (LOG.md; in run order, each
+/// measurement with the scene its method planned that step with and the ground truth). A
+/// `Calibrated` method without given factors is first fitted ([`calibrate_config`]).
+pub fn simulate_envs_logged(
+    config: &ExperimentConfig,
+    envs: Range<usize>,
+    progress: Option<Progress<'_>>,
+    log: bool,
+) -> Result<(ExperimentPart, MeasurementLog)> {
     config.check()?;
     check_env_range(&envs, config.envs)?;
+    let resolved = calibrate_config(config)?;
+    let config = &resolved;
     // One evaluator per worker thread, made before any run starts (so that e.g. `gpu` without an
     // adapter fails at once): every run on a thread reuses its pipelines and buffers.
     let choice = planner_backend(config.backend, config.candidates);
@@ -69,13 +85,13 @@ pub fn simulate_envs(config: &ExperimentConfig, envs: Range<usize>, progress: Op
     if let Some(p) = progress {
         p(0, total);
     }
-    let runs: Vec<(Vec<StepRecord>, RunTrace)> = jobs
+    let runs: Vec<(Vec<StepRecord>, RunTrace, Vec<LogMeasurement>)> = jobs
         .par_iter()
         .map(|&(task, method, env)| {
             // Each worker thread locks only its own evaluator, so the lock is never contended.
             let slot = rayon::current_thread_index().unwrap_or(0) % evaluators.len();
             let mut evaluator = evaluators[slot].lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-            let out = run_one(config, &worlds[env - envs.start], task, method, env, &mut evaluator);
+            let out = run_one(config, &worlds[env - envs.start], task, method, env, &mut evaluator, log);
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             if let Some(p) = progress {
                 p(n, total);
@@ -85,13 +101,57 @@ pub fn simulate_envs(config: &ExperimentConfig, envs: Range<usize>, progress: Op
         .collect::<Result<Vec<_>>>()?;
     let mut records = Vec::with_capacity(runs.len() * (config.steps + 1));
     let mut traces = Vec::new();
-    for (recs, trace) in runs {
+    let mut measurements = Vec::new();
+    for (recs, trace, logged) in runs {
         records.extend(recs);
+        measurements.extend(logged);
         if trace.env == 0 {
             traces.push(trace);
         }
     }
-    Ok(ExperimentPart { config: config.clone(), envs, worlds, records, traces })
+    Ok((ExperimentPart { config: config.clone(), envs, worlds, records, traces }, MeasurementLog { measurements }))
+}
+
+/// The measurement log of Complete's runs of `task` in `envs` environments drawn from `seed`
+/// (with ground truth), the rest of the experiment as `config`.
+pub fn training_log(config: &ExperimentConfig, task: Task, envs: usize, seed: u64) -> Result<MeasurementLog> {
+    let train = ExperimentConfig {
+        task: match task {
+            Task::Metric => TaskSelection::Metric,
+            Task::Semantic => TaskSelection::Semantic,
+        },
+        envs,
+        seed,
+        methods: vec![Method::Complete],
+        plots: false,
+        ..config.clone()
+    };
+    simulate_envs_logged(&train, 0..envs, None, true).map(|(_, log)| log)
+}
+
+/// `config` with the `Calibrated` method's factors fitted for every task that has none given: on
+/// the log of Complete's runs in `calibration.train_envs` environments from
+/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by [`fit::fit_log`] without
+/// intervals. Unchanged when Calibrated does not run.
+pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
+    let mut out = config.clone();
+    if !config.methods.contains(&Method::Calibrated) {
+        return Ok(out);
+    }
+    for task in config.task.tasks() {
+        if config.calibration.given(task).is_some() {
+            continue;
+        }
+        let seed = Calibration::training_seed(config.seed);
+        let log = training_log(config, task, config.calibration.train_envs, seed)?;
+        let options = fit::FitOptions { intervals: false, seed, ..fit::FitOptions::default() };
+        let f = fit::fit_log(&log, task, &options)?.factors;
+        match task {
+            Task::Metric => out.calibration.metric = Some(f),
+            Task::Semantic => out.calibration.semantic = Some(f),
+        }
+    }
+    Ok(out)
 }
 
 /// Environment `e` of an experiment: a circle world or a floor plan, from the experiment's seed.
@@ -125,9 +185,11 @@ fn run_one(
     method: Method,
     env: usize,
     evaluator: &mut Evaluator,
-) -> Result<(Vec<StepRecord>, RunTrace)> {
+    log: bool,
+) -> Result<(Vec<StepRecord>, RunTrace, Vec<LogMeasurement>)> {
     let sensor = config.sensor;
-    let factors = method.factors();
+    let factors = config.factors_for(method, task);
+    let mut logged = Vec::new();
     let n = world.targets.len();
     let s0 = config.prior_sigma;
     let prior_cov = Matrix3::from_fn(|i, j| if i == j && i < 2 { s0 * s0 } else { 0.0 });
@@ -183,6 +245,7 @@ fn run_one(
         // No feasible candidate (never seen in practice): stay and look again.
         let view = cands.get(index).copied().unwrap_or(pose);
         let mut rec = StepRecord { step, pose: view, utility, ..blank.clone() };
+        let logged_scene = log.then(|| std::sync::Arc::new(scene.clone()));
         let (mut psi_sum, mut gamma_sum, mut ratio_sum) = (0.0, 0.0, 0.0);
         for (k, est) in estimators.iter_mut().enumerate() {
             let mut rng =
@@ -213,6 +276,9 @@ fn run_one(
                     // The method's Ψ at the view, in the scene it planned with (the previous poses
                     // exclude the view itself).
                     let psi = factors::psi(&scene, k, &view.position);
+                    if let Some(logged_scene) = &logged_scene {
+                        logged.push(log_entry(logged_scene, world, est, &z, task, method, env, step, k, &view));
+                    }
                     let fused = match (est, z) {
                         (Estimator::Metric(ekf), Measurement::Metric(range, bearing)) => {
                             ekf.update(&view, &RangeBearing { range, azimuth: bearing, elevation: 0.0 }, &sensor, psi)
@@ -250,7 +316,49 @@ fn run_one(
         path.push(view);
     }
     let beliefs = beliefs_of(world, &estimators);
-    Ok((records, RunTrace { task, method, env, path, beliefs }))
+    Ok((records, RunTrace { task, method, env, path, beliefs }, logged))
+}
+
+/// The log line of target `k`'s measurement `z` at `step` (its estimate before the fusion).
+#[allow(clippy::too_many_arguments)]
+fn log_entry(
+    scene: &std::sync::Arc<Scene>,
+    world: &World,
+    est: &Estimator,
+    z: &Measurement,
+    task: Task,
+    method: Method,
+    env: usize,
+    step: usize,
+    k: usize,
+    view: &Viewpoint,
+) -> LogMeasurement {
+    let run = format!("{}/{}/{env}", task.name(), method.name());
+    let (estimate, z, truth) = match (est, z) {
+        (Estimator::Metric(ekf), Measurement::Metric(range, bearing)) => (
+            Estimate::Metric { position: ekf.mean, covariance: ekf.covariance },
+            Observation::RangeBearing { range: *range, bearing: *bearing, elevation: 0.0 },
+            Truth::Position(world.targets[k].position),
+        ),
+        (Estimator::Semantic(b), Measurement::Semantic(z)) => (
+            Estimate::Semantic { class_probs: b.clone() },
+            Observation::Confidences(z.clone()),
+            Truth::Class(world.targets[k].class),
+        ),
+        _ => unreachable!("the measurement kind follows the task"),
+    };
+    LogMeasurement {
+        task,
+        scene_id: format!("{run}/{step}"),
+        run,
+        step,
+        target: k,
+        view: *view,
+        estimate,
+        z,
+        truth: Some(truth),
+        scene: scene.clone(),
+    }
 }
 
 /// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off

@@ -21,8 +21,8 @@ pub mod sweep;
 pub mod truth;
 pub mod world;
 
-pub use config::{ExperimentConfig, Method, TaskSelection, WorldKind};
-pub use experiment::{Progress, run_experiment, simulate, simulate_envs};
+pub use config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind};
+pub use experiment::{Progress, calibrate_config, run_experiment, simulate, simulate_envs, simulate_envs_logged, training_log};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use sweep::{ExperimentPart, merge};
 pub use world::{World, WorldConfig};

@@ -31,6 +31,7 @@ pub fn method_colour(m: Method) -> RGBColor {
         Method::Visibility => RGBColor(148, 103, 189),
         Method::Complete => RGBColor(20, 20, 20),
         Method::CompleteVisibility => RGBColor(23, 190, 207),
+        Method::Calibrated => RGBColor(227, 119, 194),
     }
 }
 

@@ -194,6 +194,7 @@ pub fn random_scene(seed: u64, dims: usize, ablation_index: usize, profile: Prof
         redundancy: RedundancyConfig { enabled: red, delta: rng.random_range(0.5..5.0), sigma: rng.random_range(0.05..1.0) },
         visibility: FactorConfig::default().visibility,
         profile,
+        psi_power: 1,
     };
     let sensor = SensorConfig {
         range: rng.random_range(2.0..12.0),

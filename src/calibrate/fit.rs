@@ -1,0 +1,680 @@
+//! Fitting the factor parameters θ = (δ_o, δ_l, w_l, δ_p, σ_p) and the power `p` to a measurement
+//! log by maximum likelihood (MODEL.md "Calibrated factors").
+//!
+//! Each measurement's scene is reduced once to the geometry the factors read (the parabolas'
+//! `(a, c²)`, the squared distances to the previous poses); `ln Ψ(θ)` is then a few `exp`/`ln` per
+//! measurement, which the thousands of evaluations of a fit and its profiles need. The occlusion
+//! width keeps the scene's rule (`2·(r_t + r_o)` or its `width`), and the visibility factor its
+//! scene parameters: neither is fitted.
+
+use argmin::core::{CostFunction, Executor, State};
+use argmin::solver::neldermead::NelderMead;
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use super::log::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
+use crate::error::{PermapError, Result};
+use crate::geometry::wrap_angle;
+use crate::model::ekf;
+use crate::model::factors;
+use crate::scene::{FactorConfig, Profile};
+use crate::sim::stats::{chi2_quantile, nees_interval};
+use crate::sim::world::mix_seed;
+use crate::vocab::Task;
+
+/// The fitted parameters, in this order everywhere (names as in the scene's `factors` block).
+pub const PARAMETERS: [&str; 5] = ["occlusion.delta", "light.delta", "light.width", "redundancy.delta", "redundancy.sigma"];
+
+/// Each parameter's bounds: the fit searches inside them, and an interval that reaches one says so.
+pub const BOUNDS: [(f64, f64); 5] = [(0.0, 50.0), (0.0, 50.0), (0.05, 20.0), (0.0, 50.0), (0.01, 5.0)];
+
+/// The objective a log is fitted by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Objective {
+    /// Metric, with ground truth: the measurement errors `z − h(x)` under `N(0, R·Ψ^p)`.
+    MetricErrors,
+    /// Metric, without: the innovations `z − h(x̂)` under `N(0, H P Hᵀ + R·Ψ^p)`, with the logged
+    /// estimates `x̂, P` (the one-step predictive likelihood, given the filter the robot ran).
+    MetricInnovations,
+    /// Semantic, with ground truth: `ln` of the true class's probability after the tempered fusion
+    /// of the logged belief, `α = 1/Ψ^p`.
+    SemanticTruth,
+    /// Semantic, without: `ln` of the probability, after that fusion, of the class the next
+    /// measurement of the same target (same run) ranks first.
+    SemanticNext,
+}
+
+impl Objective {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Objective::MetricErrors => "Gaussian log-likelihood of the measurement errors z - h(x) under R·Ψ^p (ground truth)",
+            Objective::MetricInnovations => "Gaussian log-likelihood of the innovations under H P Hᵀ + R·Ψ^p (logged estimates)",
+            Objective::SemanticTruth => "log-probability of the true class after the fusion x·z^(1/Ψ^p) (ground truth)",
+            Objective::SemanticNext => {
+                "log-probability, after the fusion x·z^(1/Ψ^p), of the class the next measurement of the target ranks first"
+            }
+        }
+    }
+}
+
+/// One measurement reduced to what `ln Ψ(θ)` and the objective need.
+#[derive(Clone, Debug)]
+pub struct Reduced {
+    /// `(a, c², w)` of every occlusion parabola (width fixed by the scene).
+    occlusion: Vec<(f64, f64, f64)>,
+    /// `(a, c²)` of every light parabola.
+    light: Vec<(f64, f64)>,
+    /// `|q − p|²` to every previous pose.
+    redundancy: Vec<f64>,
+    /// `ln` of the factors that are not fitted (visibility).
+    fixed_log: f64,
+    profile: Profile,
+    data: Data,
+    /// The hold-out group: `(run, target)`.
+    group: (String, usize),
+}
+
+#[derive(Clone, Debug)]
+enum Data {
+    /// `u = Σ e_j² / σ_j²` and `Σ ln σ_j²` over the `dims` components.
+    Errors { u: f64, log_det_r: f64, dims: usize },
+    /// The innovation, `H P Hᵀ` and the variances of `R` (padded to 3 with `S[2][2] = 1`).
+    Innovation { nu: [f64; 3], hph: Matrix3<f64>, var: [f64; 3], dims: usize },
+    /// `ln x_c` and `ln z_c` of every class, and the class scored.
+    Classes { log_x: Vec<f64>, log_z: Vec<f64>, label: usize },
+}
+
+fn parabola_log(a: f64, c2: f64, w: f64, delta: f64, profile: Profile) -> f64 {
+    if c2 / (w * w) < a {
+        match profile {
+            Profile::Paper => (delta * (-c2 / a).exp()).ln_1p(),
+            Profile::Smooth => {
+                let edge = (-(w * w)).exp_m1();
+                (delta * (((-c2 / a).exp_m1() - edge) / -edge).max(0.0)).ln_1p()
+            }
+        }
+    } else {
+        0.0
+    }
+}
+
+impl Reduced {
+    /// `ln Ψ(θ)` before the power, with every family on.
+    pub fn log_psi(&self, theta: &[f64; 5]) -> f64 {
+        let [d_o, d_l, w_l, d_p, s_p] = *theta;
+        let mut sum = self.fixed_log;
+        for &(a, c2, w) in &self.occlusion {
+            sum += parabola_log(a, c2, w, d_o, self.profile);
+        }
+        for &(a, c2) in &self.light {
+            sum += parabola_log(a, c2, w_l, d_l, self.profile);
+        }
+        let k = 1.0 / (2.0 * s_p * s_p);
+        for &d2 in &self.redundancy {
+            sum += (d_p * (-d2 * k).exp()).ln_1p();
+        }
+        sum
+    }
+
+    /// This measurement's log-likelihood with `ln Ψ^p = log_psi_p`.
+    fn log_likelihood(&self, log_psi_p: f64) -> f64 {
+        const LN_2PI: f64 = 1.837_877_066_409_345_3;
+        match &self.data {
+            Data::Errors { u, log_det_r, dims } => {
+                let d = *dims as f64;
+                -0.5 * (d * LN_2PI + log_det_r + d * log_psi_p + u * (-log_psi_p).exp())
+            }
+            Data::Innovation { nu, hph, var, dims } => {
+                let s = log_psi_p.exp();
+                let mut m = *hph;
+                for i in 0..3 {
+                    m[(i, i)] += if i < *dims { var[i] * s } else { 0.0 };
+                }
+                match m.cholesky() {
+                    Some(c) => {
+                        let v = nalgebra::Vector3::new(nu[0], nu[1], nu[2]);
+                        let y = c.solve(&v);
+                        let log_det = 2.0 * c.l().diagonal().iter().map(|x| x.ln()).sum::<f64>();
+                        -0.5 * (*dims as f64 * LN_2PI + log_det + v.dot(&y))
+                    }
+                    None => f64::NEG_INFINITY,
+                }
+            }
+            Data::Classes { log_x, log_z, label } => {
+                let alpha = (-log_psi_p).exp();
+                let l: Vec<f64> = log_x.iter().zip(log_z).map(|(x, z)| x + alpha * z).collect();
+                let m = l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let lse = m + l.iter().map(|v| (v - m).exp()).sum::<f64>().ln();
+                l[*label] - lse
+            }
+        }
+    }
+
+    /// The normalised innovation (or error) squared with `ln Ψ^p = log_psi_p` (metric only).
+    fn nis(&self, log_psi_p: f64) -> Option<f64> {
+        match &self.data {
+            Data::Errors { u, .. } => Some(u * (-log_psi_p).exp()),
+            Data::Innovation { nu, hph, var, dims } => {
+                let s = log_psi_p.exp();
+                let mut m = *hph;
+                for i in 0..3 {
+                    m[(i, i)] += if i < *dims { var[i] * s } else { 0.0 };
+                }
+                let v = nalgebra::Vector3::new(nu[0], nu[1], nu[2]);
+                m.cholesky().map(|c| v.dot(&c.solve(&v)))
+            }
+            Data::Classes { .. } => None,
+        }
+    }
+
+    fn dims(&self) -> usize {
+        match &self.data {
+            Data::Errors { dims, .. } | Data::Innovation { dims, .. } => *dims,
+            Data::Classes { .. } => 0,
+        }
+    }
+}
+
+/// The geometry of `m`'s factors (every family, whatever the scene's switches say).
+fn geometry(m: &LogMeasurement) -> (Vec<(f64, f64, f64)>, Vec<(f64, f64)>, Vec<f64>, f64) {
+    let scene = &m.scene;
+    let k = m.target;
+    let t = scene.targets[k].position;
+    let q = m.view.position;
+    let ac2 = |v: &crate::scene::Vec3, u: &crate::scene::Vec3| {
+        let d = q - v;
+        let a = d.dot(u);
+        (a, (d.norm_squared() - a * a).max(0.0))
+    };
+    let occlusion = scene
+        .occluders
+        .iter()
+        .enumerate()
+        .map(|(j, o)| {
+            let (v, u) = factors::occlusion_axis(&t, &o.position);
+            let (a, c2) = ac2(&v, &u);
+            (a, c2, scene.occlusion_width(k, j))
+        })
+        .collect();
+    let light = scene
+        .lights
+        .iter()
+        .map(|l| {
+            let (v, u) = factors::light_axis(&t, l);
+            ac2(&v, &u)
+        })
+        .collect();
+    let redundancy = scene.previous_poses.iter().map(|p| (q - p.position).norm_squared()).collect();
+    let fixed_log = crate::model::visibility::visibility_factor(scene, k, &q).ln();
+    (occlusion, light, redundancy, fixed_log)
+}
+
+/// Reduces a log's measurements of `task` for `objective` (measurements without what the
+/// objective needs are left out; [`Objective::SemanticNext`] scores a measurement by the next one
+/// of its target in its run, in log order).
+pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<Vec<Reduced>> {
+    let mine: Vec<&LogMeasurement> = log.measurements.iter().filter(|m| m.task == task).collect();
+    let mut next_label: Vec<Option<usize>> = vec![None; mine.len()];
+    if objective == Objective::SemanticNext {
+        let mut last: std::collections::HashMap<(&str, usize), usize> = std::collections::HashMap::new();
+        for (i, m) in mine.iter().enumerate().rev() {
+            if let Some(&j) = last.get(&(m.run.as_str(), m.target))
+                && let Observation::Confidences(z) = &mine[j].z
+            {
+                next_label[i] = Some(argmax(z));
+            }
+            last.insert((m.run.as_str(), m.target), i);
+        }
+    }
+    let mut out = Vec::with_capacity(mine.len());
+    for (i, m) in mine.iter().enumerate() {
+        let dims = m.scene.dims;
+        let sensor = &m.scene.sensor;
+        let var = ekf::noise_variances(sensor);
+        let data = match (objective, &m.estimate, &m.z, &m.truth) {
+            (Objective::MetricErrors, _, Observation::RangeBearing { range, bearing, elevation }, Some(Truth::Position(x))) => {
+                let h = ekf::measure(&m.view, x, dims);
+                let e = [range - h.range, wrap_angle(bearing - h.azimuth), wrap_angle(elevation - h.elevation)];
+                let u = (0..dims).map(|j| e[j] * e[j] / var[j]).sum();
+                Data::Errors { u, log_det_r: (0..dims).map(|j| var[j].ln()).sum(), dims }
+            }
+            (
+                Objective::MetricInnovations,
+                Estimate::Metric { position, covariance },
+                Observation::RangeBearing { range, bearing, elevation },
+                _,
+            ) => {
+                let Some(h) = ekf::jacobian(&m.view, position, dims) else { continue };
+                let p = ekf::measure(&m.view, position, dims);
+                let nu = [range - p.range, wrap_angle(bearing - p.azimuth), wrap_angle(elevation - p.elevation)];
+                let mut hph = h * covariance * h.transpose();
+                let mut nu = nu;
+                for j in dims..3 {
+                    nu[j] = 0.0;
+                    hph[(j, j)] = 1.0;
+                }
+                Data::Innovation { nu, hph, var, dims }
+            }
+            (
+                Objective::SemanticTruth,
+                Estimate::Semantic { class_probs },
+                Observation::Confidences(z),
+                Some(Truth::Class(c)),
+            ) => Data::Classes {
+                log_x: class_probs.iter().map(|x| x.ln()).collect(),
+                log_z: z.iter().map(|x| x.ln()).collect(),
+                label: *c,
+            },
+            (Objective::SemanticNext, Estimate::Semantic { class_probs }, Observation::Confidences(z), _) => {
+                let Some(label) = next_label[i] else { continue };
+                Data::Classes {
+                    log_x: class_probs.iter().map(|x| x.ln()).collect(),
+                    log_z: z.iter().map(|x| x.ln()).collect(),
+                    label,
+                }
+            }
+            _ => continue,
+        };
+        if let Data::Classes { log_x, .. } = &data
+            && log_x.iter().all(|v| *v == f64::NEG_INFINITY)
+        {
+            continue;
+        }
+        let (occlusion, light, redundancy, fixed_log) = geometry(m);
+        out.push(Reduced {
+            occlusion,
+            light,
+            redundancy,
+            fixed_log,
+            profile: m.scene.factors.profile,
+            data,
+            group: (m.run.clone(), m.target),
+        });
+    }
+    if out.is_empty() {
+        return Err(PermapError::InvalidRequest(format!(
+            "the log has no {task} measurement that the objective \"{}\" can use",
+            objective.describe()
+        )));
+    }
+    Ok(out)
+}
+
+fn argmax(z: &[f64]) -> usize {
+    z.iter().enumerate().fold((0, f64::NEG_INFINITY), |(bi, bv), (i, &v)| if v > bv { (i, v) } else { (bi, bv) }).0
+}
+
+/// The summed log-likelihood of `data` at `theta` and power `p`.
+pub fn log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
+    data.iter().map(|r| r.log_likelihood(p as f64 * r.log_psi(theta))).sum()
+}
+
+/// A fitted parameter with its profile-likelihood interval.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Fitted {
+    pub name: &'static str,
+    pub value: f64,
+    /// The profile-likelihood interval at the fit's level.
+    pub interval: (f64, f64),
+    /// Whether each end of the interval is a bound of the search (the data do not close it).
+    pub at_bound: (bool, bool),
+}
+
+/// What a fit found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    pub task: Task,
+    pub objective: Objective,
+    pub factors: FactorConfig,
+    pub parameters: Vec<Fitted>,
+    /// The maximum log-likelihood (training part) for `p = 1` and `p = 2`.
+    pub log_likelihood_by_power: [f64; 2],
+    /// The training part's log-likelihood with the starting factors, and with the fitted ones.
+    pub log_likelihood: (f64, f64),
+    pub train: usize,
+    pub held_out: usize,
+    /// The held-out part's log-likelihood with the starting factors, and with the fitted ones.
+    pub held_out_log_likelihood: (f64, f64),
+    /// Metric: the held-out average NIS with the starting and the fitted factors, and its interval.
+    pub held_out_nis: Option<(f64, f64, (f64, f64))>,
+    pub level: f64,
+}
+
+/// How a fit is run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FitOptions {
+    /// The interval level (0.95).
+    pub level: f64,
+    /// The share of `(run, target)` groups held out for the consistency check (0.2).
+    pub held_out: f64,
+    /// The seed of the hold-out split.
+    pub seed: u64,
+    /// Whether to compute the profile intervals (they take most of a fit's time).
+    pub intervals: bool,
+    /// Which powers to try (both by default).
+    pub powers: [bool; 2],
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions { level: 0.95, held_out: 0.2, seed: 0, intervals: true, powers: [true, true] }
+    }
+}
+
+fn to_unit(x: f64, (lo, hi): (f64, f64)) -> f64 {
+    let t = ((x - lo) / (hi - lo)).clamp(1e-9, 1.0 - 1e-9);
+    (t / (1.0 - t)).ln()
+}
+
+fn from_unit(y: f64, (lo, hi): (f64, f64)) -> f64 {
+    lo + (hi - lo) / (1.0 + (-y).exp())
+}
+
+/// The negative log-likelihood over the free parameters (in the unbounded space), the others fixed.
+struct Cost<'a> {
+    data: &'a [Reduced],
+    p: u32,
+    base: [f64; 5],
+    free: Vec<usize>,
+}
+
+impl Cost<'_> {
+    fn theta(&self, y: &[f64]) -> [f64; 5] {
+        let mut t = self.base;
+        for (&i, &v) in self.free.iter().zip(y) {
+            t[i] = from_unit(v, BOUNDS[i]);
+        }
+        t
+    }
+}
+
+impl CostFunction for Cost<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, y: &Self::Param) -> std::result::Result<f64, argmin::core::Error> {
+        let l = log_likelihood(self.data, &self.theta(y), self.p);
+        Ok(if l.is_finite() { -l } else { f64::MAX / 4.0 })
+    }
+}
+
+/// Maximises the likelihood over the `free` parameters from `start`; returns θ and the maximum.
+fn maximise(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
+    let cost = Cost { data, p, base: start, free: free.to_vec() };
+    if free.is_empty() {
+        return Ok((start, log_likelihood(data, &start, p)));
+    }
+    let mut y: Vec<f64> = free.iter().map(|&i| to_unit(start[i], BOUNDS[i])).collect();
+    let mut best = f64::INFINITY;
+    // Restarted until a restart no longer improves: Nelder–Mead can stall on a ridge.
+    for _ in 0..4 {
+        let mut simplex = vec![y.clone()];
+        for j in 0..y.len() {
+            let mut v = y.clone();
+            v[j] += 0.7;
+            simplex.push(v);
+        }
+        let solver =
+            NelderMead::new(simplex).with_sd_tolerance(1e-7).map_err(|e| PermapError::Numerical(format!("calibration: {e}")))?;
+        let res = Executor::new(Cost { data, p, base: start, free: free.to_vec() }, solver)
+            .configure(|s| s.max_iters(iters))
+            .run()
+            .map_err(|e| PermapError::Numerical(format!("calibration: {e}")))?;
+        let c = res.state().get_best_cost();
+        let improved = c < best - 1e-6;
+        if c < best {
+            best = c;
+            y = res.state().get_best_param().cloned().unwrap_or(y);
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok((cost.theta(&y), -best))
+}
+
+/// The paper's values of θ (the fit's start and its "before").
+pub fn paper_theta() -> [f64; 5] {
+    theta_of(&FactorConfig::default())
+}
+
+/// θ as `factors` holds it.
+pub fn theta_of(f: &FactorConfig) -> [f64; 5] {
+    [f.occlusion.delta, f.light.delta, f.light.width, f.redundancy.delta, f.redundancy.sigma]
+}
+
+/// The factor block with θ, power `p` and every family on (the occlusion width and the visibility
+/// factor as in `like`).
+pub fn factors_with(like: &FactorConfig, theta: &[f64; 5], p: u32) -> FactorConfig {
+    let mut f = like.with_families(true, true, true);
+    f.occlusion.delta = theta[0];
+    f.light.delta = theta[1];
+    f.light.width = theta[2];
+    f.redundancy.delta = theta[3];
+    f.redundancy.sigma = theta[4];
+    f.psi_power = p;
+    f
+}
+
+/// Splits `data` into (training, held out) by `(run, target)` group, `share` of the groups held out
+/// (at least one when there are two or more), chosen by a seeded hash.
+pub fn split(data: Vec<Reduced>, share: f64, seed: u64) -> (Vec<Reduced>, Vec<Reduced>) {
+    let hash = |g: &(String, usize)| {
+        let mut h = mix_seed(seed, &[0x484f_4c44, g.1 as u64]);
+        for b in g.0.bytes() {
+            h = mix_seed(h, &[b as u64]);
+        }
+        h
+    };
+    let mut groups: Vec<(u64, (String, usize))> = data.iter().map(|r| (hash(&r.group), r.group.clone())).collect();
+    groups.sort();
+    groups.dedup();
+    let n_out = if groups.len() >= 2 { ((groups.len() as f64 * share).round() as usize).clamp(1, groups.len() - 1) } else { 0 };
+    let out: std::collections::HashSet<(String, usize)> = groups.into_iter().take(n_out).map(|(_, g)| g).collect();
+    data.into_iter().partition(|r| !out.contains(&r.group))
+}
+
+/// Fits `log`'s measurements of `task` (ground truth when every one has it, else the innovations or
+/// the next measurement's class), starting from the paper's factors.
+pub fn fit_log(log: &MeasurementLog, task: Task, options: &FitOptions) -> Result<Fit> {
+    let with_truth = log.measurements.iter().filter(|m| m.task == task).all(|m| m.truth.is_some());
+    let objective = match (task, with_truth) {
+        (Task::Metric, true) => Objective::MetricErrors,
+        (Task::Metric, false) => Objective::MetricInnovations,
+        (Task::Semantic, true) => Objective::SemanticTruth,
+        (Task::Semantic, false) => Objective::SemanticNext,
+    };
+    let like = log.measurements.iter().find(|m| m.task == task).map(|m| m.scene.factors).unwrap_or_default();
+    let data = reduce(log, task, objective)?;
+    fit_reduced(data, task, objective, &like, options)
+}
+
+/// Fits reduced measurements (see [`fit_log`]); `like` gives the occlusion width rule and the
+/// profile of the factor block written.
+pub fn fit_reduced(
+    data: Vec<Reduced>,
+    task: Task,
+    objective: Objective,
+    like: &FactorConfig,
+    options: &FitOptions,
+) -> Result<Fit> {
+    if !(options.level > 0.0 && options.level < 1.0) {
+        return Err(PermapError::InvalidRequest(format!("the interval level {} is not in (0, 1)", options.level)));
+    }
+    let (train, held) = split(data, options.held_out, options.seed);
+    let start = paper_theta();
+    let all: Vec<usize> = (0..5).collect();
+    let mut by_power = [f64::NEG_INFINITY; 2];
+    let mut best: Option<([f64; 5], f64, u32)> = None;
+    for p in 1..=2u32 {
+        if !options.powers[p as usize - 1] {
+            continue;
+        }
+        let (theta, l) = maximise(&train, p, start, &all, 3000)?;
+        by_power[p as usize - 1] = l;
+        if best.as_ref().is_none_or(|b| l > b.1) {
+            best = Some((theta, l, p));
+        }
+    }
+    let (theta, l_max, p) = best.ok_or_else(|| PermapError::InvalidRequest("no power of Ψ to try".into()))?;
+    let threshold = 0.5 * chi2_quantile(1.0, options.level);
+    let parameters: Vec<Fitted> = if options.intervals {
+        (0..5).into_par_iter().map(|i| profile_interval(&train, p, &theta, l_max, i, threshold)).collect::<Result<Vec<_>>>()?
+    } else {
+        (0..5)
+            .map(|i| Fitted { name: PARAMETERS[i], value: theta[i], interval: (theta[i], theta[i]), at_bound: (false, false) })
+            .collect()
+    };
+    let before = log_likelihood(&train, &start, 1);
+    let held_ll = (log_likelihood(&held, &start, 1), log_likelihood(&held, &theta, p));
+    let nis = |t: &[f64; 5], pw: u32| {
+        let v: Vec<f64> = held.iter().filter_map(|r| r.nis(pw as f64 * r.log_psi(t))).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let held_out_nis = match (nis(&start, 1), nis(&theta, p), held.first()) {
+        (Some(b), Some(a), Some(r)) => Some((b, a, nees_interval(r.dims(), held.len(), options.level))),
+        _ => None,
+    };
+    Ok(Fit {
+        task,
+        objective,
+        factors: factors_with(like, &theta, p),
+        parameters,
+        log_likelihood_by_power: by_power,
+        log_likelihood: (before, l_max),
+        train: train.len(),
+        held_out: held.len(),
+        held_out_log_likelihood: held_ll,
+        held_out_nis,
+        level: options.level,
+    })
+}
+
+/// The profile-likelihood interval of parameter `i`: where the profile falls `threshold` below the
+/// maximum (stepping out from the estimate, then bisecting), or the bound when it does not.
+fn profile_interval(data: &[Reduced], p: u32, theta: &[f64; 5], l_max: f64, i: usize, threshold: f64) -> Result<Fitted> {
+    let others: Vec<usize> = (0..5).filter(|&j| j != i).collect();
+    let (lo, hi) = BOUNDS[i];
+    let profile = |x: f64, warm: &[f64; 5]| -> Result<([f64; 5], f64)> {
+        let mut s = *warm;
+        s[i] = x;
+        maximise(data, p, s, &others, 600)
+    };
+    let mut ends = [(0.0, false); 2];
+    for (side, end) in ends.iter_mut().enumerate() {
+        let bound = if side == 0 { lo } else { hi };
+        let mut inside = (theta[i], *theta);
+        let mut step = (0.1 * theta[i].abs()).max(0.02 * (hi - lo) * 0.05);
+        let mut outside = None;
+        for _ in 0..40 {
+            let x = if side == 0 { (inside.0 - step).max(lo) } else { (inside.0 + step).min(hi) };
+            let (t, l) = profile(x, &inside.1)?;
+            if l_max - l > threshold {
+                outside = Some(x);
+                break;
+            }
+            inside = (x, t);
+            if x == bound {
+                break;
+            }
+            step *= 2.0;
+        }
+        *end = match outside {
+            None => (bound, true),
+            Some(mut out) => {
+                for _ in 0..12 {
+                    let mid = 0.5 * (inside.0 + out);
+                    let (t, l) = profile(mid, &inside.1)?;
+                    if l_max - l > threshold {
+                        out = mid;
+                    } else {
+                        inside = (mid, t);
+                    }
+                }
+                (0.5 * (inside.0 + out), false)
+            }
+        };
+    }
+    Ok(Fitted { name: PARAMETERS[i], value: theta[i], interval: (ends[0].0, ends[1].0), at_bound: (ends[0].1, ends[1].1) })
+}
+
+impl Fit {
+    /// The scene's `factors` block (SCENE.md) with the fitted values.
+    pub fn factors_json(&self) -> serde_json::Value {
+        factors_block(&self.factors)
+    }
+
+    /// The whole output: `task`, the `factors` block, and `fit` (values, intervals, likelihoods,
+    /// held-out consistency).
+    pub fn to_json(&self) -> serde_json::Value {
+        let params: serde_json::Map<String, serde_json::Value> = self
+            .parameters
+            .iter()
+            .map(|f| {
+                (
+                    f.name.to_string(),
+                    serde_json::json!({ "value": f.value, "interval": [f.interval.0, f.interval.1], "interval_at_bound": [f.at_bound.0, f.at_bound.1] }),
+                )
+            })
+            .collect();
+        let mut fit = serde_json::json!({
+            "objective": self.objective.describe(),
+            "level": self.level,
+            "parameters": params,
+            "psi_power": self.factors.psi_power,
+            "log_likelihood_by_psi_power": { "1": finite_or_null(self.log_likelihood_by_power[0]), "2": finite_or_null(self.log_likelihood_by_power[1]) },
+            "measurements": { "train": self.train, "held_out": self.held_out },
+            "log_likelihood": { "before": self.log_likelihood.0, "after": self.log_likelihood.1 },
+            "held_out": { "log_likelihood_before": self.held_out_log_likelihood.0, "log_likelihood_after": self.held_out_log_likelihood.1 },
+        });
+        if let Some((b, a, (lo, hi))) = self.held_out_nis {
+            fit["held_out"]["average_nis_before"] = b.into();
+            fit["held_out"]["average_nis_after"] = a.into();
+            fit["held_out"]["average_nis_interval"] = serde_json::json!([lo, hi]);
+        }
+        serde_json::json!({ "task": self.task.name(), "factors": self.factors_json(), "fit": fit })
+    }
+}
+
+fn finite_or_null(x: f64) -> serde_json::Value {
+    if x.is_finite() { x.into() } else { serde_json::Value::Null }
+}
+
+/// A factor block in the scene's format (SCENE.md), every field written.
+pub fn factors_block(f: &FactorConfig) -> serde_json::Value {
+    let mut v = serde_json::json!({
+        "occlusion": { "enabled": f.occlusion.enabled, "delta": f.occlusion.delta, "width": f.occlusion.width },
+        "light": { "enabled": f.light.enabled, "delta": f.light.delta, "width": f.light.width },
+        "redundancy": { "enabled": f.redundancy.enabled, "delta": f.redundancy.delta, "sigma": f.redundancy.sigma },
+        "profile": match f.profile { Profile::Paper => "paper", Profile::Smooth => "smooth" },
+        "psi_power": f.psi_power,
+    });
+    if f.visibility.enabled {
+        v["visibility"] = serde_json::json!({ "enabled": true, "delta": f.visibility.delta, "rays": f.visibility.rays });
+    }
+    v
+}
+
+/// The factor block of a `permap calibrate` output (its `factors` member) or of a scene file,
+/// checked as a scene checks it: `source_name` names the file in errors.
+pub fn parse_factors(text: &str, source_name: &str) -> Result<(Option<Task>, FactorConfig)> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| PermapError::scene(source_name, "(file)", format!("is not JSON: {e}")))?;
+    let Some(block) = v.get("factors") else {
+        return Err(PermapError::scene(
+            source_name,
+            "factors",
+            "is missing; expected a permap calibrate output or a scene with a factors block",
+        ));
+    };
+    let task = match v.get("task").and_then(|t| t.as_str()) {
+        Some(t) => Some(
+            t.parse::<Task>()
+                .map_err(|_| PermapError::scene(source_name, "task", format!("is {t:?}; expected \"metric\" or \"semantic\"")))?,
+        ),
+        None => None,
+    };
+    // The block is checked by the scene reader, in a scene of one target.
+    let scene = serde_json::json!({ "dims": 2, "targets": [{ "position": [0.0, 0.0], "radius": 0.25 }], "factors": block });
+    let scene = crate::scene::Scene::from_json_str(&scene.to_string(), source_name)?;
+    Ok((task, scene.factors))
+}
