@@ -29,13 +29,17 @@ pub const PARAMETERS: [&str; 5] = ["occlusion.delta", "light.delta", "light.widt
 pub const BOUNDS: [(f64, f64); 5] = [(0.0, 50.0), (0.0, 50.0), (0.05, 20.0), (0.0, 50.0), (0.01, 5.0)];
 
 /// The objective a log is fitted by.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Objective {
     /// Metric, with ground truth: the measurement errors `z − h(x)` under `N(0, R·Ψ^p)`.
     MetricErrors,
     /// Metric, without: the innovations `z − h(x̂)` under `N(0, H P Hᵀ + R·Ψ^p)`, with the logged
     /// estimates `x̂, P` (the one-step predictive likelihood, given the filter the robot ran).
     MetricInnovations,
+    /// Metric, with ground truth: the EKF replayed through each `(run, target)` sequence with
+    /// `R·Ψ^p`, from its logged prior; the truth under `N(x̂, P)` after every update (the filter's
+    /// own consistency, which the other objectives reach only through the measurement model).
+    MetricFilter,
     /// Semantic, with ground truth: `ln` of the true class's probability after the tempered fusion
     /// of the logged belief, `α = 1/Ψ^p`.
     SemanticTruth,
@@ -49,6 +53,9 @@ impl Objective {
         match self {
             Objective::MetricErrors => "Gaussian log-likelihood of the measurement errors z - h(x) under R·Ψ^p (ground truth)",
             Objective::MetricInnovations => "Gaussian log-likelihood of the innovations under H P Hᵀ + R·Ψ^p (logged estimates)",
+            Objective::MetricFilter => {
+                "Gaussian log-likelihood of the truth under the EKF posteriors, the filter replayed with R·Ψ^p (ground truth)"
+            }
             Objective::SemanticTruth => "log-probability of the true class after the fusion x·z^(1/Ψ^p) (ground truth)",
             Objective::SemanticNext => {
                 "log-probability, after the fusion x·z^(1/Ψ^p), of the class the next measurement of the target ranks first"
@@ -82,6 +89,14 @@ enum Data {
     Innovation { nu: [f64; 3], hph: Matrix3<f64>, var: [f64; 3], dims: usize },
     /// `ln x_c` and `ln z_c` of every class, and the class scored.
     Classes { log_x: Vec<f64>, log_z: Vec<f64>, label: usize },
+    /// One update of a replayed filter: the prior on the group's first measurement.
+    Replay {
+        prior: Option<Box<ekf::Ekf>>,
+        view: crate::scene::Viewpoint,
+        z: ekf::RangeBearing,
+        truth: crate::scene::Vec3,
+        sensor: crate::scene::SensorConfig,
+    },
 }
 
 fn parabola_log(a: f64, c2: f64, w: f64, delta: f64, profile: Profile) -> f64 {
@@ -140,6 +155,7 @@ impl Reduced {
                     None => f64::NEG_INFINITY,
                 }
             }
+            Data::Replay { .. } => unreachable!("a replayed filter is scored by sequence"),
             Data::Classes { log_x, log_z, label } => {
                 let alpha = (-log_psi_p).exp();
                 let l: Vec<f64> = log_x.iter().zip(log_z).map(|(x, z)| x + alpha * z).collect();
@@ -163,13 +179,14 @@ impl Reduced {
                 let v = nalgebra::Vector3::new(nu[0], nu[1], nu[2]);
                 m.cholesky().map(|c| v.dot(&c.solve(&v)))
             }
-            Data::Classes { .. } => None,
+            Data::Classes { .. } | Data::Replay { .. } => None,
         }
     }
 
     fn dims(&self) -> usize {
         match &self.data {
             Data::Errors { dims, .. } | Data::Innovation { dims, .. } => *dims,
+            Data::Replay { prior, .. } => prior.as_ref().map_or(2, |e| e.dims),
             Data::Classes { .. } => 0,
         }
     }
@@ -226,6 +243,7 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
             last.insert((m.run.as_str(), m.target), i);
         }
     }
+    let mut seen: std::collections::HashSet<(&str, usize)> = std::collections::HashSet::new();
     let mut out = Vec::with_capacity(mine.len());
     for (i, m) in mine.iter().enumerate() {
         let dims = m.scene.dims;
@@ -254,6 +272,17 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
                     hph[(j, j)] = 1.0;
                 }
                 Data::Innovation { nu, hph, var, dims }
+            }
+            (
+                Objective::MetricFilter,
+                Estimate::Metric { position, covariance },
+                Observation::RangeBearing { range, bearing, elevation },
+                Some(Truth::Position(x)),
+            ) => {
+                let first = seen.insert((m.run.as_str(), m.target));
+                let prior = if first { Some(Box::new(ekf::Ekf::new(dims, *position, *covariance)?)) } else { None };
+                let z = ekf::RangeBearing { range: *range, azimuth: *bearing, elevation: *elevation };
+                Data::Replay { prior, view: m.view, z, truth: *x, sensor: *sensor }
             }
             (
                 Objective::SemanticTruth,
@@ -291,6 +320,10 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
             group: (m.run.clone(), m.target),
         });
     }
+    if objective == Objective::MetricFilter {
+        // Each sequence together, in log order within it (the sort is stable).
+        out.sort_by(|a, b| a.group.cmp(&b.group));
+    }
     if out.is_empty() {
         return Err(PermapError::InvalidRequest(format!(
             "the log has no {task} measurement that the objective \"{}\" can use",
@@ -306,7 +339,45 @@ fn argmax(z: &[f64]) -> usize {
 
 /// The summed log-likelihood of `data` at `theta` and power `p`.
 pub fn log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
+    if matches!(data.first().map(|r| &r.data), Some(Data::Replay { .. })) {
+        return replay(data, theta, p).0;
+    }
     data.iter().map(|r| r.log_likelihood(p as f64 * r.log_psi(theta))).sum()
+}
+
+/// Replays the filter of every sequence of `data` (grouped, each starting with its prior): the
+/// log-likelihood of the truth under the posteriors, and their average NEES.
+fn replay(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
+    const LN_2PI: f64 = 1.837_877_066_409_345_3;
+    let (mut ll, mut nees, mut n) = (0.0, 0.0, 0usize);
+    let mut filter: Option<ekf::Ekf> = None;
+    for r in data {
+        let Data::Replay { prior, view, z, truth, sensor } = &r.data else { continue };
+        if let Some(prior) = prior {
+            filter = Some((**prior).clone());
+        }
+        let Some(f) = filter.as_mut() else { continue };
+        let psi = (p as f64 * r.log_psi(theta)).exp();
+        if f.update(view, z, sensor, psi).is_err() {
+            continue;
+        }
+        let d = f.dims;
+        let e = f.mean - truth;
+        let c = &f.covariance;
+        let (q, log_det) = if d == 2 {
+            let det = c[(0, 0)] * c[(1, 1)] - c[(0, 1)] * c[(1, 0)];
+            ((c[(1, 1)] * e.x * e.x - 2.0 * c[(0, 1)] * e.x * e.y + c[(0, 0)] * e.y * e.y) / det, det.ln())
+        } else {
+            match c.cholesky() {
+                Some(ch) => (e.dot(&ch.solve(&e)), 2.0 * ch.l().diagonal().iter().map(|x| x.ln()).sum::<f64>()),
+                None => continue,
+            }
+        };
+        ll += -0.5 * (d as f64 * LN_2PI + log_det + q);
+        nees += q;
+        n += 1;
+    }
+    (ll, if n > 0 { nees / n as f64 } else { f64::NAN })
 }
 
 /// A fitted parameter with its profile-likelihood interval.
@@ -483,6 +554,19 @@ pub fn fit_log(log: &MeasurementLog, task: Task, options: &FitOptions) -> Result
         (Task::Semantic, true) => Objective::SemanticTruth,
         (Task::Semantic, false) => Objective::SemanticNext,
     };
+    fit_log_with(log, task, objective, options)
+}
+
+/// [`fit_log`] by a given objective (of `task`; one that needs ground truth needs it on every
+/// measurement it uses).
+pub fn fit_log_with(log: &MeasurementLog, task: Task, objective: Objective, options: &FitOptions) -> Result<Fit> {
+    let metric = matches!(objective, Objective::MetricErrors | Objective::MetricInnovations | Objective::MetricFilter);
+    if metric != (task == Task::Metric) {
+        return Err(PermapError::InvalidRequest(format!(
+            "the objective \"{}\" is not one of the {task} task",
+            objective.describe()
+        )));
+    }
     let like = log.measurements.iter().find(|m| m.task == task).map(|m| m.scene.factors).unwrap_or_default();
     let data = reduce(log, task, objective)?;
     fit_reduced(data, task, objective, &like, options)
@@ -527,6 +611,9 @@ pub fn fit_reduced(
     let before = log_likelihood(&train, &start, 1);
     let held_ll = (log_likelihood(&held, &start, 1), log_likelihood(&held, &theta, p));
     let nis = |t: &[f64; 5], pw: u32| {
+        if objective == Objective::MetricFilter {
+            return Some(replay(&held, t, pw).1).filter(|v| v.is_finite());
+        }
         let v: Vec<f64> = held.iter().filter_map(|r| r.nis(pw as f64 * r.log_psi(t))).collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
     };

@@ -24,6 +24,23 @@ pub enum PowerChoice {
     Two,
 }
 
+/// The objective a log is fitted by (MODEL.md "Calibrated factors").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObjectiveChoice {
+    /// Metric: errors with ground truth, else innovations; semantic: truth, else next.
+    Auto,
+    /// Metric: the measurement errors under R·Ψ^p (ground truth).
+    Errors,
+    /// Metric: the innovations under H P Hᵀ + R·Ψ^p (the logged estimates).
+    Innovations,
+    /// Metric: the truth under the posteriors of the EKF replayed with R·Ψ^p (ground truth).
+    Filter,
+    /// Semantic: the true class after the tempered fusion (ground truth).
+    Truth,
+    /// Semantic: the next measurement's top class after the tempered fusion.
+    Next,
+}
+
 /// Arguments of `permap calibrate`.
 #[derive(Args, Debug)]
 pub struct CalibrateArgs {
@@ -48,6 +65,9 @@ pub struct CalibrateArgs {
     /// Fit without the log's ground truth (metric: the innovations; semantic: the next class).
     #[arg(long)]
     pub no_truth: bool,
+    /// What the fit maximises.
+    #[arg(long, value_enum, default_value_t = ObjectiveChoice::Auto)]
+    pub objective: ObjectiveChoice,
     /// Whether Ψ scales the variance (1), the standard deviation (2), or the fit chooses (auto).
     #[arg(long, value_enum, default_value_t = PowerChoice::Auto)]
     pub psi_power: PowerChoice,
@@ -87,7 +107,19 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         PowerChoice::Two => [false, true],
     };
     let options = FitOptions { level: args.level, held_out: args.held_out, seed: args.seed, intervals: true, powers };
-    let fit = fit_log(&log, args.task, &options)?;
+    use permap::calibrate::Objective;
+    let objective = match args.objective {
+        ObjectiveChoice::Auto => None,
+        ObjectiveChoice::Errors => Some(Objective::MetricErrors),
+        ObjectiveChoice::Innovations => Some(Objective::MetricInnovations),
+        ObjectiveChoice::Filter => Some(Objective::MetricFilter),
+        ObjectiveChoice::Truth => Some(Objective::SemanticTruth),
+        ObjectiveChoice::Next => Some(Objective::SemanticNext),
+    };
+    let fit = match objective {
+        None => fit_log(&log, args.task, &options)?,
+        Some(o) => permap::calibrate::fit::fit_log_with(&log, args.task, o, &options)?,
+    };
     let text = serde_json::to_string_pretty(&fit.to_json())? + "\n";
     output::write_text(&args.out, &text)?;
     println!(

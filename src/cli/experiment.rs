@@ -61,6 +61,18 @@ pub struct ExperimentArgs {
     /// is derived from --seed and disjoint from the evaluated environments').
     #[arg(long, default_value_t = 20)]
     pub train_envs: usize,
+    /// The objective the Calibrated method's metric factors are fitted by: errors (the default:
+    /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
+    #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
+    pub calibrate_metric: MetricObjective,
+}
+
+/// The metric objectives of `--calibrate-metric` (MODEL.md "Calibrated factors").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MetricObjective {
+    Errors,
+    Innovations,
+    Filter,
 }
 
 impl ExperimentArgs {
@@ -74,7 +86,13 @@ impl ExperimentArgs {
                 .map(|m| m.trim().parse::<Method>().map_err(|e| anyhow::anyhow!("--methods: {e}")))
                 .collect::<Result<Vec<_>>>()?
         };
-        let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, ..Default::default() };
+        use permap::calibrate::Objective;
+        let metric_objective = match self.calibrate_metric {
+            MetricObjective::Innovations => Objective::MetricInnovations,
+            MetricObjective::Errors => Objective::MetricErrors,
+            MetricObjective::Filter => Objective::MetricFilter,
+        };
+        let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, metric_objective, ..Default::default() };
         for path in &self.factors {
             let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
             let (task, f) = permap::calibrate::fit::parse_factors(&text, &path.display().to_string())?;

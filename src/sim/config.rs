@@ -214,6 +214,11 @@ fn planner_description(backend: BackendChoice) -> &'static str {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
     pub train_envs: usize,
+    /// The metric task's objective (default: the measurement errors, the training log having
+    /// ground truth).
+    pub metric_objective: crate::calibrate::Objective,
+    /// The semantic task's objective (default: the true class).
+    pub semantic_objective: crate::calibrate::Objective,
     /// The metric task's factors, if given.
     pub metric: Option<FactorConfig>,
     /// The semantic task's factors, if given.
@@ -222,7 +227,13 @@ pub struct Calibration {
 
 impl Default for Calibration {
     fn default() -> Self {
-        Calibration { train_envs: 20, metric: None, semantic: None }
+        Calibration {
+            train_envs: 20,
+            metric_objective: crate::calibrate::Objective::MetricErrors,
+            semantic_objective: crate::calibrate::Objective::SemanticTruth,
+            metric: None,
+            semantic: None,
+        }
     }
 }
 
@@ -391,6 +402,8 @@ impl ExperimentConfig {
                 "train_envs": self.calibration.train_envs,
                 "training_seed": Calibration::training_seed(self.seed),
                 "gathered_by": "Complete",
+                "metric_objective": self.calibration.metric_objective.describe(),
+                "semantic_objective": self.calibration.semantic_objective.describe(),
             });
             for task in self.task.tasks() {
                 if let Some(f) = self.calibration.given(task) {

@@ -131,8 +131,8 @@ pub fn training_log(config: &ExperimentConfig, task: Task, envs: usize, seed: u6
 
 /// `config` with the `Calibrated` method's factors fitted for every task that has none given: on
 /// the log of Complete's runs in `calibration.train_envs` environments from
-/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by [`fit::fit_log`] without
-/// intervals. Unchanged when Calibrated does not run.
+/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by [`fit::fit_log_with`] and
+/// the calibration's objective, without intervals. Unchanged when Calibrated does not run.
 pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
     let mut out = config.clone();
     if !config.methods.contains(&Method::Calibrated) {
@@ -145,7 +145,11 @@ pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
         let seed = Calibration::training_seed(config.seed);
         let log = training_log(config, task, config.calibration.train_envs, seed)?;
         let options = fit::FitOptions { intervals: false, seed, ..fit::FitOptions::default() };
-        let f = fit::fit_log(&log, task, &options)?.factors;
+        let objective = match task {
+            Task::Metric => config.calibration.metric_objective,
+            Task::Semantic => config.calibration.semantic_objective,
+        };
+        let f = fit::fit_log_with(&log, task, objective, &options)?.factors;
         match task {
             Task::Metric => out.calibration.metric = Some(f),
             Task::Semantic => out.calibration.semantic = Some(f),
