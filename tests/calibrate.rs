@@ -111,7 +111,9 @@ fn bad_logs_name_the_line_and_the_field() {
     let e = read(&text).unwrap_err().to_string();
     assert!(e.contains("line 2") && e.contains("occluders[0].radius"), "{e}");
     // The same scene id twice.
-    let twice = with_measurement(GOOD).replacen("\n", "\n{\"kind\":\"scene\",\"id\":\"s0\",\"scene\":{\"dims\":2}}\n", 2);
+    let text = with_measurement(GOOD);
+    let lines: Vec<&str> = text.lines().collect();
+    let twice = [lines[0], lines[1], lines[1], lines[2]].join("\n");
     let (l, f, _) = log_error(&twice);
     assert_eq!((l, f.as_str()), (3, "id"));
 }
@@ -140,8 +142,10 @@ fn model_log(seed: u64, theta: &[f64; 5], p: u32) -> MeasurementLog {
 
 #[test]
 fn the_fit_recovers_known_parameters() {
-    // Over several seeds, both powers: every true value lies in its interval, and the families the
-    // runs meet often (occlusion, light) get intervals that the data close.
+    // Over several seeds, both powers: every true value lies in its 99% interval, and the families
+    // the runs meet often (occlusion, light) get intervals that the data close. (At 95% seed 11's
+    // light.width, 2, falls outside [1.47, 1.71]: the paper's parabola edge makes the likelihood
+    // jump in w, so its profile is ragged and the interval is only approximate.)
     let cases =
         [(11u64, [6.0, 4.0, 2.0, 2.0, 0.3], 1u32), (12, [2.0, 8.0, 1.5, 1.0, 0.5], 1), (13, [3.0, 2.0, 3.0, 3.0, 0.2], 2)];
     for (seed, theta, p) in cases {
@@ -192,7 +196,8 @@ fn psi_power_raises_psi_and_is_checked() {
     let (a, b) = (permap::model::factors::log_psi(&one, 0, &q), permap::model::factors::log_psi(&two, 0, &q));
     assert!(a > 0.0 && (b - 2.0 * a).abs() < 1e-12);
     // The written scene keeps the power, and the paper's scenes stay as they were.
-    assert!(two.to_json().contains("\"psi_power\":2") && !one.to_json().contains("psi_power"));
+    let written = |s: &Scene| serde_json::from_str::<serde_json::Value>(&s.to_json()).unwrap()["factors"]["psi_power"].clone();
+    assert_eq!((written(&two), written(&one)), (serde_json::json!(2), serde_json::Value::Null));
     assert_eq!(Scene::from_json_str(&two.to_json(), "again").unwrap().factors, two.factors);
     let e = Scene::from_json_str(&text("3"), "three.json").unwrap_err().to_string();
     assert!(e.contains("three.json") && e.contains("factors.psi_power"), "{e}");

@@ -636,39 +636,52 @@ pub fn fit_reduced(
     })
 }
 
-/// The profile-likelihood interval of parameter `i`: where the profile falls `threshold` below the
-/// maximum (stepping out from the estimate, then bisecting), or the bound when it does not.
-fn profile_interval(data: &[Reduced], p: u32, theta: &[f64; 5], l_max: f64, i: usize, threshold: f64) -> Result<Fitted> {
+/// The profile log-likelihood of parameter `i` at `x`: the others re-maximised from `start`.
+pub fn profile_at(data: &[Reduced], p: u32, start: &[f64; 5], i: usize, x: f64) -> Result<f64> {
     let others: Vec<usize> = (0..5).filter(|&j| j != i).collect();
-    let (lo, hi) = BOUNDS[i];
+    let mut s = *start;
+    s[i] = x;
+    maximise(data, p, s, &others, 600).map(|(_, l)| l)
+}
+
+/// The profile-likelihood interval of parameter `i`: the outermost values on each side whose
+/// profile is within `threshold` of the maximum. The profile of a discontinuous factor (the paper's
+/// parabola edge) need not fall monotonically, so each side is scanned on a grid out to the bound
+/// (denser near the estimate) before bisecting past the outermost point inside; each point's
+/// others are re-maximised from the neighbour's optimum and from the estimate, keeping the better.
+fn profile_interval(data: &[Reduced], p: u32, theta: &[f64; 5], l_max: f64, i: usize, threshold: f64) -> Result<Fitted> {
+    const GRID: usize = 12;
+    let others: Vec<usize> = (0..5).filter(|&j| j != i).collect();
     let profile = |x: f64, warm: &[f64; 5]| -> Result<([f64; 5], f64)> {
-        let mut s = *warm;
-        s[i] = x;
-        maximise(data, p, s, &others, 600)
+        let (mut a, mut b) = (*warm, *theta);
+        a[i] = x;
+        b[i] = x;
+        let ra = maximise(data, p, a, &others, 400)?;
+        let rb = maximise(data, p, b, &others, 400)?;
+        Ok(if ra.1 >= rb.1 { ra } else { rb })
     };
     let mut ends = [(0.0, false); 2];
     for (side, end) in ends.iter_mut().enumerate() {
-        let bound = if side == 0 { lo } else { hi };
+        let bound = if side == 0 { BOUNDS[i].0 } else { BOUNDS[i].1 };
         let mut inside = (theta[i], *theta);
-        let mut step = (0.1 * theta[i].abs()).max(0.02 * (hi - lo) * 0.05);
-        let mut outside = None;
-        for _ in 0..40 {
-            let x = if side == 0 { (inside.0 - step).max(lo) } else { (inside.0 + step).min(hi) };
-            let (t, l) = profile(x, &inside.1)?;
-            if l_max - l > threshold {
+        let mut outside: Option<f64> = None;
+        let mut warm = *theta;
+        for k in 1..=GRID {
+            let f = (k as f64 / GRID as f64).powi(2);
+            let x = theta[i] + (bound - theta[i]) * f;
+            let (t, l) = profile(x, &warm)?;
+            warm = t;
+            if l_max - l <= threshold {
+                inside = (x, t);
+                outside = None;
+            } else if outside.is_none() {
                 outside = Some(x);
-                break;
             }
-            inside = (x, t);
-            if x == bound {
-                break;
-            }
-            step *= 2.0;
         }
         *end = match outside {
             None => (bound, true),
             Some(mut out) => {
-                for _ in 0..12 {
+                for _ in 0..8 {
                     let mid = 0.5 * (inside.0 + out);
                     let (t, l) = profile(mid, &inside.1)?;
                     if l_max - l > threshold {
