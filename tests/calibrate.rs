@@ -144,8 +144,8 @@ fn model_log(seed: u64, theta: &[f64; 5], p: u32) -> MeasurementLog {
 fn the_fit_recovers_known_parameters() {
     // Over several seeds, both powers: every true value lies in its 99% interval, and the families
     // the runs meet often (occlusion, light) get intervals that the data close. (At 95% seed 11's
-    // light.width, 2, falls outside [1.47, 1.71]: the paper's parabola edge makes the likelihood
-    // jump in w, so its profile is ragged and the interval is only approximate.)
+    // light.width and redundancy.sigma fall outside theirs: the paper's parabola edge makes the
+    // likelihood jump in w, so the profiles are ragged and the intervals approximate; README.)
     let cases =
         [(11u64, [6.0, 4.0, 2.0, 2.0, 0.3], 1u32), (12, [2.0, 8.0, 1.5, 1.0, 0.5], 1), (13, [3.0, 2.0, 3.0, 3.0, 0.2], 2)];
     for (seed, theta, p) in cases {
