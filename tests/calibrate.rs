@@ -208,7 +208,7 @@ fn psi_power_raises_psi_and_is_checked() {
     assert!((got[0] as f64 - b).abs() < 1e-5);
     let best = ev.best(&two, &cands, Task::Metric).unwrap();
     let reference = permap::model::gain::utilities(&two, &cands, Task::Metric);
-    assert!((best.utility as f64 - reference[best.index]).abs() < 1e-5);
+    assert!((best.utility - reference[best.index]).abs() < 1e-5);
 }
 
 #[test]

@@ -192,8 +192,12 @@ impl Reduced {
     }
 }
 
+/// The occlusion parabolas `(a, c², w)`, the light ones `(a, c²)`, the squared distances to the
+/// previous poses, and the fixed `ln` of the visibility factor.
+type Geometry = (Vec<(f64, f64, f64)>, Vec<(f64, f64)>, Vec<f64>, f64);
+
 /// The geometry of `m`'s factors (every family, whatever the scene's switches say).
-fn geometry(m: &LogMeasurement) -> (Vec<(f64, f64, f64)>, Vec<(f64, f64)>, Vec<f64>, f64) {
+fn geometry(m: &LogMeasurement) -> Geometry {
     let scene = &m.scene;
     let k = m.target;
     let t = scene.targets[k].position;
