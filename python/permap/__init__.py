@@ -31,6 +31,7 @@ from ._permap import (
     experiment,
     merge,
     plan,
+    read_log,
     sample_candidates,
     standard_workload,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "SceneError",
     "__version__",
     "adapters",
+    "read_log",
     "experiment",
     "merge",
     "plan",

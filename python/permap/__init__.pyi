@@ -189,3 +189,7 @@ def merge(parts: Sequence[ExperimentPart], out: Optional[Union[str, os.PathLike[
 
 def adapters() -> list[dict[str, Any]]:
     """The GPU adapters wgpu sees."""
+
+def read_log(path: Union[str, os.PathLike[str]]) -> list[dict[str, Any]]:
+    """A measurement log (docs/design/LOG.md): its measurements in file order, each with ``scene``
+    replaced by the scene dict it names; a bad line raises SceneError naming the line and field."""

@@ -40,7 +40,9 @@ pyo3::create_exception!(
 pub fn to_py(e: PermapError) -> PyErr {
     let text = e.to_string();
     match e {
-        PermapError::Scene { .. } | PermapError::Map { .. } | PermapError::Candidates { .. } => SceneError::new_err(text),
+        PermapError::Scene { .. } | PermapError::Map { .. } | PermapError::Candidates { .. } | PermapError::Log { .. } => {
+            SceneError::new_err(text)
+        }
         PermapError::InvalidRequest(message) => PyValueError::new_err(message),
         PermapError::NoAdapter(_) => NoAdapterError::new_err(text),
         PermapError::Gpu(_) | PermapError::DoesNotFit(_) => GpuError::new_err(text),

@@ -4,6 +4,7 @@
 //! out), [`scene`], [`evaluator`], [`planning`], [`estimators`] and [`experiment`].
 
 mod arrays;
+mod calibrate;
 mod errors;
 mod estimators;
 mod evaluator;
@@ -61,6 +62,7 @@ fn _permap(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment::merge, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::_part_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(adapters, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate::read_log, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     Ok(())
 }
