@@ -297,3 +297,20 @@ fn the_cli_calibrates_and_its_factors_run_a_scene_and_an_experiment() {
     assert!(!o.status.success() && err.contains("log.jsonl") && err.contains("line 1"), "{err}");
     assert!(!bad.exists());
 }
+
+#[test]
+fn the_fits_reduced_geometry_gives_the_models_psi() {
+    // The fit evaluates ln Ψ(θ) from each measurement's reduced geometry: at any θ it must equal
+    // the f64 model's in that measurement's scene.
+    let log = permap::sim::training_log(&small(10), Task::Metric, 2, 3).unwrap();
+    let data = fit::reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
+    assert_eq!(data.len(), log.measurements.len());
+    for theta in [fit::paper_theta(), [7.0, 0.5, 1.2, 4.0, 0.6]] {
+        for (r, m) in data.iter().zip(&log.measurements) {
+            let mut scene = (*m.scene).clone();
+            scene.factors = fit::factors_with(&scene.factors, &theta, 1);
+            let want = permap::model::factors::log_psi(&scene, m.target, &m.view.position);
+            assert!((r.log_psi(&theta) - want).abs() < 1e-12, "{} vs {want}", r.log_psi(&theta));
+        }
+    }
+}
