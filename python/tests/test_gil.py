@@ -39,18 +39,26 @@ def workload():
 
 @pytest.mark.parametrize("call", ["utility", "log_psi", "best", "grid", "plan", "experiment"])
 def test_a_python_thread_runs_during_a_long_call(workload, call):
+    import numpy as np
+
     scene, cands = workload
     ev = permap.Evaluator("reference")
+    # Each call at `size` times its base work, grown until one call is long enough to tell.
     calls = {
-        "utility": lambda: ev.utility(scene, cands),
-        "log_psi": lambda: ev.log_psi(scene, cands),
-        "best": lambda: ev.best(scene, cands),
-        "grid": lambda: ev.log_psi_grid(scene, resolution=300),
-        "plan": lambda: permap.plan(scene, (5.0, 5.0, 0.0), samples=100_000, evaluator=ev),
-        "experiment": lambda: permap.experiment(task="metric", envs=10, steps=50, backend="reference", plots=False),
+        "utility": lambda size: ev.utility(scene, np.tile(cands, (size, 1))),
+        "log_psi": lambda size: ev.log_psi(scene, np.tile(cands, (size, 1))),
+        "best": lambda size: ev.best(scene, np.tile(cands, (size, 1))),
+        "grid": lambda size: ev.log_psi_grid(scene, resolution=300 * size),
+        "plan": lambda size: permap.plan(scene, (5.0, 5.0, 0.0), samples=100_000 * size, evaluator=ev),
+        "experiment": lambda size: permap.experiment(task="metric", envs=10 * size, steps=50, backend="reference", plots=False),
     }
-    span, ticks = ticks_during(calls[call])
-    assert span > 0.2, f"the call took {span:.3f} s, too short to tell"
+    size = 1
+    while True:
+        span, ticks = ticks_during(lambda: calls[call](size))
+        if span > 0.3 or size >= 8:
+            break
+        size *= 2
+    assert span > 0.2, f"the call took {span:.3f} s at {size} times its base work, too short to tell"
     # With the GIL held the thread would make no tick at all inside the call; sleeping 1 ms a
     # tick, it makes hundreds a second when it runs.
     assert ticks >= 0.8 * span * 100, f"{ticks} ticks in {span:.3f} s"

@@ -53,8 +53,8 @@ fn belongs_to_target(scene: &Scene, map: &OccupancyMap, k: usize, c: [i64; 3]) -
     let t = &scene.targets[k];
     let res = map.resolution;
     let mut d2 = 0.0;
-    for a in 0..scene.dims {
-        let centre = map.origin[a] + (c[a] as f64 + 0.5) * res;
+    for (a, &ca) in c.iter().enumerate().take(scene.dims) {
+        let centre = map.origin[a] + (ca as f64 + 0.5) * res;
         d2 += (centre - t.position[a]).powi(2);
     }
     let reach = t.radius + res * (scene.dims as f64).sqrt() / 2.0;

@@ -397,7 +397,7 @@ impl ExperimentPart {
             )));
         }
         let traces = wire.traces.iter().map(trace_of).collect::<Result<Vec<_>>>()?;
-        let worlds = envs.clone().map(|e| crate::sim::experiment::environment(&config, e)).collect::<Result<Vec<_>>>()?;
+        let worlds = envs.clone().map(|e| crate::sim::experiment::environment(config, e)).collect::<Result<Vec<_>>>()?;
         Ok(ExperimentPart { config: config.clone(), envs, worlds, records, traces })
     }
 }

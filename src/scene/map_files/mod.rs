@@ -1,5 +1,5 @@
 //! Readers of map files (MAPS.md): ROS map_server occupancy grids (`ros`), `.npy` voxel grids
-//! (`voxels`) and PLY point clouds (`points`). Each returns an [`OccupancyMap`] or a
+//! (`voxels`) and PLY point clouds (`points`). Each returns an [`OccupancyMap`](crate::scene::OccupancyMap) or a
 //! [`PermapError::Map`] naming the file and the key; each has a from-bytes entry point (for the
 //! fuzzers) beside the one that reads a file.
 
