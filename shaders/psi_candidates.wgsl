@@ -8,6 +8,11 @@
 // worth of nearby points (PackedScene::candidates_tiled), and for each workgroup's candidates the
 // host has marked the factors that can reach their ball (masks.wgsl). The loop over targets tests
 // at its end (`break if`), as the word loops of masks.wgsl do.
+//
+// With a map, the visibility factor is a second dispatch, `visibility_pairs`, over the pairs
+// within the sensor's range that the host listed: one invocation per pair, the pairs of a target
+// next to each other in the tiled order, so that the lanes of a SIMD group (or warp) cast rays of
+// similar length through nearby cells instead of idling while one lane's rays run.
 
 // The points of candidates c .. c + 3 of this dispatch (past the last: repeats it).
 fn candidate_points(c: u32) -> Points {
@@ -32,7 +37,7 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
-        let v = target_log_psi8(qa, qb, k, at, redundancy_log);
+        let v = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
         // Rows c .. c + 7 of the chunk's output.
         store_points(c, params.n_targets, k, v.a);
         store_points(c + 4u, params.n_targets, k, v.b);
@@ -40,5 +45,21 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
             k = k + 1u;
             break if k >= params.n_targets;
         }
+    }
+}
+
+// Adds ln f_v to the output of every listed pair: word params.mask_offset + i of the side input
+// is pair i's place in the output (row * n_targets + target), params.n_items the pairs.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn visibility_pairs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let i = workgroup_index(wg) * WORKGROUP_SIZE + local;
+    if (i >= params.n_items) {
+        return;
+    }
+    let at = side[params.mask_offset + i];
+    let c = candidates[at / params.n_targets];
+    let h = hidden_fraction(c.position, c.position_lo, at % params.n_targets);
+    if (h > 0.0) {
+        output[at] = output[at] + log(1.0 + map_params.delta * h);
     }
 }

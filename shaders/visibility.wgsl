@@ -34,24 +34,14 @@ struct MapTarget {
 
 const NO_CROSSING: f32 = 3.0e38;
 
-// Whether cell c blocks (outside the map: as unknown cells do).
-fn cell_blocks(c: vec3<i32>) -> bool {
-    let size = vec3<i32>(map_params.size);
-    let inside = all(c >= vec3<i32>(0)) && all(c < size);
-    if (!inside) {
-        return map_params.outside_blocks != 0u;
-    }
-    let i = u32((c.z * size.y + c.y) * size.x + c.x);
-    return ((map_cells[i >> 5u] >> (i & 31u)) & 1u) != 0u;
-}
-
-// The clearance of cell c: its Chebyshev distance in cells to the nearest blocking cell (0 outside
-// the map: no jumps there).
+// The clearance of cell c: its Chebyshev distance in cells to the nearest blocking cell, so 0
+// where it blocks; outside the map 0 where the outside blocks (as unknown cells do), else 1 (no
+// jumps there). One load: lavapipe loads a storage word for each SIMD lane in turn.
 fn cell_clearance(c: vec3<i32>) -> i32 {
     let size = vec3<i32>(map_params.size);
     let inside = all(c >= vec3<i32>(0)) && all(c < size);
     if (!inside) {
-        return 0;
+        return select(1, 0, map_params.outside_blocks != 0u);
     }
     let i = u32((c.z * size.y + c.y) * size.x + c.x);
     return i32((map_cells[map_params.clearance_offset + (i >> 2u)] >> (8u * (i & 3u))) & 0xffu);
@@ -123,10 +113,11 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     let reach2 = reach * reach;
     var t_cell = t_start; // the ray parameter at which the current cell was entered (or a point of it reached)
     loop {
-        // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there.
-        let room = cell_clearance(cell) - 1;
-        if (room >= 2) {
-            let t_jump = t_cell + f32(room) / d_max;
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
+        // travel on, which lands within D - 1 of this cell whatever the rounding.
+        let clear = cell_clearance(cell);
+        if (clear >= 4) {
+            let t_jump = t_cell + f32(clear - 2) / d_max;
             if (t_jump >= 1.0) {
                 return false;
             }
@@ -139,8 +130,7 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
                 next_crossing(cell.y, step.y, p.y, inv.y),
                 next_crossing(cell.z, step.z, p.z, inv.z),
             );
-        }
-        if (cell_blocks(cell)) {
+        } else if (clear == 0) {
             var off = vec3<f32>(cell) + 0.5 - t.position;
             if (PLANAR) {
                 off.z = 0.0;

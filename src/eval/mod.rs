@@ -19,6 +19,7 @@ pub mod packing;
 pub mod reference;
 pub mod scatter;
 pub mod tiling;
+pub mod visible_pairs;
 
 use crate::error::{PermapError, Result};
 use crate::scene::{Grid, Scene, Viewpoint};

@@ -9,25 +9,14 @@ use super::{F, LANES};
 use crate::eval::layout::{MapParams, MapTarget};
 use crate::eval::packing::PackedMap;
 
-/// Twin of `cell_blocks`: whether cell `c` blocks (outside the map: as unknown cells do).
-#[inline(always)]
-fn cell_blocks(map: &PackedMap, c: [i32; 3]) -> bool {
-    let s = map.params.size;
-    let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
-    if !inside {
-        return map.params.outside_blocks != 0;
-    }
-    let i = ((c[2] as u32 * s[1] + c[1] as u32) * s[0] + c[0] as u32) as usize;
-    (map.words[i >> 5] >> (i & 31)) & 1 != 0
-}
-
-/// Twin of `cell_clearance`: the clearance of cell `c` (0 outside the map: no skipping there).
+/// Twin of `cell_clearance`: the clearance of cell `c` (0 where it blocks; outside the map 0 where
+/// the outside blocks, else 1: no jumps there).
 #[inline(always)]
 fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
     let s = map.params.size;
     let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
     if !inside {
-        return 0;
+        return if map.params.outside_blocks != 0 { 0 } else { 1 };
     }
     let i = ((c[2] as u32 * s[1] + c[1] as u32) * s[0] + c[0] as u32) as usize;
     ((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32
@@ -69,11 +58,11 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     // The ray parameter at which the current cell was entered (or a point of it reached).
     let mut t_cell = t_start;
     loop {
-        // In a cell of clearance D the next D - 1 cells of travel (max-norm) are free: jump there
-        // and go on from the cell that holds that point.
-        let room = cell_clearance(map, cell) - 1;
-        if room >= 2 {
-            let t_jump = t_cell + room as f32 / d_max;
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
+        // travel on, which lands within D - 1 of this cell whatever the rounding.
+        let clear = cell_clearance(map, cell);
+        if clear >= 4 {
+            let t_jump = t_cell + (clear - 2) as f32 / d_max;
             if t_jump >= 1.0 {
                 return false;
             }
@@ -81,8 +70,7 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
                 cell[a] = (p[a] + d[a] * t_jump).floor() as i32;
                 t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
             }
-        }
-        if cell_blocks(map, cell) {
+        } else if clear == 0 {
             let dx = cell[0] as f32 + 0.5 - t.position[0];
             let dy = cell[1] as f32 + 0.5 - t.position[1];
             let dz = if D3 { cell[2] as f32 + 0.5 - t.position[2] } else { 0.0 };

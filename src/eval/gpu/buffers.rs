@@ -18,6 +18,10 @@ use crate::eval::scatter::DisjointSlots;
 /// the kernels' other loops.
 pub(super) const SOFTWARE_MASK_VISITS: usize = 60_000;
 
+/// Loop iterations of any other kind that one invocation may take on a software adapter (the
+/// same limit).
+pub(super) const SOFTWARE_LOOP_ITERATIONS: u64 = 60_000;
+
 impl GpuContext {
     /// Refuses masks whose visits a software adapter would cut short (see [`SOFTWARE_MASK_VISITS`]).
     pub(super) fn check_mask_visits(&self, masks: &crate::eval::culling::ReachMasks) -> Result<()> {
@@ -26,6 +30,22 @@ impl GpuContext {
             return Err(PermapError::DoesNotFit(format!(
                 "a workgroup visits up to {visits} factors (previous poses and parabolas) per invocation, and this \
                  software adapter (lavapipe) ends a shader's loops after 65 535 iterations; the fast CPU path has no such limit"
+            )));
+        }
+        Ok(())
+    }
+
+    /// Refuses the visibility pairs' pass where a software adapter would cut its loops short
+    /// (see [`SOFTWARE_MASK_VISITS`] and [`crate::eval::visible_pairs::pair_loop_bound`]).
+    pub(super) fn check_pair_loops(&self, map: &MapParams, largest_radius: f32, dims: usize) -> Result<()> {
+        let bound = crate::eval::visible_pairs::pair_loop_bound(map, largest_radius, dims);
+        if self.is_software() && bound > SOFTWARE_LOOP_ITERATIONS {
+            return Err(PermapError::DoesNotFit(format!(
+                "the visibility factor's {} rays of up to {:.0} cells may take {bound} traversal steps per (viewpoint, \
+                 target), and this software adapter (lavapipe) ends a shader's loops after 65 535 iterations; the fast \
+                 CPU path has no such limit",
+                map.rays,
+                map.range_cells + largest_radius
             )));
         }
         Ok(())

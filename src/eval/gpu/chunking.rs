@@ -61,6 +61,11 @@ impl GpuContext {
             self.pipelines[v][p].as_mut().expect("built").psi_candidates[dims] = Some(built);
             self.pipeline_sets_built += 1;
         }
+        if which == Kernel::VisibilityPairs && self.pipelines[v][p].as_ref().expect("built").visibility_pairs[dims].is_none() {
+            let built = self.kernels().visibility_pairs_pipeline(dims as u32 + 2);
+            self.pipelines[v][p].as_mut().expect("built").visibility_pairs[dims] = Some(built);
+            self.pipeline_sets_built += 1;
+        }
         if which == Kernel::Utility && self.pipelines[v][p].as_ref().expect("built").utility[task][dims].is_none() {
             let built = self.kernels().utility_pipelines(task as u32, dims as u32 + 2);
             self.pipelines[v][p].as_mut().expect("built").utility[task][dims] = Some(built);
@@ -72,6 +77,7 @@ impl GpuContext {
         let pipeline = match which {
             Kernel::PsiGrid => pipelines.psi_grid[dims][grid_slot].as_ref().expect("built"),
             Kernel::PsiCandidates => pipelines.psi_candidates[dims].as_ref().expect("built"),
+            Kernel::VisibilityPairs => pipelines.visibility_pairs[dims].as_ref().expect("built"),
             Kernel::Utility => &pipelines.utility[task][dims].as_ref().expect("built").0,
         };
         pass.set_pipeline(pipeline);
@@ -83,12 +89,25 @@ impl GpuContext {
         }
     }
 
-    /// Dispatches one chunk of `n` items, with `readback = Some((at, bytes))` copying the first
+    /// Dispatches one chunk of `n` items, then `then` (the visibility pairs' pass over the same
+    /// output, with its params and items), with `readback = Some((at, bytes))` copying the first
     /// `bytes` of its output to `at` in the readback buffer, submits it and marks the kernels'
-    /// time.
-    pub(super) fn run_chunk(&mut self, which: Kernel, params: Params, n: u64, readback: Option<(u64, u64)>) -> Result<()> {
+    /// time. Each pass is its own submission: the params buffer is written before each.
+    pub(super) fn run_chunk(
+        &mut self,
+        which: Kernel,
+        params: Params,
+        n: u64,
+        then: Option<(Params, u64)>,
+        readback: Option<(u64, u64)>,
+    ) -> Result<()> {
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         self.dispatch(&mut encoder, which, params, n);
+        if let Some((pass_params, items)) = then {
+            self.queue.submit([encoder.finish()]);
+            encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            self.dispatch(&mut encoder, Kernel::VisibilityPairs, pass_params, items);
+        }
         if let Some((at, bytes)) = readback {
             encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), at, bytes);
         }
@@ -99,7 +118,8 @@ impl GpuContext {
     /// Runs `which` over `total` items in chunks of at most `chunk` items, `out_per_item` f32
     /// outputs each, and reads every output back into `out` (which then holds just them).
     /// `prepare(ctx, start, most)` picks the length of the chunk from `start` (at most `most`, at
-    /// least 1), uploads its inputs, and returns the length and the chunk's params. With
+    /// least 1), uploads its inputs, and returns the length, the chunk's params and the
+    /// visibility pairs' pass, if any (see [`GpuContext::run_chunk`]). With
     /// `permuted`, the kernel writes each chunk's rows in its own order and `prepare` sets, for
     /// each of the chunk's items, the row of that order it lands in (`output_rows`, over the
     /// whole request), by which the rows are put back in the request's order
@@ -110,7 +130,7 @@ impl GpuContext {
         (total, chunk, out_per_item): (u64, u64, u64),
         permuted: bool,
         out: &mut Vec<f32>,
-        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params)>,
+        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params, Option<(Params, u64)>)>,
     ) -> Result<()> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;
@@ -139,10 +159,10 @@ impl GpuContext {
                 if start >= total {
                     break;
                 }
-                let (n, params) = prepare(self, start, chunk.min(total - start))?;
+                let (n, params, then) = prepare(self, start, chunk.min(total - start))?;
                 self.clock_mark(Phase::Upload)?;
                 let bytes = n * out_per_item * 4;
-                self.run_chunk(which, params, n, (!self.mapped).then_some((rb_used, bytes)))?;
+                self.run_chunk(which, params, n, then, (!self.mapped).then_some((rb_used, bytes)))?;
                 rb_used += bytes;
                 start += n;
             }

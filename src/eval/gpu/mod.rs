@@ -82,6 +82,8 @@ pub struct GpuContext {
     /// order; the utility: the coherent order), the row of that order each item of the request
     /// lands in; kept between calls.
     output_rows: Vec<u32>,
+    /// The visibility pairs of a chunk of ln Ψ (see [`crate::eval::visible_pairs`]), kept between calls.
+    visibility_pairs: Vec<u32>,
     /// Where the time of the calls went, while phase timing is on.
     clock: Option<PhaseClock>,
     /// [`GpuOptions::poll_timeout`].
@@ -199,6 +201,7 @@ impl GpuContext {
             host_candidates: Vec::new(),
             host_values: Vec::new(),
             output_rows: Vec::new(),
+            visibility_pairs: Vec::new(),
             clock: None,
             poll_timeout: options.poll_timeout,
         })

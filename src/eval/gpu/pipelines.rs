@@ -10,6 +10,8 @@ pub(super) struct Pipelines {
     pub(super) psi_grid: [[Option<wgpu::ComputePipeline>; 4]; 2],
     /// `psi_candidates` per dims - 2: the 2D one built up front, the 3D one on first use.
     pub(super) psi_candidates: [Option<wgpu::ComputePipeline>; 2],
+    /// `visibility_pairs` (of the same module) per dims - 2: built on first use.
+    pub(super) visibility_pairs: [Option<wgpu::ComputePipeline>; 2],
     /// `utility` and `argmax_reduce` per (task code, dims - 2): built on first use.
     pub(super) utility: [[Option<(wgpu::ComputePipeline, wgpu::ComputePipeline)>; 2]; 2],
 }
@@ -128,6 +130,7 @@ impl KernelBuilder<'_> {
         Pipelines {
             psi_grid: Default::default(),
             psi_candidates: [Some(self.psi_candidates_pipeline(2)), None],
+            visibility_pairs: Default::default(),
             utility: Default::default(),
         }
     }
@@ -136,6 +139,12 @@ impl KernelBuilder<'_> {
     pub(super) fn psi_candidates_pipeline(&self, dims: u32) -> wgpu::ComputePipeline {
         let module = self.module("psi_candidates.wgsl", shaders::psi_candidates_source(self.kind(dims)));
         self.pipeline(&module, "psi_candidates")
+    }
+
+    /// The `visibility_pairs` kernel for `dims` dimensions.
+    pub(super) fn visibility_pairs_pipeline(&self, dims: u32) -> wgpu::ComputePipeline {
+        let module = self.module("psi_candidates.wgsl", shaders::psi_candidates_source(self.kind(dims)));
+        self.pipeline(&module, "visibility_pairs")
     }
 
     /// The `psi_grid` kernel for one selection and reduction code and `dims` dimensions.
@@ -156,6 +165,8 @@ impl KernelBuilder<'_> {
 pub(super) enum Kernel {
     PsiGrid,
     PsiCandidates,
+    /// The visibility factor of listed (candidate, target) pairs, added to `PsiCandidates`' output.
+    VisibilityPairs,
     Utility,
 }
 
@@ -168,6 +179,7 @@ impl Kernel {
     pub(super) fn points_per_invocation(self) -> u32 {
         match self {
             Kernel::PsiGrid | Kernel::PsiCandidates => PSI_POINTS_PER_INVOCATION,
+            Kernel::VisibilityPairs => 1,
             Kernel::Utility => UTILITY_POINTS_PER_INVOCATION,
         }
     }

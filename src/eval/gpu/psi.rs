@@ -9,6 +9,7 @@ use crate::eval::blocks::chunk_blocks;
 use crate::eval::culling::ReachMasks;
 use crate::eval::layout::{PSI_ITEMS_PER_WORKGROUP, Params};
 use crate::eval::packing::PackedScene;
+use crate::eval::visible_pairs::visible_pairs;
 use crate::scene::{Grid, Viewpoint};
 use crate::vocab::TargetSelection;
 
@@ -72,7 +73,7 @@ impl GpuContext {
                 reach_words: masks.words_per_target as u32,
                 ..base
             };
-            Ok((fits, params))
+            Ok((fits, params, None))
         });
         self.reach_masks = masks;
         if run.is_err() {
@@ -102,21 +103,41 @@ impl GpuContext {
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut masks = std::mem::take(&mut self.reach_masks);
         let group = PSI_ITEMS_PER_WORKGROUP as usize;
-        let run = self.run_chunked(Kernel::PsiCandidates, (total, chunk, n_targets), true, out, |ctx, start, n| {
-            let (s, e) = (start as usize, (start + n) as usize);
-            let mut rows = std::mem::take(&mut ctx.output_rows);
-            rows.resize(e, 0);
-            let mut balls = Vec::new();
-            ctx.write_candidates_with(e - s, |slots| {
-                balls = scene.candidates_tiled(&cands[s..e], s, slots, &mut rows[s..e], group, &mut scratch);
-            })?;
-            ctx.output_rows = rows;
-            masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+        if let Some(map) = &scene.map {
+            self.check_pair_loops(&map.params, map.targets.iter().map(|t| t.radius).fold(0.0, f32::max), scene.dims)?;
+        }
+        let mut pairs = std::mem::take(&mut self.visibility_pairs);
+        let run = self.run_chunked(Kernel::PsiCandidates, (total, chunk, n_targets), true, out, |ctx, start, most| {
+            let mut n = most;
+            loop {
+                let (s, e) = (start as usize, (start + n) as usize);
+                let mut rows = std::mem::take(&mut ctx.output_rows);
+                rows.resize(e, 0);
+                let mut balls = Vec::new();
+                ctx.write_candidates_with(e - s, |slots| {
+                    balls = scene.candidates_tiled(&cands[s..e], s, slots, &mut rows[s..e], group, &mut scratch);
+                })?;
+                masks.fill_balls(scene, balls.len(), |g| balls[g], None);
+                pairs.clear();
+                visible_pairs(scene, &cands[s..e], &rows[s..e], s as u32, &mut pairs);
+                ctx.output_rows = rows;
+                // The side input holds the masks and then the pairs: a chunk halves until they fit.
+                if (masks.words.len() + pairs.len()) as u64 * 4 > ctx.max_binding && n > 1 {
+                    n = n.div_ceil(2);
+                    continue;
+                }
+                break;
+            }
             ctx.check_mask_visits(&masks)?;
             ctx.clock_mark(Phase::Pack)?;
-            ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
-            Ok((n, Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base }))
+            ctx.upload_side(&[bytemuck::cast_slice(&masks.words), bytemuck::cast_slice(&pairs)])?;
+            let params = Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base };
+            let then = (!pairs.is_empty()).then(|| {
+                (Params { n_items: pairs.len() as u32, mask_offset: masks.words.len() as u32, ..params }, pairs.len() as u64)
+            });
+            Ok((n, params, then))
         });
+        self.visibility_pairs = pairs;
         self.scratch = scratch;
         self.reach_masks = masks;
         if run.is_err() {

@@ -101,7 +101,7 @@ impl GpuContext {
                 mask_offset: (chunk_pitches.len() / 4) as u32,
                 ..base
             };
-            self.run_chunk(Kernel::Utility, params, n, write_all.then_some((start * 4, n * 4)))?;
+            self.run_chunk(Kernel::Utility, params, n, None, write_all.then_some((start * 4, n * 4)))?;
             start += n;
             chunk_index += 1;
         }
