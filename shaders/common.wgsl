@@ -77,7 +77,7 @@ struct Params {
     grid_spacing: vec3<f32>,
     ny: u32,
     grid_origin_lo: vec3<f32>,
-    _pad2: u32,
+    vis_offset: u32,
     grid_spacing_lo: vec3<f32>,
     reach_words: u32,
     nz: u32,

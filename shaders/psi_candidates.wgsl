@@ -48,8 +48,10 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     }
 }
 
-// Adds ln f_v to the output of every listed pair: word params.mask_offset + i of the side input
-// is pair i's place in the output (row * n_targets + target), params.n_items the pairs.
+// The visibility factor of every listed pair: word params.mask_offset + i of the side input is
+// pair i's place in the output (row * n_targets + target), params.n_items the pairs. ln f_v is
+// added to the ln Psi output (params.vis_offset = 0), or h written from params.vis_offset on (the
+// utility's, in a region cleared before).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn visibility_pairs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let i = workgroup_index(wg) * WORKGROUP_SIZE + local;
@@ -59,7 +61,9 @@ fn visibility_pairs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocat
     let at = side[params.mask_offset + i];
     let c = candidates[at / params.n_targets];
     let h = hidden_fraction(c.position, c.position_lo, at % params.n_targets);
-    if (h > 0.0) {
+    if (params.vis_offset != 0u) {
+        output[params.vis_offset + at] = h;
+    } else if (h > 0.0) {
         output[at] = output[at] + log(1.0 + map_params.delta * h);
     }
 }

@@ -203,13 +203,21 @@ fn group_sees(g: Group, target_position: vec3<f32>) -> bool {
     return any(group_sight(g, target_position).visible);
 }
 
+// h of target k from candidates first .. first + 3 (past the last: the last), as the visibility
+// pairs' pass wrote it (0 for the pairs it did not list: beyond range or out of view).
+fn listed_hidden4(first: u32, k: u32) -> vec4<f32> {
+    let last = params.n_items - 1u;
+    let i = min(vec4<u32>(first) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(last)) * params.n_targets + k + params.vis_offset;
+    return vec4<f32>(output[i.x], output[i.y], output[i.z], output[i.w]);
+}
+
 // U(q) of the eight candidates of groups ga and gb, the factors culled by the workgroup's masks
 // from word `at` (masks.wgsl). First the targets some of them see (a bit set per 32 targets),
 // then ln Psi and the gains of those targets only. The second part is a loop over the set bits,
 // not an `if` per target: lavapipe runs the body of an `if` even when no lane takes it, but
 // leaves a loop as soon as no lane has an iteration left, so a target that none of a SIMD batch's
 // candidates sees costs only its visibility test.
-fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
+fn candidate_utilities(c: u32, ga: Group, gb: Group, at: u32) -> Halves {
     var redundancy_log = Halves(vec4<f32>(0.0), vec4<f32>(0.0));
     var have_redundancy = false;
     var ua = vec4<f32>(0.0);
@@ -239,9 +247,10 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
             var sb = group_sight(gb, t.position);
             var l = marked_target_log_psi8(ga.q, gb.q, k, at, redundancy_log);
             if (VISIBILITY) {
-                // Rays only from the candidates that see the target; a fully hidden one gains nothing.
-                let ha = hidden4(ga.q, k, sa.visible);
-                let hb = hidden4(gb.q, k, sb.visible);
+                // h of the candidates that see the target (the visibility pairs' pass cast their
+                // rays); a fully hidden one gains nothing.
+                let ha = select(vec4<f32>(0.0), listed_hidden4(c, k), sa.visible);
+                let hb = select(vec4<f32>(0.0), listed_hidden4(c + 4u, k), sb.visible);
                 l = Halves(l.a + visibility_log(ha), l.b + visibility_log(hb));
                 sa.visible = sa.visible & (ha < vec4<f32>(1.0));
                 sb.visible = sb.visible & (hb < vec4<f32>(1.0));
@@ -308,7 +317,7 @@ fn utility(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index
     if (c < params.n_items) {
         let ga = candidate_group(c);
         let gb = candidate_group(c + 4u);
-        let us = candidate_utilities(ga, gb, group_masks(group));
+        let us = candidate_utilities(c, ga, gb, group_masks(group));
         // NaN utilities lose to everything.
         let ua = select(vec4<f32>(NO_UTILITY), us.a, us.a >= vec4<f32>(NO_UTILITY));
         let ub = select(vec4<f32>(NO_UTILITY), us.b, us.b >= vec4<f32>(NO_UTILITY));

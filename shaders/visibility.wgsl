@@ -1,12 +1,13 @@
 // visibility.wgsl: the visibility factor of MAPS.md, f_v = 1 + delta_v * h, h the fraction of
 // K rays from a point to the target's silhouette that an exact grid traversal (Amanatides & Woo)
 // of the map finds blocked. Appended after masks.wgsl by every kernel; VISIBILITY (a constant of
-// the pipeline) is false for scenes without a map, and then nothing here runs. CPU twin:
+// the pipeline) is false for scenes without a map, and then nothing here runs. Candidate sets get
+// it from the visibility_pairs pass (psi_candidates.wgsl), grids from psi_grid itself. CPU twin:
 // src/eval/cpu/visibility.rs.
 //
-// The map is one bit per cell (1: it blocks) in a storage buffer: 32 cells a word, so that the
-// cells along a ray are mostly in words already loaded, and the points of a workgroup (nearby
-// candidates or cells) walk nearby cells. Positions are in cells relative to the map's min corner.
+// The map is its clearance field, a byte per cell (0: it blocks), four cells a word: in a texture
+// where it fits one, else in a storage buffer. Positions are in cells relative to the map's min
+// corner.
 
 // Rust twin: layout::MapParams.
 struct MapParams {
@@ -31,6 +32,10 @@ struct MapTarget {
 @group(0) @binding(9) var<uniform> map_params: MapParams;
 @group(0) @binding(10) var<storage, read> map_targets: array<MapTarget>;
 @group(0) @binding(11) var<storage, read> map_cells: array<u32>;
+// The clearance words again, MAP_TEXTURE_WIDTH a row, where they fit a texture (MAP_TEXTURE, a
+// constant of the pipeline; else a 1 x 1 placeholder): lavapipe fetches texels for all SIMD
+// lanes at once, where it loads a storage word for each lane in turn.
+@group(0) @binding(12) var map_texture: texture_2d<u32>;
 
 const NO_CROSSING: f32 = 3.0e38;
 
@@ -44,7 +49,14 @@ fn cell_clearance(c: vec3<i32>) -> i32 {
         return select(1, 0, map_params.outside_blocks != 0u);
     }
     let i = u32((c.z * size.y + c.y) * size.x + c.x);
-    return i32((map_cells[map_params.clearance_offset + (i >> 2u)] >> (8u * (i & 3u))) & 0xffu);
+    var word: u32;
+    if (MAP_TEXTURE) {
+        let w = i >> 2u;
+        word = textureLoad(map_texture, vec2<u32>(w % MAP_TEXTURE_WIDTH, w / MAP_TEXTURE_WIDTH), 0).x;
+    } else {
+        word = map_cells[map_params.clearance_offset + (i >> 2u)];
+    }
+    return i32((word >> (8u * (i & 3u))) & 0xffu);
 }
 
 // The ray parameter at which the boundary after `cell` along one axis is crossed.

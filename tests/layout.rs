@@ -66,6 +66,7 @@ fn shared_structs_match_naga_reflection() {
             grid_spacing,
             ny,
             grid_origin_lo,
+            vis_offset,
             grid_spacing_lo,
             reach_words,
             nz,

@@ -86,6 +86,9 @@ pub struct ReachMasks {
     pub words: Vec<u32>,
     pub words_per_target: usize,
     pub stride: usize,
+    /// Per group, the targets within the sensor's range of some point of its ball (with a map:
+    /// the (point, target) pairs an invocation may cast visibility rays for; else 0).
+    pub targets_in_range: Vec<u32>,
 }
 
 impl ReachMasks {
@@ -98,6 +101,22 @@ impl ReachMasks {
         self.words
             .chunks(self.stride)
             .map(|g| g.len() + g.iter().map(|w| w.count_ones() as usize).sum::<usize>())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The most loop iterations an invocation of `points` points spends on its group's masks
+    /// ([`ReachMasks::most_visits`]) and on the visibility rays to the targets in range, at most
+    /// `pair_iterations` a (point, target) pair (an upper bound).
+    pub fn most_iterations(&self, points: u64, pair_iterations: u64) -> u64 {
+        let visits = |g: &[u32]| (g.len() + g.iter().map(|w| w.count_ones() as usize).sum::<usize>()) as u64;
+        if self.stride == 0 {
+            return 0;
+        }
+        self.words
+            .chunks(self.stride)
+            .zip(&self.targets_in_range)
+            .map(|(g, &t)| visits(g) + points * t as u64 * pair_iterations)
             .max()
             .unwrap_or(0)
     }
@@ -141,8 +160,31 @@ impl ReachMasks {
         let window = |radius: f64| (reach + radius + margin(0.0)) / (1.0 - CULL_MARGIN as f64) * (1.0 + 1e-9);
         self.words.clear();
         self.words.resize(groups * stride, 0);
-        self.words.par_chunks_mut(stride).with_min_len(16).enumerate().for_each(|(g, words)| {
+        self.targets_in_range.clear();
+        self.targets_in_range.resize(groups, 0);
+        let in_range = |ball: &Ball| match &scene.map {
+            None => 0,
+            Some(map) => {
+                let mp = &map.params;
+                let centre: [f64; 3] = std::array::from_fn(|a| {
+                    (ball.centre[a] - (mp.origin[a] as f64 + mp.origin_lo[a] as f64)) * mp.inv_res as f64
+                });
+                let reach = mp.range_cells as f64 + ball.radius * mp.inv_res as f64 + 1.0;
+                let planar = scene.dims == 2;
+                map.targets
+                    .iter()
+                    .filter(|t| {
+                        let dz = if planar { 0.0 } else { t.position[2] as f64 - centre[2] };
+                        (t.position[0] as f64 - centre[0]).powi(2) + (t.position[1] as f64 - centre[1]).powi(2) + dz * dz
+                            <= reach * reach
+                    })
+                    .count() as u32
+            }
+        };
+        let groups_out = self.words.par_chunks_mut(stride).zip(self.targets_in_range.par_iter_mut());
+        groups_out.with_min_len(16).enumerate().for_each(|(g, (words, targets_in_range))| {
             let ball = ball(g);
+            *targets_in_range = in_range(&ball);
             for k in marked.clone() {
                 let t = &scene.targets[k];
                 for bit in 0..t.parabola_count as usize {

@@ -25,6 +25,9 @@ pub const REDUCE_SIZE: u32 = 256;
 const _: () = assert!(REDUCE_SIZE >= WORKGROUP_SIZE);
 /// The most workgroups one dispatch dimension may hold (WebGPU's default limit).
 pub const MAX_WORKGROUPS_PER_DIM: u32 = 65_535;
+
+/// Words per row of the texture that holds a map's clearance field (a word holds four cells).
+pub const MAP_TEXTURE_WIDTH: u32 = 2048;
 /// The running product of factors is folded into the log sum when it exceeds this (2^60).
 pub const FOLD_THRESHOLD: f32 = 1.152_921_5e18;
 /// A redundancy exponent `d²/(2σ²)` above this is always skipped (`e^{-87}` underflows `f32`);
@@ -72,7 +75,8 @@ pub fn wgsl_constants() -> String {
          const REDUCE_MAX: u32 = {REDUCE_MAX}u;\n\
          const REDUCE_MEAN: u32 = {REDUCE_MEAN}u;\n\
          const TASK_METRIC: u32 = {TASK_METRIC}u;\n\
-         const TASK_SEMANTIC: u32 = {TASK_SEMANTIC}u;\n"
+         const TASK_SEMANTIC: u32 = {TASK_SEMANTIC}u;\n\
+         const MAP_TEXTURE_WIDTH: u32 = {MAP_TEXTURE_WIDTH}u;\n"
     )
 }
 
@@ -197,7 +201,9 @@ pub struct Params {
     pub grid_spacing: [f32; 3],
     pub ny: u32,
     pub grid_origin_lo: [f32; 3],
-    pub _pad2: u32,
+    /// The visibility pairs' pass: 0 to add `ln f_v` to the ln Ψ output; else where in the output
+    /// it writes each listed pair's `h` (`vis_offset + row·n_targets + k`), which the utility reads.
+    pub vis_offset: u32,
     pub grid_spacing_lo: [f32; 3],
     /// `ln Ψ` of candidates: words per target of the reach masks ([`crate::eval::culling::ReachMasks`]).
     pub reach_words: u32,

@@ -33,8 +33,9 @@ use packing::PackedScene;
 pub const AUTO_GPU_MIN_CANDIDATES: usize = 4096;
 
 /// Host bytes a request takes per candidate for its packing and orderings (the 32-byte packed
-/// candidate, its row, pitch and sort key), an upper bound.
-const PACKED_CANDIDATE_BYTES: usize = 48;
+/// candidate, its row, pitch and sort key, and the visibility pairs' point in cells), an upper
+/// bound.
+const PACKED_CANDIDATE_BYTES: usize = 72;
 
 /// Runs the perceptual map and the utility on the GPU or on the fast CPU path.
 pub struct Evaluator {

@@ -23,14 +23,15 @@ impl GpuContext {
             arrays: self.scene_arrays(),
             profiles: self.profiles,
             visibility: self.visibility,
+            map_texture: self.map_texture.in_use,
             checked: self.checked,
         }
     }
 
-    /// The index of the current scene's pipeline set within its variant: its profiles, and
-    /// whether the visibility factor runs.
+    /// The index of the current scene's pipeline set within its variant: its profiles, whether
+    /// the visibility factor runs, and whether it reads the clearance texture.
     pub(super) fn kernel_set(&self) -> usize {
-        self.profiles as usize + 2 * self.visibility as usize
+        self.profiles as usize + 2 * self.visibility as usize + 4 * self.map_texture.in_use as usize
     }
 
     /// The bind group of the current variant (its pipelines built if needed).
@@ -61,7 +62,7 @@ impl GpuContext {
                 Variant::Uniform => self.uniform_capacity,
                 Variant::Storage => None,
             };
-            let entries: Vec<wgpu::BindGroupEntry> = slots
+            let mut entries: Vec<wgpu::BindGroupEntry> = slots
                 .iter()
                 .enumerate()
                 .map(|(i, &s)| {
@@ -77,6 +78,8 @@ impl GpuContext {
                     wgpu::BindGroupEntry { binding: i as u32, resource }
                 })
                 .collect();
+            entries
+                .push(wgpu::BindGroupEntry { binding: 12, resource: wgpu::BindingResource::TextureView(&self.map_texture.view) });
             let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("permap"),
                 layout: &self.layouts[v],

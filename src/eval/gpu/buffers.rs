@@ -12,31 +12,49 @@ use crate::eval::layout::{Candidate, MapParams, Params};
 use crate::eval::packing::PackedScene;
 use crate::eval::scatter::DisjointSlots;
 
-/// Loop iterations the mask visits of one invocation may take on a software adapter: lavapipe
-/// (Mesa's llvmpipe) ends all of a shader's loops after 65 535 iterations in all
-/// (`LP_MAX_TGSI_LOOP_ITERATIONS`), which would cut the factor loops short; the rest is left to
-/// the kernels' other loops.
-pub(super) const SOFTWARE_MASK_VISITS: usize = 60_000;
-
-/// Loop iterations of any other kind that one invocation may take on a software adapter (the
-/// same limit).
+/// Loop iterations one invocation may take on a software adapter: lavapipe (Mesa's llvmpipe) ends
+/// all of a shader's loops after 65 535 iterations in all (`LP_MAX_TGSI_LOOP_ITERATIONS`), which
+/// would cut the factor loops and the visibility rays short; the rest is left to the kernels'
+/// other loops.
 pub(super) const SOFTWARE_LOOP_ITERATIONS: u64 = 60_000;
 
 impl GpuContext {
-    /// Refuses masks whose visits a software adapter would cut short (see [`SOFTWARE_MASK_VISITS`]).
-    pub(super) fn check_mask_visits(&self, masks: &crate::eval::culling::ReachMasks) -> Result<()> {
-        let visits = masks.most_visits();
-        if self.is_software() && visits > SOFTWARE_MASK_VISITS {
+    /// Refuses masks whose visits a software adapter would cut short (see
+    /// [`SOFTWARE_LOOP_ITERATIONS`]): the factor visits and, where the kernel casts the visibility
+    /// rays itself (`rays_in_kernel`, 8 points an invocation), those rays' traversal steps.
+    pub(super) fn check_mask_visits(
+        &self,
+        masks: &crate::eval::culling::ReachMasks,
+        scene: &PackedScene,
+        rays_in_kernel: bool,
+    ) -> Result<()> {
+        if !self.is_software() {
+            return Ok(());
+        }
+        let pair = match &scene.map {
+            Some(map) if rays_in_kernel => {
+                let largest = map.targets.iter().map(|t| t.radius).fold(0.0, f32::max);
+                crate::eval::visible_pairs::pair_loop_bound(&map.params, largest, scene.dims)
+            }
+            _ => 0,
+        };
+        let most = masks.most_iterations(8, pair);
+        if most > SOFTWARE_LOOP_ITERATIONS {
+            let what = if pair > 0 {
+                format!("visits factors and casts visibility rays for up to {most} loop iterations")
+            } else {
+                format!("visits up to {most} factors (previous poses and parabolas)")
+            };
             return Err(PermapError::DoesNotFit(format!(
-                "a workgroup visits up to {visits} factors (previous poses and parabolas) per invocation, and this \
-                 software adapter (lavapipe) ends a shader's loops after 65 535 iterations; the fast CPU path has no such limit"
+                "an invocation of a workgroup {what}, and this software adapter (lavapipe) ends a shader's loops after \
+                 65 535 iterations; the fast CPU path has no such limit"
             )));
         }
         Ok(())
     }
 
     /// Refuses the visibility pairs' pass where a software adapter would cut its loops short
-    /// (see [`SOFTWARE_MASK_VISITS`] and [`crate::eval::visible_pairs::pair_loop_bound`]).
+    /// (see [`SOFTWARE_LOOP_ITERATIONS`] and [`crate::eval::visible_pairs::pair_loop_bound`]).
     pub(super) fn check_pair_loops(&self, map: &MapParams, largest_radius: f32, dims: usize) -> Result<()> {
         let bound = crate::eval::visible_pairs::pair_loop_bound(map, largest_radius, dims);
         if self.is_software() && bound > SOFTWARE_LOOP_ITERATIONS {
@@ -118,6 +136,7 @@ impl GpuContext {
     /// and selects the kernels with or without the factor.
     fn upload_map(&mut self, scene: &PackedScene) -> Result<()> {
         self.visibility = scene.map.is_some();
+        self.upload_map_texture(scene)?;
         // The cells' bits, then their clearance bytes (MapParams::clearance_offset).
         let words: Vec<u32>;
         let (params, targets, cells) = match &scene.map {
@@ -139,6 +158,43 @@ impl GpuContext {
                 self.queue.write_buffer(self.buffer(slot), 0, bytes);
             }
         }
+        Ok(())
+    }
+
+    /// Puts the map's clearance field into the texture where it fits one (and the options allow),
+    /// growing the texture only when needed.
+    fn upload_map_texture(&mut self, scene: &PackedScene) -> Result<()> {
+        use crate::eval::layout::MAP_TEXTURE_WIDTH;
+        let words = scene.map.as_ref().map_or(&[][..], |m| m.clearance.as_slice());
+        let rows = (words.len() as u64).div_ceil(MAP_TEXTURE_WIDTH as u64);
+        let fits = rows <= self.device.limits().max_texture_dimension_2d as u64;
+        self.map_texture.in_use = !words.is_empty() && fits && !self.map_in_buffer;
+        if !self.map_texture.in_use {
+            return Ok(());
+        }
+        let size = self.map_texture.texture.size();
+        if size.width != MAP_TEXTURE_WIDTH || (size.height as u64) < rows {
+            self.map_texture = super::MapTexture::new(&self.device, [MAP_TEXTURE_WIDTH, rows as u32]);
+            self.map_texture.in_use = true;
+            self.bind_groups = [None, None];
+        }
+        let mut padded = words.to_vec();
+        padded.resize((rows * MAP_TEXTURE_WIDTH as u64) as usize, 0);
+        self.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.map_texture.texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            bytemuck::cast_slice(&padded),
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(MAP_TEXTURE_WIDTH * 4),
+                rows_per_image: Some(rows as u32),
+            },
+            wgpu::Extent3d { width: MAP_TEXTURE_WIDTH, height: rows as u32, depth_or_array_layers: 1 },
+        );
         Ok(())
     }
 

@@ -9,6 +9,13 @@ use crate::error::{PermapError, Result};
 use crate::eval::bigvec;
 use crate::eval::layout::{Candidate, Params, SELECT_REDUCE, UTILITY_ITEMS_PER_WORKGROUP, WORKGROUP_SIZE};
 
+/// The visibility pairs' pass of a chunk: its params (`n_items` the pairs) and pairs.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct VisibilityPass {
+    pub(super) params: Params,
+    pub(super) pairs: u64,
+}
+
 impl GpuContext {
     pub(super) fn check_binding(&self, what: &str, bytes: u64) -> Result<()> {
         if bytes > self.max_binding {
@@ -89,8 +96,8 @@ impl GpuContext {
         }
     }
 
-    /// Dispatches one chunk of `n` items, then `then` (the visibility pairs' pass over the same
-    /// output, with its params and items), with `readback = Some((at, bytes))` copying the first
+    /// Dispatches one chunk of `n` items and its visibility pairs' pass, if any (after the kernel
+    /// for ln Ψ, before it for the utility), with `readback = Some((at, bytes))` copying the first
     /// `bytes` of its output to `at` in the readback buffer, submits it and marks the kernels'
     /// time. Each pass is its own submission: the params buffer is written before each.
     pub(super) fn run_chunk(
@@ -98,15 +105,24 @@ impl GpuContext {
         which: Kernel,
         params: Params,
         n: u64,
-        then: Option<(Params, u64)>,
+        visibility: Option<VisibilityPass>,
         readback: Option<(u64, u64)>,
     ) -> Result<()> {
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        self.dispatch(&mut encoder, which, params, n);
-        if let Some((pass_params, items)) = then {
+        let before = visibility.filter(|v| v.params.vis_offset != 0);
+        if let Some(v) = before {
+            // The utility's h: zero where no pair is listed.
+            let at = v.params.vis_offset as u64 * 4;
+            encoder.clear_buffer(self.buffer(Slot::Output), at, Some(n * v.params.n_targets as u64 * 4));
+            self.dispatch(&mut encoder, Kernel::VisibilityPairs, v.params, v.pairs);
             self.queue.submit([encoder.finish()]);
             encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            self.dispatch(&mut encoder, Kernel::VisibilityPairs, pass_params, items);
+        }
+        self.dispatch(&mut encoder, which, params, n);
+        if let Some(v) = visibility.filter(|v| v.params.vis_offset == 0) {
+            self.queue.submit([encoder.finish()]);
+            encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            self.dispatch(&mut encoder, Kernel::VisibilityPairs, v.params, v.pairs);
         }
         if let Some((at, bytes)) = readback {
             encoder.copy_buffer_to_buffer(self.buffer(Slot::Output), 0, self.buffer(Slot::Readback), at, bytes);
@@ -130,7 +146,7 @@ impl GpuContext {
         (total, chunk, out_per_item): (u64, u64, u64),
         permuted: bool,
         out: &mut Vec<f32>,
-        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params, Option<(Params, u64)>)>,
+        mut prepare: impl FnMut(&mut GpuContext, u64, u64) -> Result<(u64, Params, Option<VisibilityPass>)>,
     ) -> Result<()> {
         let chunk_bytes = chunk * out_per_item * 4;
         let total_bytes = total * out_per_item * 4;

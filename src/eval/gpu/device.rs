@@ -15,6 +15,10 @@ pub struct GpuOptions {
     /// The longest wait for the device before a request fails with a GPU error (a kernel that
     /// hangs); `None` waits as long as it takes.
     pub poll_timeout: Option<std::time::Duration>,
+    /// Keep the map's clearance field in a storage buffer even where it fits a texture (the
+    /// kernels' fetch from a texture is a vector gather on lavapipe, a load from a storage buffer a
+    /// loop over the SIMD lanes).
+    pub map_in_buffer: bool,
     pub(crate) limits: TestLimits,
 }
 
@@ -38,6 +42,7 @@ impl GpuOptions {
         GpuOptions {
             force_fallback: env::flag(env::FORCE_FALLBACK),
             checked_shaders: env::flag(env::GPU_CHECKED),
+            map_in_buffer: env::flag(env::MAP_IN_BUFFER),
             ..GpuOptions::default()
         }
     }

@@ -31,6 +31,32 @@ use slots::SLOT_COUNT;
 pub use timing::Phases;
 use timing::{Phase, PhaseClock};
 
+/// The texture of a map's clearance field, [`MAP_TEXTURE_WIDTH`](crate::eval::layout::MAP_TEXTURE_WIDTH)
+/// words a row, and its view.
+struct MapTexture {
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+    /// Whether the current scene's kernels read it.
+    in_use: bool,
+}
+
+impl MapTexture {
+    fn new(device: &wgpu::Device, [width, height]: [u32; 2]) -> MapTexture {
+        let texture = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("map clearance"),
+            size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R32Uint,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        MapTexture { texture, view, in_use: false }
+    }
+}
+
 /// A device, its pipelines and its cached buffers.
 pub struct GpuContext {
     device: wgpu::Device,
@@ -42,7 +68,7 @@ pub struct GpuContext {
     layouts: [wgpu::BindGroupLayout; 2],
     pipeline_layouts: [wgpu::PipelineLayout; 2],
     /// Per variant, per [`GpuContext::kernel_set`].
-    pipelines: [[Option<Pipelines>; 4]; 2],
+    pipelines: [[Option<Pipelines>; 8]; 2],
     bind_groups: [Option<wgpu::BindGroup>; 2],
     /// `None` when the uniform binding limit holds not even one element of each array.
     uniform_capacity: Option<UniformCapacity>,
@@ -51,6 +77,10 @@ pub struct GpuContext {
     profiles: Profiles,
     /// Whether the current scene has the visibility factor (a map).
     visibility: bool,
+    /// The texture of the map's clearance field (a placeholder when unused).
+    map_texture: MapTexture,
+    /// [`GpuOptions::map_in_buffer`].
+    map_in_buffer: bool,
     checked: bool,
     buffers: [Option<wgpu::Buffer>; SLOT_COUNT],
     buffers_created: u64,
@@ -153,7 +183,7 @@ impl GpuContext {
                 immediate_size: 0,
             })
         });
-        let mut pipelines: [[Option<Pipelines>; 4]; 2] = Default::default();
+        let mut pipelines: [[Option<Pipelines>; 8]; 2] = Default::default();
         let first = match uniform_capacity {
             Some(c) => (Variant::Uniform, c.arrays()),
             None => (Variant::Storage, SceneArrays::Storage),
@@ -165,6 +195,7 @@ impl GpuContext {
                 arrays: first.1,
                 profiles: Profiles::Paper,
                 visibility: false,
+                map_texture: false,
                 checked,
             }
             .pipelines(),
@@ -174,7 +205,10 @@ impl GpuContext {
             .max_workgroups_per_dim
             .map_or(limits.max_compute_workgroups_per_dimension, |g| g.min(limits.max_compute_workgroups_per_dimension))
             .clamp(1, MAX_WORKGROUPS_PER_DIM);
+        let map_texture = MapTexture::new(&device, [1, 1]);
         Ok(GpuContext {
+            map_texture,
+            map_in_buffer: options.map_in_buffer,
             device,
             queue,
             summary,

@@ -52,7 +52,7 @@ impl UniformCapacity {
 
 /// The bind group layout: binding 0 the params, 1-3 the scene arrays (uniform or storage), 4-6
 /// read-only storage, 7-8 read-write storage, 9 the map's parameters (uniform), 10-11 the map's
-/// targets and cells (read-only storage).
+/// targets and cells (read-only storage), 12 the clearance texture.
 pub(super) fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> wgpu::BindGroupLayout {
     let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
         binding,
@@ -69,7 +69,7 @@ pub(super) fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> w
         count: None,
     };
     use wgpu::BufferBindingType as B;
-    let entries: Vec<_> = (0..=11)
+    let mut entries: Vec<_> = (0..=11)
         .map(|b| match b {
             0 | 9 => entry(b, B::Uniform),
             1..=3 if uniform_scene => entry(b, B::Uniform),
@@ -77,6 +77,16 @@ pub(super) fn bind_group_layout(device: &wgpu::Device, uniform_scene: bool) -> w
             _ => entry(b, B::Storage { read_only: false }),
         })
         .collect();
+    entries.push(wgpu::BindGroupLayoutEntry {
+        binding: 12,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Uint,
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    });
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("permap"), entries: &entries })
 }
 
@@ -88,12 +98,14 @@ pub(super) struct KernelBuilder<'a> {
     pub(super) arrays: SceneArrays,
     pub(super) profiles: Profiles,
     pub(super) visibility: bool,
+    pub(super) map_texture: bool,
     pub(super) checked: bool,
 }
 
 impl KernelBuilder<'_> {
     fn kind(&self, dims: u32) -> KernelKind {
-        KernelKind { arrays: self.arrays, profiles: self.profiles, dims, visibility: self.visibility }
+        let (arrays, profiles, visibility, map_texture) = (self.arrays, self.profiles, self.visibility, self.map_texture);
+        KernelKind { arrays, profiles, dims, visibility, map_texture }
     }
 
     /// Compiles `source` (named `label` in errors).

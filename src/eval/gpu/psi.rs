@@ -2,14 +2,16 @@
 //! grids by blocks of cells, each workgroup visiting only the factors its reach masks mark.
 
 use super::GpuContext;
+use super::chunking::VisibilityPass;
 use super::pipelines::Kernel;
+use super::slots::Slot;
 use super::timing::Phase;
 use crate::error::{PermapError, Result};
 use crate::eval::blocks::chunk_blocks;
 use crate::eval::culling::ReachMasks;
 use crate::eval::layout::{PSI_ITEMS_PER_WORKGROUP, Params};
 use crate::eval::packing::PackedScene;
-use crate::eval::visible_pairs::visible_pairs;
+use crate::eval::visible_pairs::{list_pairs, views_by_row};
 use crate::scene::{Grid, Viewpoint};
 use crate::vocab::TargetSelection;
 
@@ -61,7 +63,7 @@ impl GpuContext {
                 [block_first[0] + g % cx, block_first[1] + (g / cx) % cy, block_first[2] + g / (cx * cy)]
             };
             masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
-            ctx.check_mask_visits(&masks)?;
+            ctx.check_mask_visits(&masks, scene, true)?;
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             let params = Params {
@@ -119,7 +121,11 @@ impl GpuContext {
                 })?;
                 masks.fill_balls(scene, balls.len(), |g| balls[g], None);
                 pairs.clear();
-                visible_pairs(scene, &cands[s..e], &rows[s..e], s as u32, &mut pairs);
+                if scene.map.is_some() {
+                    let views =
+                        views_by_row(n as usize, cands[s..e].iter().zip(&rows[s..e]).map(|(c, &r)| ((r as usize - s), c)));
+                    list_pairs(scene, &views, false, &mut pairs);
+                }
                 ctx.output_rows = rows;
                 // The side input holds the masks and then the pairs: a chunk halves until they fit.
                 if (masks.words.len() + pairs.len()) as u64 * 4 > ctx.max_binding && n > 1 {
@@ -128,12 +134,19 @@ impl GpuContext {
                 }
                 break;
             }
-            ctx.check_mask_visits(&masks)?;
+            ctx.check_mask_visits(&masks, scene, false)?;
             ctx.clock_mark(Phase::Pack)?;
+            if scene.map.is_some() {
+                // Room for every pair at once, so that the side buffer does not grow with the
+                // share of pairs in range from call to call.
+                let most = (masks.words.len() as u64 + n * n_targets) * 4;
+                ctx.ensure(Slot::Side, most.min(ctx.max_binding))?;
+            }
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words), bytemuck::cast_slice(&pairs)])?;
             let params = Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base };
-            let then = (!pairs.is_empty()).then(|| {
-                (Params { n_items: pairs.len() as u32, mask_offset: masks.words.len() as u32, ..params }, pairs.len() as u64)
+            let then = (!pairs.is_empty()).then(|| VisibilityPass {
+                params: Params { n_items: pairs.len() as u32, mask_offset: masks.words.len() as u32, vis_offset: 0, ..params },
+                pairs: pairs.len() as u64,
             });
             Ok((n, params, then))
         });

@@ -116,7 +116,7 @@ impl Module {
 
     /// [`Module::source_with`], with the visibility factor or without.
     pub fn source_with_visibility(self, arrays: SceneArrays, profiles: Profiles, dims: u32, visibility: bool) -> String {
-        let k = Kernel { arrays, profiles, dims, visibility };
+        let k = Kernel { arrays, profiles, dims, visibility, map_texture: visibility };
         match self {
             Module::Utility => utility_source(k, crate::eval::layout::TASK_METRIC),
             Module::PsiGrid => grid_source(k, crate::eval::layout::SELECT_REDUCE - 1, 0),
@@ -140,6 +140,9 @@ pub struct Kernel {
     pub profiles: Profiles,
     pub dims: u32,
     pub visibility: bool,
+    /// The map's clearance field is read from the texture at binding 12 (the constant
+    /// `MAP_TEXTURE`), not from the cells buffer.
+    pub map_texture: bool,
 }
 
 /// The constants, the scene arrays, the profiles, the dimension, the visibility switch, the
@@ -147,7 +150,7 @@ pub struct Kernel {
 fn kernel_source(k: Kernel, extra: &str, kernel: &str) -> String {
     let (constants, profiles, planar, arrays) =
         (wgsl_constants(), k.profiles.constant(), planar_constant(k.dims), k.arrays.declarations());
-    let visibility = format!("const VISIBILITY: bool = {};\n", k.visibility);
+    let visibility = format!("const VISIBILITY: bool = {};\nconst MAP_TEXTURE: bool = {};\n", k.visibility, k.map_texture);
     format!("{constants}{profiles}{planar}{visibility}{extra}{arrays}\n{COMMON}\n{MASKS}\n{VISIBILITY}\n{kernel}")
 }
 
@@ -178,5 +181,7 @@ pub fn common_source() -> String {
     let (constants, profiles, planar, arrays) =
         (wgsl_constants(), Profiles::Smooth.constant(), planar_constant(3), SceneArrays::Storage.declarations());
     // visibility.wgsl's structs are shared with Rust too; it needs masks.wgsl's visits.
-    format!("{constants}{profiles}{planar}const VISIBILITY: bool = true;\n{arrays}\n{COMMON}\n{MASKS}\n{VISIBILITY}")
+    format!(
+        "{constants}{profiles}{planar}const VISIBILITY: bool = true;\nconst MAP_TEXTURE: bool = true;\n{arrays}\n{COMMON}\n{MASKS}\n{VISIBILITY}"
+    )
 }

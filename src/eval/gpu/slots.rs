@@ -36,7 +36,7 @@ impl Slot {
         let map = |usage: U| if mapped { usage } else { U::empty() };
         match self {
             Slot::Params | Slot::MapParams => U::UNIFORM | U::COPY_DST,
-            Slot::Output => U::STORAGE | U::COPY_SRC | map(U::MAP_READ),
+            Slot::Output => U::STORAGE | U::COPY_SRC | U::COPY_DST | map(U::MAP_READ),
             Slot::Candidates | Slot::Side => U::STORAGE | U::COPY_DST | map(U::MAP_WRITE),
             Slot::Partials => U::STORAGE | U::COPY_SRC,
             Slot::Readback => U::MAP_READ | U::COPY_DST,

@@ -2,6 +2,7 @@
 //! reduction, in a coherent order of the candidates.
 
 use super::GpuContext;
+use super::chunking::VisibilityPass;
 use super::pipelines::Kernel;
 use super::slots::Slot;
 use super::timing::Phase;
@@ -9,6 +10,7 @@ use crate::error::{PermapError, Result};
 use crate::eval::bigvec;
 use crate::eval::layout::{ArgmaxPartial, Params, UTILITY_ITEMS_PER_WORKGROUP, task_code};
 use crate::eval::packing::PackedScene;
+use crate::eval::visible_pairs::{list_pairs, views_by_row};
 use crate::scene::Viewpoint;
 use crate::vocab::{Best, Task, better};
 
@@ -37,14 +39,36 @@ impl GpuContext {
         }
         self.clock_start();
         self.upload_scene(scene)?;
-        let chunk = self.candidate_chunk(total, if write_all { 1 } else { 0 })?;
+        // With a map, each candidate's h of every target follows the utilities in the output
+        // (from word `chunk`), written by the visibility pairs' pass, whose pairs follow the masks
+        // in the side input.
+        let n_targets = scene.targets.len() as u64;
+        let with_map = scene.map.is_some();
+        if let Some(map) = &scene.map {
+            self.check_pair_loops(&map.params, map.targets.iter().map(|t| t.radius).fold(0.0, f32::max), scene.dims)?;
+        }
+        let outputs = if with_map { 1 + n_targets } else { write_all as u64 };
+        let mut chunk = self.candidate_chunk(total, outputs)?;
+        if with_map {
+            // A pitch and up to a pair a target per candidate in the side input.
+            chunk = chunk.min((self.max_binding / (4 + 4 * n_targets)).max(1));
+        }
         // Partials: one per workgroup of a chunk, then one result slot per chunk.
         let n_chunks = total.div_ceil(chunk);
         let groups = chunk.div_ceil(UTILITY_ITEMS_PER_WORKGROUP as u64);
         let partial_bytes = (groups + n_chunks) * size_of::<ArgmaxPartial>() as u64;
         self.check_binding("the argmax partials (one per workgroup and chunk)", partial_bytes)?;
         self.ensure(Slot::Partials, partial_bytes)?;
-        self.ensure(Slot::Output, if write_all { chunk * 4 } else { 4 })?;
+        self.ensure(
+            Slot::Output,
+            if with_map {
+                chunk * outputs * 4
+            } else if write_all {
+                chunk * 4
+            } else {
+                4
+            },
+        )?;
         let readback = if write_all { total * 4 } else { 0 } + n_chunks * 8;
         let rb_bytes = readback.min(self.max_buffer);
         if rb_bytes < readback {
@@ -74,6 +98,7 @@ impl GpuContext {
         let (packed, pitches): (_, &[u8]) = (&scratch.packed, bytemuck::cast_slice(&scratch.pitches));
         let base = Params { task: task_code(task), write_all: write_all as u32, ..scene.params };
         let mut masks = std::mem::take(&mut self.reach_masks);
+        let mut pairs = std::mem::take(&mut self.visibility_pairs);
         let mut start = 0;
         let mut chunk_index = 0;
         while start < total {
@@ -81,16 +106,33 @@ impl GpuContext {
             let (s, e) = (start as usize, (start + n) as usize);
             // The side input: the chunk's pitches (3D), then its workgroups' reach masks.
             let chunk_pitches: &[u8] = if pitches.is_empty() { &[] } else { &pitches[s * 4..e * 4] };
+            pairs.clear();
             if direct {
                 masks.fill_balls(scene, balls.len(), |g| balls[g], None);
-                self.check_mask_visits(&masks)?;
-                self.clock_mark(Phase::Pack)?;
-                self.upload_side(&[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
+                if with_map {
+                    let views = views_by_row(n as usize, cands.iter().zip(&rows).map(|(c, &r)| (r as usize, c)));
+                    list_pairs(scene, &views, true, &mut pairs);
+                }
             } else {
                 masks.fill(scene, n as usize, |i| packed[s + i].relative_position(), group);
-                self.check_mask_visits(&masks)?;
-                self.clock_mark(Phase::Pack)?;
-                self.upload_candidates(&packed[s..e], &[chunk_pitches, bytemuck::cast_slice(&masks.words)])?;
+                if with_map {
+                    let views =
+                        views_by_row(n as usize, packed[s..e].iter().enumerate().map(|(j, p)| (j, &cands[p.index as usize])));
+                    list_pairs(scene, &views, true, &mut pairs);
+                }
+            }
+            self.check_mask_visits(&masks, scene, false)?;
+            self.clock_mark(Phase::Pack)?;
+            let side = [chunk_pitches, bytemuck::cast_slice(&masks.words), bytemuck::cast_slice(&pairs)];
+            if with_map {
+                // Room for every pair at once, so that the side buffer does not grow from call to call.
+                let most = (chunk_pitches.len() + masks.words.len() * 4) as u64 + n * n_targets * 4;
+                self.ensure(Slot::Side, most.min(self.max_binding))?;
+            }
+            if direct {
+                self.upload_side(&side)?;
+            } else {
+                self.upload_candidates(&packed[s..e], &side)?;
             }
             self.clock_mark(Phase::Upload)?;
             let params = Params {
@@ -99,9 +141,18 @@ impl GpuContext {
                 partial_offset: (groups + chunk_index) as u32,
                 reach_words: masks.words_per_target as u32,
                 mask_offset: (chunk_pitches.len() / 4) as u32,
+                vis_offset: if with_map { chunk as u32 } else { 0 },
                 ..base
             };
-            self.run_chunk(Kernel::Utility, params, n, None, write_all.then_some((start * 4, n * 4)))?;
+            let visibility = with_map.then(|| VisibilityPass {
+                params: Params {
+                    n_items: pairs.len() as u32,
+                    mask_offset: (chunk_pitches.len() / 4 + masks.words.len()) as u32,
+                    ..params
+                },
+                pairs: pairs.len() as u64,
+            });
+            self.run_chunk(Kernel::Utility, params, n, visibility, write_all.then_some((start * 4, n * 4)))?;
             start += n;
             chunk_index += 1;
         }
@@ -141,6 +192,7 @@ impl GpuContext {
         }
         self.scratch = scratch;
         self.reach_masks = masks;
+        self.visibility_pairs = pairs;
         self.output_rows = rows;
         Ok((utilities, best))
     }
