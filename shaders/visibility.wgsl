@@ -20,7 +20,7 @@ struct MapParams {
     outside_blocks: u32,
     range_cells: f32,
     reach_extra: f32,
-    clearance_offset: u32, // the clearance bytes in map_cells, from this word
+    _pad: u32,
 }
 
 // Rust twin: layout::MapTarget (cells, relative to the map's min corner).
@@ -54,7 +54,7 @@ fn cell_clearance(c: vec3<i32>) -> i32 {
         let w = i >> 2u;
         word = textureLoad(map_texture, vec2<u32>(w % MAP_TEXTURE_WIDTH, w / MAP_TEXTURE_WIDTH), 0).x;
     } else {
-        word = map_cells[map_params.clearance_offset + (i >> 2u)];
+        word = map_cells[i >> 2u];
     }
     return i32((word >> (8u * (i & 3u))) & 0xffu);
 }

@@ -148,3 +148,41 @@ fn the_planner_never_proposes_a_view_inside_a_wall() {
         }
     }
 }
+
+#[test]
+fn gpu_visibility_from_the_storage_buffer_and_staged_matches_reference() {
+    // The clearance field in the storage buffer rather than the texture, and the candidates
+    // through staging buffers in chunks (a discrete GPU's path: the utility's pairs by packed row).
+    let mut options = common::gpu::test_options().staging_only().max_binding_bytes(64 << 10);
+    options.map_in_buffer = true;
+    let Some(mut gpu) = common::gpu::gpu_evaluator_with("gpu_visibility_from_the_storage_buffer_and_staged", options) else {
+        return;
+    };
+    check_paths(&mut gpu);
+}
+
+#[test]
+fn rays_past_a_software_adapters_loop_limit_are_refused_and_auto_falls_back() {
+    // 64 rays of up to 2 000 cells a pair: beyond the 65 535 loop iterations lavapipe allows a
+    // shader, so its GPU path must refuse rather than return rays cut short.
+    let mut scene = map_scene(3, 2);
+    scene.sensor.range = 1000.0;
+    scene.factors.visibility.rays = Some(64);
+    let cands = workloads::random_candidates(&scene, 300, 3);
+    let Some(mut gpu) = common::gpu::gpu_evaluator_with("rays_past_a_software_adapters_loop_limit", common::gpu::test_options())
+    else {
+        return;
+    };
+    if !gpu.gpu().is_some_and(|g| g.is_software()) {
+        return; // a real GPU has no such limit
+    }
+    for err in [gpu.log_psi_candidates(&scene, &cands).err(), gpu.utilities(&scene, &cands, Task::Metric).err()] {
+        match err {
+            Some(permap::PermapError::DoesNotFit(m)) => assert!(m.contains("65 535"), "{m}"),
+            other => panic!("expected DoesNotFit naming the loop limit, got {other:?}"),
+        }
+    }
+    let mut auto = Evaluator::with_options(BackendChoice::Auto, common::gpu::test_options()).unwrap();
+    let mut cpu = common::gpu::cpu_evaluator();
+    assert_eq!(auto.log_psi_candidates(&scene, &cands).unwrap(), cpu.log_psi_candidates(&scene, &cands).unwrap());
+}

@@ -263,8 +263,7 @@ pub struct MapParams {
     pub range_cells: f32,
     /// `√D / 2`: a cell belongs to a target when its centre is within `radius + reach_extra` cells.
     pub reach_extra: f32,
-    /// Where the clearance field starts in the cells buffer, in words (after the cells' bits).
-    pub clearance_offset: u32,
+    pub _pad: u32,
 }
 const _: () = assert!(size_of::<MapParams>() == 64);
 

@@ -30,13 +30,12 @@ pub struct PackedScene {
     pub map: Option<PackedMap>,
 }
 
-/// The scene's map as the kernels read it: one bit per cell (1: it blocks), x fastest.
+/// The scene's map as the kernels read it: its clearance field, x fastest.
 #[derive(Clone, Debug)]
 pub struct PackedMap {
     pub params: MapParams,
     /// Per target of the scene.
     pub targets: Vec<MapTarget>,
-    pub words: Vec<u32>,
     /// Per cell, a byte (four a word, cell `i` in byte `i % 4` of word `i / 4`): the Chebyshev
     /// distance in cells to the nearest blocking cell (or to the outside, where it blocks), at
     /// most 255. A ray in a cell at distance `D` passes only free cells for its next `D − 1`
@@ -44,36 +43,30 @@ pub struct PackedMap {
     pub clearance: Vec<u32>,
 }
 
-/// The bits and the clearance field of `map` (see [`PackedMap`]), from a small cache of recent
-/// maps: a planner packs the same map at every step, and the field costs milliseconds.
-fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, std::sync::Arc<[u32]>) {
+/// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
+/// planner packs the same map at every step, and the field costs milliseconds.
+fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
     use std::hash::{Hash, Hasher};
     use std::sync::{Arc, Mutex};
-    type Entry = (u64, Arc<[u32]>, Arc<[u32]>);
+    type Entry = (u64, Arc<[u32]>);
     static RECENT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
     const KEEP: usize = 8;
     let mut h = std::collections::hash_map::DefaultHasher::new();
     (map.size, map.unknown, &map.cells).hash(&mut h);
     let key = h.finish();
-    if let Some((_, w, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
-        return (w.clone(), c.clone());
-    }
-    let mut words = vec![0u32; map.cells.len().div_ceil(32)];
-    for (i, &cell) in map.cells.iter().enumerate() {
-        if map.blocks(cell) {
-            words[i / 32] |= 1 << (i % 32);
-        }
+    if let Some((_, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
+        return c.clone();
     }
     let field = clearance_field(map.size, |i| map.blocks(map.cells[i]), map.blocks(crate::scene::Cell::Unknown));
     let clearance: Vec<u32> =
         field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))).collect();
-    let entry: Entry = (key, words.into(), clearance.into());
+    let entry: Entry = (key, clearance.into());
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
     if recent.len() >= KEEP {
         recent.remove(0);
     }
     recent.push(entry.clone());
-    (entry.1, entry.2)
+    entry.1
 }
 
 /// The Chebyshev distance of every cell to the nearest blocking cell (two chamfer passes over the
@@ -140,7 +133,7 @@ impl PackedMap {
             )));
         }
         let outside_blocks = map.blocks(crate::scene::Cell::Unknown);
-        let (words, clearance) = packed_cells(map);
+        let clearance = packed_cells(map);
         let res = map.resolution;
         let (o, o_lo) = rel_split(&map.origin, origin);
         let targets = scene
@@ -161,9 +154,9 @@ impl PackedMap {
             outside_blocks: outside_blocks as u32,
             range_cells: (scene.sensor.range / res) as f32,
             reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
-            clearance_offset: words.len() as u32,
+            _pad: 0,
         };
-        Ok(PackedMap { params, targets, words: words.to_vec(), clearance: clearance.to_vec() })
+        Ok(PackedMap { params, targets, clearance: clearance.to_vec() })
     }
 }
 

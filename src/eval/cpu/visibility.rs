@@ -1,5 +1,5 @@
 //! Twin of `shaders/visibility.wgsl`: the hidden fraction `h` of a target from a block of points,
-//! by an exact grid traversal (Amanatides & Woo) of the bit-packed map, in `f32` cell units.
+//! by an exact grid traversal (Amanatides & Woo) of the map's clearance field (0: a blocking cell), in `f32` cell units.
 
 #![allow(clippy::needless_range_loop)]
 

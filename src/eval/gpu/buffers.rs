@@ -137,21 +137,19 @@ impl GpuContext {
     fn upload_map(&mut self, scene: &PackedScene) -> Result<()> {
         self.visibility = scene.map.is_some();
         self.upload_map_texture(scene)?;
-        // The cells' bits, then their clearance bytes (MapParams::clearance_offset).
-        let words: Vec<u32>;
+        // The clearance field, unless the texture holds it.
         let (params, targets, cells) = match &scene.map {
             Some(m) => {
-                words = [m.words.as_slice(), m.clearance.as_slice()].concat();
-                (m.params, bytemuck::cast_slice(&m.targets), bytemuck::cast_slice(&words))
+                let cells = if self.map_texture.in_use { &[][..] } else { bytemuck::cast_slice(&m.clearance) };
+                (m.params, bytemuck::cast_slice(&m.targets), cells)
             }
             None => (MapParams::default(), &[][..], &[][..]),
         };
         self.ensure(Slot::MapParams, size_of::<MapParams>() as u64)?;
         self.queue.write_buffer(self.buffer(Slot::MapParams), 0, bytemuck::bytes_of(&params));
-        for (slot, bytes, what) in [
-            (Slot::MapTargets, targets, "the map's targets"),
-            (Slot::MapCells, cells, "the map's cells (a bit and a clearance byte each)"),
-        ] {
+        for (slot, bytes, what) in
+            [(Slot::MapTargets, targets, "the map's targets"), (Slot::MapCells, cells, "the map's cells (a clearance byte each)")]
+        {
             self.check_binding(what, bytes.len() as u64)?;
             self.ensure(slot, bytes.len() as u64)?;
             if !bytes.is_empty() {

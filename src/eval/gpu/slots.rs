@@ -19,7 +19,7 @@ pub(super) enum Slot {
     MapParams,
     /// Binding 10: the targets as the visibility factor sees them.
     MapTargets,
-    /// Binding 11: the map, a bit per cell.
+    /// Binding 11: the map, a clearance byte per cell (unless the texture holds it).
     MapCells,
     Readback,
     /// The host-visible buffer that candidates are uploaded through.
