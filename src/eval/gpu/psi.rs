@@ -144,7 +144,7 @@ impl GpuContext {
             }
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words), bytemuck::cast_slice(&pairs)])?;
             let params = Params { n_items: n as u32, reach_words: masks.words_per_target as u32, ..base };
-            let then = (!pairs.is_empty()).then(|| VisibilityPass {
+            let then = (!pairs.is_empty()).then_some(VisibilityPass {
                 params: Params { n_items: pairs.len() as u32, mask_offset: masks.words.len() as u32, vis_offset: 0, ..params },
                 pairs: pairs.len() as u64,
             });
