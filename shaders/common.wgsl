@@ -97,7 +97,7 @@ struct Params {
     block_first: vec3<u32>,
     mask_offset: u32,
     block_counts: vec3<u32>,
-    _pad1: u32,
+    psi_power: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -32,10 +32,11 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
+        // ln Psi^p: the scene's psi_power scales each target's ln Psi (MODEL.md).
         let v = target_log_psi8(qa, qb, k, at, redundancy_log);
         // Rows c .. c + 7 of the chunk's output.
-        store_points(c, params.n_targets, k, v.a);
-        store_points(c + 4u, params.n_targets, k, v.b);
+        store_points(c, params.n_targets, k, v.a * params.psi_power);
+        store_points(c + 4u, params.n_targets, k, v.b * params.psi_power);
         continuing {
             k = k + 1u;
             break if k >= params.n_targets;

@@ -34,18 +34,25 @@ fn reduce_end(best: vec4<f32>, sum: vec4<f32>) -> vec4<f32> {
     return best;
 }
 
+// ln Psi^p of target k at eight points: the scene's psi_power scales each target's ln Psi before
+// any reduction (the mean is of Psi^p).
+fn powered_log_psi8(qa: Points, qb: Points, k: u32, at: u32, redundancy_log: Halves) -> Halves {
+    let v = target_log_psi8(qa, qb, k, at, redundancy_log);
+    return Halves(v.a * params.psi_power, v.b * params.psi_power);
+}
+
 // The value at eight points, from the masks at word `at` (reduced over the targets or not).
 fn reduced_log_psi(qa: Points, qb: Points, redundancy_log: Halves, at: u32) -> Halves {
     if (!GRID_REDUCE) {
-        return target_log_psi8(qa, qb, params.selection, at, redundancy_log);
+        return powered_log_psi8(qa, qb, params.selection, at, redundancy_log);
     }
-    let first = target_log_psi8(qa, qb, 0u, at, redundancy_log);
+    let first = powered_log_psi8(qa, qb, 0u, at, redundancy_log);
     var best_a = first.a;
     var best_b = first.b;
     var sum_a = vec4<f32>(1.0);
     var sum_b = vec4<f32>(1.0);
     for (var k = 1u; k < params.n_targets; k = k + 1u) {
-        let l = target_log_psi8(qa, qb, k, at, redundancy_log);
+        let l = powered_log_psi8(qa, qb, k, at, redundancy_log);
         let ra = reduce_step(best_a, sum_a, l.a);
         let rb = reduce_step(best_b, sum_b, l.b);
         best_a = ra[0];

@@ -246,8 +246,9 @@ fn candidate_utilities(ga: Group, gb: Group, at: u32) -> Halves {
                 sa.visible = sa.visible & (ha < vec4<f32>(1.0));
                 sb.visible = sb.visible & (hb < vec4<f32>(1.0));
             }
-            ua = ua + group_gains(t, sa, exp(-l.a));
-            ub = ub + group_gains(t, sb, exp(-l.b));
+            // 1 / Psi^p: the scene's psi_power scales ln Psi (MODEL.md).
+            ua = ua + group_gains(t, sa, exp(-l.a * params.psi_power));
+            ub = ub + group_gains(t, sb, exp(-l.b * params.psi_power));
         }
     }
     return Halves(ua, ub);

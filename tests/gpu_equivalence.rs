@@ -121,3 +121,50 @@ fn a_million_candidates_on_both_paths() {
         }
     }
 }
+
+/// `psi_power` 2 (`R·Ψ²`, MODEL.md "Calibrated factors") on both fast paths: ln Ψ of grids and
+/// candidates, the utilities and the best view of both tasks against the reference, on 16 of
+/// `verify`'s scenes (both dimensions and profiles, maps, every ablation) with the power set to 2.
+/// A path that ignored the power would be compared with a reference that doubles ln Ψ: the last
+/// part checks that such a path fails (ln Ψ with the power 1 against the reference's with 2).
+#[test]
+fn psi_power_two_on_both_paths() {
+    let mut cpu = common::gpu::cpu_evaluator();
+    let mut gpu = common::gpu::shared_gpu("psi_power_two_on_both_paths");
+    let mut evs: Vec<&mut permap::Evaluator> = vec![&mut cpu];
+    if let Some(g) = gpu.as_mut() {
+        evs.push(&mut *g);
+    }
+    for ev in evs {
+        let mut total = verify::Comparison::default();
+        for i in 0..16 {
+            let (mut scene, grid, sel, cands) = verify::workload(41, i);
+            scene.factors.psi_power = 2;
+            total.merge(verify::check_grid(ev, &scene, &grid, sel).unwrap());
+            total.merge(verify::check_candidates(ev, &scene, &cands).unwrap());
+            for task in verify::tasks_of(&scene) {
+                let reference = gain::utilities(&scene, &cands, task);
+                total.merge(verify::check_utilities(ev, &scene, &cands, task, None).unwrap());
+                total.merge(verify::check_best(ev, &scene, &cands, task, &reference).unwrap());
+            }
+        }
+        assert!(total.passed(), "{} with psi_power 2: {}", ev.describe(), total.summary());
+        assert!(total.compared > 10_000, "{} values compared", total.compared);
+    }
+    // The comparison sees the power: the fast path's ln Ψ at p = 1 fails against the reference's at
+    // p = 2 on every scene with some factor above 1.
+    let mut failing = 0;
+    for i in 0..16 {
+        let (mut scene, _, _, cands) = verify::workload(41, i);
+        let p1 = cpu.log_psi_candidates(&scene, &cands).unwrap();
+        scene.factors.psi_power = 2;
+        let p2 = reference::log_psi_candidates(&scene, &cands);
+        if p2.iter().all(|v| v.abs() < 1e-3) {
+            continue;
+        }
+        let none = vec![false; p2.len()];
+        assert!(!verify::compare("ln Ψ", &p2, &p1, &none, true).passed(), "scene {i}: the power 1 passes for 2");
+        failing += 1;
+    }
+    assert!(failing >= 8, "only {failing} of 16 scenes have a factor above 1");
+}

@@ -84,7 +84,8 @@ fn shared_structs_match_naga_reflection() {
             n_blocks,
             block_first,
             mask_offset,
-            block_counts
+            block_counts,
+            psi_power
         }),
     ];
     let mut failures = Vec::new();

@@ -231,7 +231,8 @@ pub struct Params {
     pub mask_offset: u32,
     /// The grid kernel: this chunk's blocks along x, y and z (x fastest).
     pub block_counts: [u32; 3],
-    pub _pad1: u32,
+    /// The scene's `psi_power` `p`: every target's ln Ψ is multiplied by it (ln Ψ^p, MODEL.md).
+    pub psi_power: f32,
 }
 const _: () = assert!(size_of::<Params>() == 208);
 

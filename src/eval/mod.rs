@@ -162,7 +162,7 @@ impl Evaluator {
         let run = sel.check(scene.targets.len()).and_then(|()| {
             // One f32 a cell (the reference also holds one f64 a cell).
             self.check_memory(grid.cell_count(), 12, &format!("a grid of {} cells", grid.cell_count()))?;
-            if self.choice == BackendChoice::Reference || reference_only(scene) {
+            if self.choice == BackendChoice::Reference {
                 reference::log_psi_grid_into(scene, grid, sel, values);
                 return Ok(());
             }
@@ -204,7 +204,7 @@ impl Evaluator {
             // One f32 a pair (the reference also one f64), and each candidate packed (at most 48 bytes).
             self.check_memory(pairs, 12, &format!("ln Ψ of {pairs} (candidate, target) pairs"))?;
             self.check_memory(cands.len(), PACKED_CANDIDATE_BYTES, &format!("packing {} candidates", cands.len()))?;
-            if self.choice == BackendChoice::Reference || reference_only(scene) {
+            if self.choice == BackendChoice::Reference {
                 reference::log_psi_candidates_into(scene, cands, out);
                 return Ok(());
             }
@@ -235,7 +235,7 @@ impl Evaluator {
         check_planar(scene, cands)?;
         scene.check_task(task)?;
         self.check_memory(cands.len(), 12 + PACKED_CANDIDATE_BYTES, &format!("the utilities of {} candidates", cands.len()))?;
-        if self.choice == BackendChoice::Reference || reference_only(scene) {
+        if self.choice == BackendChoice::Reference {
             return Ok(reference::utilities(scene, cands, task));
         }
         let packed = PackedScene::new(scene)?;
@@ -257,7 +257,7 @@ impl Evaluator {
             return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
         }
         self.check_memory(cands.len(), 12 + PACKED_CANDIDATE_BYTES, &format!("choosing among {} candidates", cands.len()))?;
-        if self.choice == BackendChoice::Reference || reference_only(scene) {
+        if self.choice == BackendChoice::Reference {
             return reference::best(scene, cands, task).ok_or_else(crate::vocab::best::no_finite_utility);
         }
         let packed = PackedScene::new(scene)?;
@@ -295,12 +295,6 @@ impl Evaluator {
         }
         Some(gpu)
     }
-}
-
-/// Whether only the `f64` reference evaluates `scene`: the fast CPU path and the kernels implement
-/// `psi_power` 1 (the paper's), so a calibrated scene with `R·Ψ²` runs on the reference.
-fn reference_only(scene: &Scene) -> bool {
-    scene.factors.psi_power != 1
 }
 
 /// A 2D scene's viewpoints are `x, y, heading` (SCENE.md): one with a z other than 0 is refused,

@@ -312,6 +312,7 @@ impl PackedScene {
             inv_var_bearing: (1.0 / (s.sigma_bearing * s.sigma_bearing)) as f32,
             confidence_near: s.confidence_near as f32,
             confidence_far: s.confidence_far as f32,
+            psi_power: f.psi_power as f32,
             ..Params::default()
         };
         let map = if scene.visibility_active() { Some(PackedMap::new(scene, &origin)?) } else { None };

@@ -220,6 +220,25 @@ pub(super) fn marked_target_log_psi<const D3: bool>(
     out
 }
 
+/// Twin of `powered_log_psi8` (psi_grid.wgsl): ln Ψ_k^p, the scene's psi_power scaling the
+/// target's ln Ψ before any reduction (the mean is of Ψ^p).
+#[inline(always)]
+fn powered_log_psi<const D3: bool>(
+    scene: &PackedScene,
+    reach: &Reach,
+    params: &Params,
+    q: &Lanes,
+    q_lo: &Lanes,
+    k: usize,
+    redundancy_log: &F,
+) -> F {
+    let mut v = target_log_psi::<D3>(scene, reach, q, q_lo, k, redundancy_log);
+    for x in &mut v {
+        *x *= params.psi_power;
+    }
+    v
+}
+
 /// Twin of `reduced_log_psi` (psi_grid.wgsl).
 #[inline(always)]
 pub(super) fn reduced_log_psi<const D3: bool>(
@@ -231,12 +250,12 @@ pub(super) fn reduced_log_psi<const D3: bool>(
     redundancy_log: &F,
 ) -> F {
     if params.selection != SELECT_REDUCE {
-        return target_log_psi::<D3>(scene, reach, q, q_lo, params.selection as usize, redundancy_log);
+        return powered_log_psi::<D3>(scene, reach, params, q, q_lo, params.selection as usize, redundancy_log);
     }
-    let mut best = target_log_psi::<D3>(scene, reach, q, q_lo, 0, redundancy_log);
+    let mut best = powered_log_psi::<D3>(scene, reach, params, q, q_lo, 0, redundancy_log);
     let mut sum = [1.0f32; LANES];
     for k in 1..scene.targets.len() {
-        let v = target_log_psi::<D3>(scene, reach, q, q_lo, k, redundancy_log);
+        let v = powered_log_psi::<D3>(scene, reach, params, q, q_lo, k, redundancy_log);
         for l in 0..LANES {
             match params.reduction {
                 REDUCE_MIN => best[l] = best[l].min(v[l]),

@@ -45,11 +45,12 @@ fn psi_candidates_tile<const D3: bool>(scene: &PackedScene, reach: &Reach, tile:
         }
         let red = redundancy_log_psi::<D3>(scene, reach, &q);
         for k in 0..nt {
+            // ln Ψ^p: the scene's psi_power scales each target's ln Ψ (MODEL.md).
             let v = target_log_psi::<D3>(scene, reach, &q, &q_lo, k, &red);
             for (l, p) in block.iter().enumerate() {
                 // SAFETY: the tiles are disjoint parts of one permutation of the candidates, so
                 // each (candidate, target) slot is written by exactly one task, once.
-                unsafe { rows.write(p.index as usize * nt + k, v[l]) };
+                unsafe { rows.write(p.index as usize * nt + k, v[l] * scene.params.psi_power) };
             }
         }
     }

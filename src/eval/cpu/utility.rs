@@ -270,9 +270,10 @@ fn utility_chunk<const D3: bool>(scene: &PackedScene, reach: &Reach, params: &Pa
                     seen[l] = h[l] < 1.0;
                 }
             }
+            // 1 / Ψ^p: the scene's psi_power scales ln Ψ (MODEL.md).
             let mut inv_psi = [0.0f32; LANES];
             for l in 0..LANES {
-                inv_psi[l] = exp_f32(-log_psi[l]);
+                inv_psi[l] = exp_f32(-log_psi[l] * params.psi_power);
                 delta.x[l] = t.position[0] - q.x[l];
                 delta.y[l] = t.position[1] - q.y[l];
                 delta.z[l] = t.position[2] - q.z[l];
