@@ -267,7 +267,7 @@ fn the_cli_calibrates_and_its_factors_run_a_scene_and_an_experiment() {
     assert!(text.contains("light.delta") && text.contains("held-out average NIS"), "{text}");
     let fitted: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(fitted["task"], "metric");
-    for key in ["log_likelihood", "parameters", "held_out", "psi_power"] {
+    for key in ["log_likelihood", "parameters", "held_out", "psi_power", "evaluator"] {
         assert!(!fitted["fit"][key].is_null(), "{key}");
     }
     // The block pasted into a scene is accepted by permap eval.
@@ -313,4 +313,35 @@ fn the_fits_reduced_geometry_gives_the_models_psi() {
             assert!((r.log_psi(&theta) - want).abs() < 1e-12, "{} vs {want}", r.log_psi(&theta));
         }
     }
+}
+
+#[test]
+fn the_fits_psi_through_the_evaluator_matches_the_reduced_geometry() {
+    // The fit's ln Ψ^p of every measurement through the fast CPU path (and the GPU where the
+    // tests have one), at the start and at the optimum, equals the reduced geometry's to MODEL.md's
+    // tolerance; a different θ does not.
+    let log = model_log(5, &[4.0, 3.0, 2.0, 2.0, 0.3], 2);
+    let options = FitOptions { intervals: false, powers: [false, true], ..Default::default() };
+    let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
+    let mut evs = vec![Evaluator::new(BackendChoice::Cpu).unwrap()];
+    if let Some(g) = common::gpu::gpu_evaluator_with("the fit through the GPU", common::gpu::test_options()) {
+        evs.push(g);
+    }
+    for mut ev in evs {
+        let c = permap::calibrate::evaluate::check_with_evaluator(&log, &f, &mut ev).unwrap();
+        assert_eq!(c.measurements, log.measurements.len());
+        assert!(c.scenes > 1 && c.scenes < c.measurements, "{} scenes", c.scenes);
+        for a in [&c.at_start, &c.at_fit] {
+            assert_eq!(a.beyond_tolerance, 0, "{}: {a:?}", c.path);
+            assert!((a.log_likelihood.0 - a.log_likelihood.1).abs() < 1e-3 * a.log_likelihood.0.abs().max(1.0), "{a:?}");
+        }
+        assert!(c.seconds_reduced > 0.0 && c.seconds_evaluator > 0.0);
+        let data = fit::reduce(&log, Task::Metric, f.objective).unwrap();
+        let other = permap::calibrate::evaluate::evaluator_log_psi(&log, &data, &[1.0, 1.0, 1.0, 1.0, 1.0], 2, &mut ev).unwrap();
+        let theta = fit::theta_of(&f.factors);
+        let differ = data.iter().zip(&other).filter(|(r, o)| (2.0 * r.log_psi(&theta) - **o).abs() > 1e-3).count();
+        assert!(differ > data.len() / 10, "another θ gives another ln Ψ on only {differ} measurements");
+    }
+    let json = f.to_json();
+    assert!(json["fit"].get("evaluator").is_none(), "no check, no key");
 }

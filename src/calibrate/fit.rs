@@ -79,6 +79,8 @@ pub struct Reduced {
     data: Data,
     /// The hold-out group: `(run, target)`.
     group: (String, usize),
+    /// The measurement's index in the log's `measurements`.
+    source: usize,
 }
 
 #[derive(Clone, Debug)]
@@ -114,6 +116,11 @@ fn parabola_log(a: f64, c2: f64, w: f64, delta: f64, profile: Profile) -> f64 {
 }
 
 impl Reduced {
+    /// The measurement's index in the log's `measurements`.
+    pub fn source(&self) -> usize {
+        self.source
+    }
+
     /// `ln Ψ(θ)` before the power, with every family on.
     pub fn log_psi(&self, theta: &[f64; 5]) -> f64 {
         let [d_o, d_l, w_l, d_p, s_p] = *theta;
@@ -234,7 +241,8 @@ fn geometry(m: &LogMeasurement) -> Geometry {
 /// objective needs are left out; [`Objective::SemanticNext`] scores a measurement by the next one
 /// of its target in its run, in log order).
 pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<Vec<Reduced>> {
-    let mine: Vec<&LogMeasurement> = log.measurements.iter().filter(|m| m.task == task).collect();
+    let (sources, mine): (Vec<usize>, Vec<&LogMeasurement>) =
+        log.measurements.iter().enumerate().filter(|(_, m)| m.task == task).unzip();
     let mut next_label: Vec<Option<usize>> = vec![None; mine.len()];
     if objective == Objective::SemanticNext {
         let mut last: std::collections::HashMap<(&str, usize), usize> = std::collections::HashMap::new();
@@ -322,6 +330,7 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
             profile: m.scene.factors.profile,
             data,
             group: (m.run.clone(), m.target),
+            source: sources[i],
         });
     }
     if objective == Objective::MetricFilter {
@@ -349,19 +358,34 @@ pub fn log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
     data.iter().map(|r| r.log_likelihood(p as f64 * r.log_psi(theta))).sum()
 }
 
+/// The summed log-likelihood of `data` given each measurement's `ln Ψ^p` (`log_psi_p[i]` of
+/// `data[i]`), however it was computed.
+pub fn log_likelihood_given(data: &[Reduced], log_psi_p: &[f64]) -> f64 {
+    assert_eq!(data.len(), log_psi_p.len(), "one ln Ψ^p a measurement");
+    if matches!(data.first().map(|r| &r.data), Some(Data::Replay { .. })) {
+        return replay_with(data, |i, _| log_psi_p[i]).0;
+    }
+    data.iter().zip(log_psi_p).map(|(r, &l)| r.log_likelihood(l)).sum()
+}
+
 /// Replays the filter of every sequence of `data` (grouped, each starting with its prior): the
 /// log-likelihood of the truth under the posteriors, and their average NEES.
 fn replay(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
+    replay_with(data, |_, r| p as f64 * r.log_psi(theta))
+}
+
+/// [`replay`] with `ln Ψ^p` of measurement `i` given by `log_psi_p(i, &data[i])`.
+fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> (f64, f64) {
     const LN_2PI: f64 = 1.837_877_066_409_345_3;
     let (mut ll, mut nees, mut n) = (0.0, 0.0, 0usize);
     let mut filter: Option<ekf::Ekf> = None;
-    for r in data {
+    for (i, r) in data.iter().enumerate() {
         let Data::Replay { prior, view, z, truth, sensor } = &r.data else { continue };
         if let Some(prior) = prior {
             filter = Some((**prior).clone());
         }
         let Some(f) = filter.as_mut() else { continue };
-        let psi = (p as f64 * r.log_psi(theta)).exp();
+        let psi = log_psi_p(i, r).exp();
         if f.update(view, z, sensor, psi).is_err() {
             continue;
         }
@@ -413,6 +437,9 @@ pub struct Fit {
     /// Metric: the held-out average NIS with the starting and the fitted factors, and its interval.
     pub held_out_nis: Option<(f64, f64, (f64, f64))>,
     pub level: f64,
+    /// The fit's `ln Ψ` checked through an Evaluator ([`super::evaluate::check_with_evaluator`]),
+    /// when it was.
+    pub evaluator: Option<super::evaluate::EvaluatorCheck>,
 }
 
 /// How a fit is run.
@@ -637,6 +664,7 @@ pub fn fit_reduced(
         held_out_log_likelihood: held_ll,
         held_out_nis,
         level: options.level,
+        evaluator: None,
     })
 }
 
@@ -734,6 +762,9 @@ impl Fit {
             fit["held_out"]["average_nis_before"] = b.into();
             fit["held_out"]["average_nis_after"] = a.into();
             fit["held_out"]["average_nis_interval"] = serde_json::json!([lo, hi]);
+        }
+        if let Some(check) = &self.evaluator {
+            fit["evaluator"] = serde_json::to_value(check).expect("plain numbers and strings");
         }
         serde_json::json!({ "task": self.task.name(), "factors": self.factors_json(), "fit": fit })
     }

@@ -2,6 +2,7 @@
 //! writes, and the maximum-likelihood fit of the factor parameters to it (`fit`, MODEL.md
 //! "Calibrated factors").
 
+pub mod evaluate;
 pub mod fit;
 pub mod log;
 

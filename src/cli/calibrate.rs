@@ -5,10 +5,11 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use permap::Task;
 use permap::calibrate::{FitOptions, MeasurementLog, fit_log};
 use permap::sim::{ExperimentConfig, WorldKind};
+use permap::{BackendChoice, Task};
 
+use crate::cli::common::evaluator;
 use crate::cli::output;
 
 /// The power of Ψ a fit may choose.
@@ -80,6 +81,32 @@ pub struct CalibrateArgs {
     /// Where to write the fit (JSON: `task`, the `factors` block, `fit`).
     #[arg(long)]
     pub out: PathBuf,
+    /// The evaluator that checks the fit's ln Ψ at the start and at the optimum (the fit itself
+    /// reads each measurement's reduced geometry); `none` skips the check.
+    #[arg(long, value_enum, default_value_t = CheckBackend::Auto)]
+    pub backend: CheckBackend,
+}
+
+/// The evaluator that checks a fit's ln Ψ, or none.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CheckBackend {
+    Auto,
+    Gpu,
+    Cpu,
+    Reference,
+    None,
+}
+
+impl CheckBackend {
+    fn choice(self) -> Option<BackendChoice> {
+        match self {
+            CheckBackend::Auto => Some(BackendChoice::Auto),
+            CheckBackend::Gpu => Some(BackendChoice::Gpu),
+            CheckBackend::Cpu => Some(BackendChoice::Cpu),
+            CheckBackend::Reference => Some(BackendChoice::Reference),
+            CheckBackend::None => None,
+        }
+    }
 }
 
 /// `permap calibrate`.
@@ -116,10 +143,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         ObjectiveChoice::Truth => Some(Objective::SemanticTruth),
         ObjectiveChoice::Next => Some(Objective::SemanticNext),
     };
-    let fit = match objective {
+    let mut fit = match objective {
         None => fit_log(&log, args.task, &options)?,
         Some(o) => permap::calibrate::fit::fit_log_with(&log, args.task, o, &options)?,
     };
+    if let Some(choice) = args.backend.choice() {
+        let mut ev = evaluator(choice)?;
+        fit.evaluator = Some(permap::calibrate::evaluate::check_with_evaluator(&log, &fit, &mut ev)?);
+    }
     let text = serde_json::to_string_pretty(&fit.to_json())? + "\n";
     output::write_text(&args.out, &text)?;
     println!(
@@ -151,6 +182,26 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         println!(
             "  held-out average NIS: paper's factors {b:.3}, fitted {a:.3} ({:.0}% interval [{lo:.3}, {hi:.3}])",
             100.0 * fit.level
+        );
+    }
+    if let Some(c) = &fit.evaluator {
+        println!(
+            "  ln Ψ through the evaluator ({}): {} measurements in {} scenes, worst relative difference {:.1e} at the start \
+             and {:.1e} at the fit ({} and {} beyond 1e-4); log-likelihood at the fit {:.3} (reduced) / {:.3} (evaluator)",
+            c.path,
+            c.measurements,
+            c.scenes,
+            c.at_start.worst_rel_error,
+            c.at_fit.worst_rel_error,
+            c.at_start.beyond_tolerance,
+            c.at_fit.beyond_tolerance,
+            c.at_fit.log_likelihood.0,
+            c.at_fit.log_likelihood.1
+        );
+        println!(
+            "  time per ln Ψ(θ) of every measurement: reduced geometry {:.1} µs, evaluator {:.1} ms",
+            1e6 * c.seconds_reduced,
+            1e3 * c.seconds_evaluator
         );
     }
     println!("wrote {}", args.out.display());
