@@ -140,38 +140,66 @@ fn model_log(seed: u64, theta: &[f64; 5], p: u32) -> MeasurementLog {
     log
 }
 
+/// The smallest `t` with `P(X > t) ≤ alpha` for `X ~ Binomial(n, p)`.
+fn binomial_upper(n: usize, p: f64, alpha: f64) -> usize {
+    let mut pmf = (1.0 - p).powi(n as i32);
+    let mut cdf = pmf;
+    let mut t = 0;
+    while 1.0 - cdf > alpha && t < n {
+        pmf *= (n - t) as f64 / (t + 1) as f64 * p / (1.0 - p);
+        t += 1;
+        cdf += pmf;
+    }
+    t
+}
+
 #[test]
 fn the_fit_recovers_known_parameters() {
-    // Over several seeds, both powers: every true value lies in its 99% interval, and the families
-    // the runs meet often (occlusion, light) get intervals that the data close. (At 95% seed 11's
-    // light.width and redundancy.sigma fall outside theirs: the paper's parabola edge makes the
-    // likelihood jump in w, so the profiles are ragged and the intervals approximate; README.)
-    let cases =
-        [(11u64, [6.0, 4.0, 2.0, 2.0, 0.3], 1u32), (12, [2.0, 8.0, 1.5, 1.0, 0.5], 1), (13, [3.0, 2.0, 3.0, 3.0, 0.2], 2)];
-    for (seed, theta, p) in cases {
+    // Coverage of the 95% profile intervals: logs drawn from the model with known θ and p (three
+    // cases, both powers) over 8 seeds. A sound interval misses its true value with probability at
+    // most 5% (less where the data leave it open at a bound), so the misses of the 40 intervals
+    // are at most Binomial(40, 0.05), whose 0.999 quantile is the test's bound. The same fits with
+    // every closed interval halved around its estimate must exceed it (the count can fail), and
+    // the families the runs meet often (occlusion, light) must get intervals the data close.
+    const LEVEL: f64 = 0.95;
+    let cases = [([6.0, 4.0, 2.0, 2.0, 0.3], 1u32), ([2.0, 8.0, 1.5, 1.0, 0.5], 1), ([3.0, 2.0, 3.0, 3.0, 0.2], 2)];
+    let seeds: Vec<u64> = (11..19).collect();
+    let (mut misses, mut halved_misses, mut intervals) = (Vec::new(), 0, 0);
+    for (s, &seed) in seeds.iter().enumerate() {
+        let (theta, p) = cases[s % cases.len()];
         let log = model_log(seed, &theta, p);
         let powers = if p == 1 { [true, false] } else { [false, true] };
-        let options = FitOptions { level: 0.99, held_out: 0.0, seed, intervals: true, powers };
+        let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers };
         let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
         assert_eq!(f.factors.psi_power, p);
+        assert!(f.log_likelihood.1 >= f.log_likelihood.0);
         for (i, fitted) in f.parameters.iter().enumerate() {
             let (lo, hi) = fitted.interval;
-            assert!(
-                lo <= theta[i] && theta[i] <= hi,
-                "seed {seed}: {} = {} outside its interval [{lo}, {hi}] (fitted {})",
-                fitted.name,
-                theta[i],
-                fitted.value
-            );
-            assert!(lo <= fitted.value && fitted.value <= hi);
+            assert!(lo <= fitted.value && fitted.value <= hi, "seed {seed}: {fitted:?}");
+            intervals += 1;
+            if !(lo <= theta[i] && theta[i] <= hi) {
+                misses
+                    .push(format!("seed {seed}: {} = {} outside [{lo}, {hi}] (fitted {})", fitted.name, theta[i], fitted.value));
+            }
+            let half = |end: f64, open: bool| if open { end } else { fitted.value + 0.5 * (end - fitted.value) };
+            let (hlo, hhi) = (half(lo, fitted.at_bound.0), half(hi, fitted.at_bound.1));
+            halved_misses += usize::from(!(hlo <= theta[i] && theta[i] <= hhi));
         }
         for i in [0, 1] {
             let fitted = &f.parameters[i];
             assert!(!fitted.at_bound.0 || !fitted.at_bound.1, "seed {seed}: {} is not identified", fitted.name);
             assert!(fitted.interval.1 - fitted.interval.0 < 0.8 * (fit::BOUNDS[i].1 - fit::BOUNDS[i].0));
         }
-        assert!(f.log_likelihood.1 >= f.log_likelihood.0);
     }
+    let bound = binomial_upper(intervals, 1.0 - LEVEL, 1e-3);
+    println!("{} of {intervals} intervals miss (bound {bound}); halved: {halved_misses}\n{}", misses.len(), misses.join("\n"));
+    assert!(
+        misses.len() <= bound,
+        "{} of {intervals} 95% intervals miss (at most {bound}):\n{}",
+        misses.len(),
+        misses.join("\n")
+    );
+    assert!(halved_misses > bound, "halved intervals miss only {halved_misses} times: the count cannot tell");
 }
 
 #[test]
