@@ -171,7 +171,7 @@ fn the_fit_recovers_known_parameters() {
         let powers = if p == 1 { [true, false] } else { [false, true] };
         let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers };
         let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
-        assert_eq!(f.factors.psi_power, p);
+        assert_eq!((f.factors.psi_power, f.held_out, f.train), (p, 0, log.measurements.len()));
         assert!(f.log_likelihood.1 >= f.log_likelihood.0);
         for (i, fitted) in f.parameters.iter().enumerate() {
             let (lo, hi) = fitted.interval;

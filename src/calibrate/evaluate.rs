@@ -95,11 +95,16 @@ pub fn check_with_evaluator(log: &MeasurementLog, fit: &Fit, ev: &mut Evaluator)
         let got = evaluator_log_psi(log, &data, t, p, ev)?;
         evaluator_seconds += clock.elapsed().as_secs_f64() / 2.0;
         let want: Vec<f64> = data.iter().map(|r| p as f64 * r.log_psi(t)).collect();
-        let rel: Vec<f64> = got.iter().zip(&want).map(|(g, w)| (g - w).abs() / w.abs().max(1.0)).collect();
+        // A NaN from either side counts as the largest difference.
+        let rel: Vec<f64> = got
+            .iter()
+            .zip(&want)
+            .map(|(g, w)| Some((g - w).abs() / w.abs().max(1.0)).filter(|e| !e.is_nan()).unwrap_or(f64::INFINITY))
+            .collect();
         Ok(Agreement {
             log_likelihood: (fit::log_likelihood_given(&data, &want), fit::log_likelihood_given(&data, &got)),
             worst_rel_error: rel.iter().copied().fold(0.0, f64::max),
-            beyond_tolerance: rel.iter().filter(|&&e| !(e <= TOLERANCE)).count(),
+            beyond_tolerance: rel.iter().filter(|&&e| e > TOLERANCE).count(),
         })
     };
     let at_start = agree(&start, 1, ev)?;

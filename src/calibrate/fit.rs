@@ -660,7 +660,8 @@ pub fn factors_with(like: &FactorConfig, theta: &[f64; 5], p: u32) -> FactorConf
 }
 
 /// Splits `data` into (training, held out) by `(run, target)` group, `share` of the groups held out
-/// (at least one when there are two or more), chosen by a seeded hash.
+/// (at least one when `share > 0` and there are two or more; none when `share` is 0), chosen by a
+/// seeded hash.
 pub fn split(data: Vec<Reduced>, share: f64, seed: u64) -> (Vec<Reduced>, Vec<Reduced>) {
     let hash = |g: &(String, usize)| {
         let mut h = mix_seed(seed, &[0x484f_4c44, g.1 as u64]);
@@ -672,7 +673,11 @@ pub fn split(data: Vec<Reduced>, share: f64, seed: u64) -> (Vec<Reduced>, Vec<Re
     let mut groups: Vec<(u64, (String, usize))> = data.iter().map(|r| (hash(&r.group), r.group.clone())).collect();
     groups.sort();
     groups.dedup();
-    let n_out = if groups.len() >= 2 { ((groups.len() as f64 * share).round() as usize).clamp(1, groups.len() - 1) } else { 0 };
+    let n_out = if share > 0.0 && groups.len() >= 2 {
+        ((groups.len() as f64 * share).round() as usize).clamp(1, groups.len() - 1)
+    } else {
+        0
+    };
     let out: std::collections::HashSet<(String, usize)> = groups.into_iter().take(n_out).map(|(_, g)| g).collect();
     data.into_iter().partition(|r| !out.contains(&r.group))
 }
