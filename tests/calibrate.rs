@@ -56,6 +56,9 @@ fn a_hand_written_log_reads() {
     assert_eq!(m.z, Observation::RangeBearing { range: 4.1, bearing: 0.02, elevation: 0.0 });
     assert_eq!(m.truth, Some(Truth::Position(permap::Vec3::new(5.1, 5.0, 0.0))));
     assert_eq!(m.scene.occluders.len(), 1);
+    // A range below 0 (Gaussian noise close to a target: the simulator writes such) reads too.
+    let log = read(&with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":-0.02"))).unwrap();
+    assert!(matches!(log.measurements[0].z, Observation::RangeBearing { range, .. } if range == -0.02));
 }
 
 fn log_error(text: &str) -> (usize, String, String) {
@@ -79,7 +82,7 @@ fn bad_logs_name_the_line_and_the_field() {
         (with_measurement("not json"), 3, "(line)"),
         (with_measurement(&GOOD.replace("\"scene\":\"s0\"", "\"scene\":\"s9\"")), 3, "scene"),
         (with_measurement(&GOOD.replace("\"step\":1", "\"step\":1,\"stpe\":2")), 3, "stpe"),
-        (with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":-1")), 3, "z.range"),
+        (with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":\"far\"")), 3, "z.range"),
         (with_measurement(&GOOD.replace("\"range\":4.1,", "")), 3, "z.range"),
         (with_measurement(&GOOD.replace("[[0.25,0],[0,0.25]]},\"z\"", "[[0.25,1],[1,0.25]]},\"z\"")), 3, "estimate.covariance"),
         (with_measurement(&GOOD.replace("\"target\":0", "\"target\":3")), 3, "target"),

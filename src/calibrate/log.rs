@@ -380,10 +380,8 @@ impl RawMeasurement {
                 if d == 2 && self.z.elevation.is_some() {
                     return bad("z.elevation", "is given in a 2D scene");
                 }
+                // Any finite range: a Gaussian range noise may draw one below 0 (the simulator's does).
                 let range = finite("z.range", self.z.range)?;
-                if range < 0.0 {
-                    return bad("z.range", format!("is {range}; expected a range >= 0"));
-                }
                 let z = Observation::RangeBearing { range, bearing: finite("z.bearing", self.z.bearing)?, elevation };
                 let truth = match self.truth {
                     None => None,
