@@ -920,3 +920,33 @@ pub fn parse_factors(text: &str, source_name: &str) -> Result<(Option<Task>, Fac
     let scene = crate::scene::Scene::from_json_str(&scene.to_string(), source_name)?;
     Ok((task, scene.factors))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::ExperimentConfig;
+    use crate::vocab::BackendChoice;
+
+    #[test]
+    fn the_width_scan_finds_the_best_width_on_a_fine_grid() {
+        // At several θ and both powers, no width of a fine grid (nor the bounds) beats the scan's,
+        // and the scan's maximum is the likelihood at the width it returns.
+        let config = ExperimentConfig { steps: 20, plots: false, backend: BackendChoice::Cpu, ..ExperimentConfig::default() };
+        let log = crate::sim::training_log(&config, Task::Metric, 2, 5).unwrap();
+        let data = reduce(&log, Task::Metric, Objective::MetricErrors).unwrap();
+        assert!(exact_width(&data));
+        let (lo, hi) = BOUNDS[LIGHT_WIDTH];
+        for (theta, p) in [(paper_theta(), 1), ([6.0, 4.0, 2.0, 2.0, 0.3], 2), ([1.0, 9.0, 0.5, 0.0, 1.0], 1)] {
+            let (w, l) = best_light_width(&data, &theta, p);
+            assert!((lo..=hi).contains(&w));
+            let mut t = theta;
+            t[LIGHT_WIDTH] = w;
+            assert!((log_likelihood(&data, &t, p) - l).abs() < 1e-9);
+            for k in 0..=2000 {
+                t[LIGHT_WIDTH] = lo + (hi - lo) * (k as f64 / 2000.0).powi(2);
+                let other = log_likelihood(&data, &t, p);
+                assert!(other <= l + 1e-9, "θ {theta:?}: w = {} gives {other} > {l} at the scan's w = {w}", t[LIGHT_WIDTH]);
+            }
+        }
+    }
+}
