@@ -37,10 +37,11 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
     let redundancy_log = marked_redundancy_log_psi8(qa, qb, at);
     var k = 0u;
     loop {
+        // ln Psi^p: the scene's psi_power scales each target's ln Psi (MODEL.md).
         let v = marked_target_log_psi8(qa, qb, k, at, redundancy_log);
         // Rows c .. c + 7 of the chunk's output.
-        store_points(c, params.n_targets, k, v.a);
-        store_points(c + 4u, params.n_targets, k, v.b);
+        store_points(c, params.n_targets, k, v.a * params.psi_power);
+        store_points(c + 4u, params.n_targets, k, v.b * params.psi_power);
         continuing {
             k = k + 1u;
             break if k >= params.n_targets;
@@ -49,8 +50,8 @@ fn psi_candidates(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocatio
 }
 
 // The visibility factor of every listed pair: word params.mask_offset + i of the side input is
-// pair i's place in the output (row * n_targets + target), params.n_items the pairs. ln f_v is
-// added to the ln Psi output (params.vis_offset = 0), or h written from params.vis_offset on (the
+// pair i's place in the output (row * n_targets + target), params.n_items the pairs. p ln f_v is
+// added to the ln Psi^p output (params.vis_offset = 0), or h written from params.vis_offset on (the
 // utility's, in a region cleared before).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn visibility_pairs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) local: u32) {
@@ -64,6 +65,6 @@ fn visibility_pairs(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocat
     if (params.vis_offset != 0u) {
         output[params.vis_offset + at] = h;
     } else if (h > 0.0) {
-        output[at] = output[at] + log(1.0 + map_params.delta * h);
+        output[at] = output[at] + params.psi_power * log(1.0 + map_params.delta * h);
     }
 }

@@ -56,6 +56,9 @@ fn a_hand_written_log_reads() {
     assert_eq!(m.z, Observation::RangeBearing { range: 4.1, bearing: 0.02, elevation: 0.0 });
     assert_eq!(m.truth, Some(Truth::Position(permap::Vec3::new(5.1, 5.0, 0.0))));
     assert_eq!(m.scene.occluders.len(), 1);
+    // A range below 0 (Gaussian noise close to a target: the simulator writes such) reads too.
+    let log = read(&with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":-0.02"))).unwrap();
+    assert!(matches!(log.measurements[0].z, Observation::RangeBearing { range, .. } if range == -0.02));
 }
 
 fn log_error(text: &str) -> (usize, String, String) {
@@ -79,7 +82,7 @@ fn bad_logs_name_the_line_and_the_field() {
         (with_measurement("not json"), 3, "(line)"),
         (with_measurement(&GOOD.replace("\"scene\":\"s0\"", "\"scene\":\"s9\"")), 3, "scene"),
         (with_measurement(&GOOD.replace("\"step\":1", "\"step\":1,\"stpe\":2")), 3, "stpe"),
-        (with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":-1")), 3, "z.range"),
+        (with_measurement(&GOOD.replace("\"range\":4.1", "\"range\":\"far\"")), 3, "z.range"),
         (with_measurement(&GOOD.replace("\"range\":4.1,", "")), 3, "z.range"),
         (with_measurement(&GOOD.replace("[[0.25,0],[0,0.25]]},\"z\"", "[[0.25,1],[1,0.25]]},\"z\"")), 3, "estimate.covariance"),
         (with_measurement(&GOOD.replace("\"target\":0", "\"target\":3")), 3, "target"),
@@ -140,38 +143,66 @@ fn model_log(seed: u64, theta: &[f64; 5], p: u32) -> MeasurementLog {
     log
 }
 
+/// The smallest `t` with `P(X > t) ≤ alpha` for `X ~ Binomial(n, p)`.
+fn binomial_upper(n: usize, p: f64, alpha: f64) -> usize {
+    let mut pmf = (1.0 - p).powi(n as i32);
+    let mut cdf = pmf;
+    let mut t = 0;
+    while 1.0 - cdf > alpha && t < n {
+        pmf *= (n - t) as f64 / (t + 1) as f64 * p / (1.0 - p);
+        t += 1;
+        cdf += pmf;
+    }
+    t
+}
+
 #[test]
 fn the_fit_recovers_known_parameters() {
-    // Over several seeds, both powers: every true value lies in its 99% interval, and the families
-    // the runs meet often (occlusion, light) get intervals that the data close. (At 95% seed 11's
-    // light.width and redundancy.sigma fall outside theirs: the paper's parabola edge makes the
-    // likelihood jump in w, so the profiles are ragged and the intervals approximate; README.)
-    let cases =
-        [(11u64, [6.0, 4.0, 2.0, 2.0, 0.3], 1u32), (12, [2.0, 8.0, 1.5, 1.0, 0.5], 1), (13, [3.0, 2.0, 3.0, 3.0, 0.2], 2)];
-    for (seed, theta, p) in cases {
+    // Coverage of the 95% profile intervals: logs drawn from the model with known θ and p (three
+    // cases, both powers) over 8 seeds. A sound interval misses its true value with probability at
+    // most 5% (less where the data leave it open at a bound), so the misses of the 40 intervals
+    // are at most Binomial(40, 0.05), whose 0.999 quantile is the test's bound. The same fits with
+    // every closed interval halved around its estimate must exceed it (the count can fail), and
+    // the families the runs meet often (occlusion, light) must get intervals the data close.
+    const LEVEL: f64 = 0.95;
+    let cases = [([6.0, 4.0, 2.0, 2.0, 0.3], 1u32), ([2.0, 8.0, 1.5, 1.0, 0.5], 1), ([3.0, 2.0, 3.0, 3.0, 0.2], 2)];
+    let seeds: Vec<u64> = (11..19).collect();
+    let (mut misses, mut halved_misses, mut intervals) = (Vec::new(), 0, 0);
+    for (s, &seed) in seeds.iter().enumerate() {
+        let (theta, p) = cases[s % cases.len()];
         let log = model_log(seed, &theta, p);
         let powers = if p == 1 { [true, false] } else { [false, true] };
-        let options = FitOptions { level: 0.99, held_out: 0.0, seed, intervals: true, powers };
+        let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers };
         let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
-        assert_eq!(f.factors.psi_power, p);
+        assert_eq!((f.factors.psi_power, f.held_out, f.train), (p, 0, log.measurements.len()));
+        assert!(f.log_likelihood.1 >= f.log_likelihood.0);
         for (i, fitted) in f.parameters.iter().enumerate() {
             let (lo, hi) = fitted.interval;
-            assert!(
-                lo <= theta[i] && theta[i] <= hi,
-                "seed {seed}: {} = {} outside its interval [{lo}, {hi}] (fitted {})",
-                fitted.name,
-                theta[i],
-                fitted.value
-            );
-            assert!(lo <= fitted.value && fitted.value <= hi);
+            assert!(lo <= fitted.value && fitted.value <= hi, "seed {seed}: {fitted:?}");
+            intervals += 1;
+            if !(lo <= theta[i] && theta[i] <= hi) {
+                misses
+                    .push(format!("seed {seed}: {} = {} outside [{lo}, {hi}] (fitted {})", fitted.name, theta[i], fitted.value));
+            }
+            let half = |end: f64, open: bool| if open { end } else { fitted.value + 0.5 * (end - fitted.value) };
+            let (hlo, hhi) = (half(lo, fitted.at_bound.0), half(hi, fitted.at_bound.1));
+            halved_misses += usize::from(!(hlo <= theta[i] && theta[i] <= hhi));
         }
         for i in [0, 1] {
             let fitted = &f.parameters[i];
             assert!(!fitted.at_bound.0 || !fitted.at_bound.1, "seed {seed}: {} is not identified", fitted.name);
             assert!(fitted.interval.1 - fitted.interval.0 < 0.8 * (fit::BOUNDS[i].1 - fit::BOUNDS[i].0));
         }
-        assert!(f.log_likelihood.1 >= f.log_likelihood.0);
     }
+    let bound = binomial_upper(intervals, 1.0 - LEVEL, 1e-3);
+    println!("{} of {intervals} intervals miss (bound {bound}); halved: {halved_misses}\n{}", misses.len(), misses.join("\n"));
+    assert!(
+        misses.len() <= bound,
+        "{} of {intervals} 95% intervals miss (at most {bound}):\n{}",
+        misses.len(),
+        misses.join("\n")
+    );
+    assert!(halved_misses > bound, "halved intervals miss only {halved_misses} times: the count cannot tell");
 }
 
 #[test]
@@ -267,7 +298,7 @@ fn the_cli_calibrates_and_its_factors_run_a_scene_and_an_experiment() {
     assert!(text.contains("light.delta") && text.contains("held-out average NIS"), "{text}");
     let fitted: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(fitted["task"], "metric");
-    for key in ["log_likelihood", "parameters", "held_out", "psi_power"] {
+    for key in ["log_likelihood", "parameters", "held_out", "psi_power", "evaluator"] {
         assert!(!fitted["fit"][key].is_null(), "{key}");
     }
     // The block pasted into a scene is accepted by permap eval.
@@ -313,4 +344,35 @@ fn the_fits_reduced_geometry_gives_the_models_psi() {
             assert!((r.log_psi(&theta) - want).abs() < 1e-12, "{} vs {want}", r.log_psi(&theta));
         }
     }
+}
+
+#[test]
+fn the_fits_psi_through_the_evaluator_matches_the_reduced_geometry() {
+    // The fit's ln Ψ^p of every measurement through the fast CPU path (and the GPU where the
+    // tests have one), at the start and at the optimum, equals the reduced geometry's to MODEL.md's
+    // tolerance; a different θ does not.
+    let log = model_log(5, &[4.0, 3.0, 2.0, 2.0, 0.3], 2);
+    let options = FitOptions { intervals: false, powers: [false, true], ..Default::default() };
+    let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
+    let mut evs = vec![Evaluator::new(BackendChoice::Cpu).unwrap()];
+    if let Some(g) = common::gpu::gpu_evaluator_with("the fit through the GPU", common::gpu::test_options()) {
+        evs.push(g);
+    }
+    for mut ev in evs {
+        let c = permap::calibrate::evaluate::check_with_evaluator(&log, &f, &mut ev).unwrap();
+        assert_eq!(c.measurements, log.measurements.len());
+        assert!(c.scenes > 1 && c.scenes < c.measurements, "{} scenes", c.scenes);
+        for a in [&c.at_start, &c.at_fit] {
+            assert_eq!(a.beyond_tolerance, 0, "{}: {a:?}", c.path);
+            assert!((a.log_likelihood.0 - a.log_likelihood.1).abs() < 1e-3 * a.log_likelihood.0.abs().max(1.0), "{a:?}");
+        }
+        assert!(c.seconds_reduced > 0.0 && c.seconds_evaluator > 0.0);
+        let data = fit::reduce(&log, Task::Metric, f.objective).unwrap();
+        let other = permap::calibrate::evaluate::evaluator_log_psi(&log, &data, &[1.0, 1.0, 1.0, 1.0, 1.0], 2, &mut ev).unwrap();
+        let theta = fit::theta_of(&f.factors);
+        let differ = data.iter().zip(&other).filter(|(r, o)| (2.0 * r.log_psi(&theta) - **o).abs() > 1e-3).count();
+        assert!(differ > data.len() / 10, "another θ gives another ln Ψ on only {differ} measurements");
+    }
+    let json = f.to_json();
+    assert!(json["fit"].get("evaluator").is_none(), "no check, no key");
 }

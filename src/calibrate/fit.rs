@@ -79,6 +79,8 @@ pub struct Reduced {
     data: Data,
     /// The hold-out group: `(run, target)`.
     group: (String, usize),
+    /// The measurement's index in the log's `measurements`.
+    source: usize,
 }
 
 #[derive(Clone, Debug)]
@@ -114,6 +116,11 @@ fn parabola_log(a: f64, c2: f64, w: f64, delta: f64, profile: Profile) -> f64 {
 }
 
 impl Reduced {
+    /// The measurement's index in the log's `measurements`.
+    pub fn source(&self) -> usize {
+        self.source
+    }
+
     /// `ln Ψ(θ)` before the power, with every family on.
     pub fn log_psi(&self, theta: &[f64; 5]) -> f64 {
         let [d_o, d_l, w_l, d_p, s_p] = *theta;
@@ -234,7 +241,8 @@ fn geometry(m: &LogMeasurement) -> Geometry {
 /// objective needs are left out; [`Objective::SemanticNext`] scores a measurement by the next one
 /// of its target in its run, in log order).
 pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<Vec<Reduced>> {
-    let mine: Vec<&LogMeasurement> = log.measurements.iter().filter(|m| m.task == task).collect();
+    let (sources, mine): (Vec<usize>, Vec<&LogMeasurement>) =
+        log.measurements.iter().enumerate().filter(|(_, m)| m.task == task).unzip();
     let mut next_label: Vec<Option<usize>> = vec![None; mine.len()];
     if objective == Objective::SemanticNext {
         let mut last: std::collections::HashMap<(&str, usize), usize> = std::collections::HashMap::new();
@@ -322,6 +330,7 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
             profile: m.scene.factors.profile,
             data,
             group: (m.run.clone(), m.target),
+            source: sources[i],
         });
     }
     if objective == Objective::MetricFilter {
@@ -349,19 +358,34 @@ pub fn log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
     data.iter().map(|r| r.log_likelihood(p as f64 * r.log_psi(theta))).sum()
 }
 
+/// The summed log-likelihood of `data` given each measurement's `ln Ψ^p` (`log_psi_p[i]` of
+/// `data[i]`), however it was computed.
+pub fn log_likelihood_given(data: &[Reduced], log_psi_p: &[f64]) -> f64 {
+    assert_eq!(data.len(), log_psi_p.len(), "one ln Ψ^p a measurement");
+    if matches!(data.first().map(|r| &r.data), Some(Data::Replay { .. })) {
+        return replay_with(data, |i, _| log_psi_p[i]).0;
+    }
+    data.iter().zip(log_psi_p).map(|(r, &l)| r.log_likelihood(l)).sum()
+}
+
 /// Replays the filter of every sequence of `data` (grouped, each starting with its prior): the
 /// log-likelihood of the truth under the posteriors, and their average NEES.
 fn replay(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
+    replay_with(data, |_, r| p as f64 * r.log_psi(theta))
+}
+
+/// [`replay`] with `ln Ψ^p` of measurement `i` given by `log_psi_p(i, &data[i])`.
+fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> (f64, f64) {
     const LN_2PI: f64 = 1.837_877_066_409_345_3;
     let (mut ll, mut nees, mut n) = (0.0, 0.0, 0usize);
     let mut filter: Option<ekf::Ekf> = None;
-    for r in data {
+    for (i, r) in data.iter().enumerate() {
         let Data::Replay { prior, view, z, truth, sensor } = &r.data else { continue };
         if let Some(prior) = prior {
             filter = Some((**prior).clone());
         }
         let Some(f) = filter.as_mut() else { continue };
-        let psi = (p as f64 * r.log_psi(theta)).exp();
+        let psi = log_psi_p(i, r).exp();
         if f.update(view, z, sensor, psi).is_err() {
             continue;
         }
@@ -413,6 +437,9 @@ pub struct Fit {
     /// Metric: the held-out average NIS with the starting and the fitted factors, and its interval.
     pub held_out_nis: Option<(f64, f64, (f64, f64))>,
     pub level: f64,
+    /// The fit's `ln Ψ` checked through an Evaluator ([`super::evaluate::check_with_evaluator`]),
+    /// when it was.
+    pub evaluator: Option<super::evaluate::EvaluatorCheck>,
 }
 
 /// How a fit is run.
@@ -473,7 +500,109 @@ impl CostFunction for Cost<'_> {
 }
 
 /// Maximises the likelihood over the `free` parameters from `start`; returns θ and the maximum.
+/// Where light.width is searched exactly ([`exact_width`]), by coordinate ascent: Nelder–Mead over
+/// the other free parameters, then the best width for them, until a round no longer improves.
 fn maximise(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
+    if !(free.contains(&LIGHT_WIDTH) && exact_width(data)) {
+        return nelder_mead(data, p, start, free, iters);
+    }
+    let others: Vec<usize> = free.iter().copied().filter(|&i| i != LIGHT_WIDTH).collect();
+    let mut theta = start;
+    theta[LIGHT_WIDTH] = best_light_width(data, &theta, p).0;
+    let mut best = f64::NEG_INFINITY;
+    for _ in 0..8 {
+        let (mut t, l) = nelder_mead(data, p, theta, &others, iters)?;
+        let (w, lw) = best_light_width(data, &t, p);
+        let l = if lw >= l {
+            t[LIGHT_WIDTH] = w;
+            lw
+        } else {
+            l
+        };
+        let improved = l > best + 1e-6;
+        if l > best {
+            (theta, best) = (t, l);
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok((theta, best))
+}
+
+/// The index of light.width in θ.
+const LIGHT_WIDTH: usize = 2;
+
+/// Whether light.width is searched exactly ([`best_light_width`]) rather than by Nelder–Mead: with
+/// the paper's profile the factor inside a parabola does not depend on `w`, which only moves
+/// measurements in and out, so the likelihood is a step function of `w` (flat between steps, which
+/// Nelder–Mead cannot climb). Each measurement's term must be its own (not a replayed filter's).
+fn exact_width(data: &[Reduced]) -> bool {
+    !data.is_empty() && data.iter().all(|r| r.profile == Profile::Paper && !matches!(r.data, Data::Replay { .. }))
+}
+
+/// The light.width that maximises the likelihood with the rest of `theta` fixed (paper profile), and
+/// that maximum: the likelihood steps where `w = √(c²/a)` of some light parabola, so a scan over
+/// those steps in order, adding one measurement's factor at a time, finds the best; its middle is
+/// returned (the lowest such step on ties).
+fn best_light_width(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
+    let (lo, hi) = BOUNDS[LIGHT_WIDTH];
+    let pw = p as f64;
+    // Each measurement's ln Ψ with only the parabolas inside at the lower bound, and the steps
+    // `(w, measurement, ln f)` where one more comes inside (c²/w² < a  <=>  w > √(c²/a)).
+    let mut no_light = *theta;
+    no_light[1] = 0.0;
+    let mut current = Vec::with_capacity(data.len());
+    let mut steps: Vec<(f64, usize, f64)> = Vec::new();
+    for (i, r) in data.iter().enumerate() {
+        let mut l = r.log_psi(&no_light);
+        for &(a, c2) in r.light.iter().filter(|(a, _)| *a > 0.0) {
+            let term = (theta[1] * (-c2 / a).exp()).ln_1p();
+            let at = (c2 / a).sqrt();
+            if at < lo {
+                l += term;
+            } else if at < hi {
+                steps.push((at, i, term));
+            }
+        }
+        current.push(l);
+    }
+    steps.sort_by(|x, y| x.0.total_cmp(&y.0));
+    // The total as (terms that are not finite, the sum of the finite ones): fewer non-finite first.
+    let mut terms: Vec<f64> = data.iter().zip(&current).map(|(r, &l)| r.log_likelihood(pw * l)).collect();
+    let mut bad = terms.iter().filter(|t| !t.is_finite()).count();
+    let mut sum: f64 = terms.iter().filter(|t| t.is_finite()).sum();
+    let mut best = (bad, sum, lo, steps.first().map_or(hi, |s| s.0));
+    let mut k = 0;
+    while k < steps.len() {
+        let w = steps[k].0;
+        while k < steps.len() && steps[k].0 == w {
+            let (_, i, term) = steps[k];
+            current[i] += term;
+            let new = data[i].log_likelihood(pw * current[i]);
+            for (t, sign) in [(terms[i], -1.0), (new, 1.0)] {
+                if t.is_finite() {
+                    sum += sign * t;
+                } else if sign < 0.0 {
+                    bad -= 1;
+                } else {
+                    bad += 1;
+                }
+            }
+            terms[i] = new;
+            k += 1;
+        }
+        if bad < best.0 || bad == best.0 && sum > best.1 {
+            best = (bad, sum, w, steps.get(k).map_or(hi, |s| s.0));
+        }
+    }
+    let mut t = *theta;
+    t[LIGHT_WIDTH] = 0.5 * (best.2 + best.3);
+    (t[LIGHT_WIDTH], log_likelihood(data, &t, p))
+}
+
+/// Nelder–Mead over the `free` parameters from `start`, restarted while it improves.
+fn nelder_mead(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
     let cost = Cost { data, p, base: start, free: free.to_vec() };
     if free.is_empty() {
         return Ok((start, log_likelihood(data, &start, p)));
@@ -531,7 +660,8 @@ pub fn factors_with(like: &FactorConfig, theta: &[f64; 5], p: u32) -> FactorConf
 }
 
 /// Splits `data` into (training, held out) by `(run, target)` group, `share` of the groups held out
-/// (at least one when there are two or more), chosen by a seeded hash.
+/// (at least one when `share > 0` and there are two or more; none when `share` is 0), chosen by a
+/// seeded hash.
 pub fn split(data: Vec<Reduced>, share: f64, seed: u64) -> (Vec<Reduced>, Vec<Reduced>) {
     let hash = |g: &(String, usize)| {
         let mut h = mix_seed(seed, &[0x484f_4c44, g.1 as u64]);
@@ -543,7 +673,11 @@ pub fn split(data: Vec<Reduced>, share: f64, seed: u64) -> (Vec<Reduced>, Vec<Re
     let mut groups: Vec<(u64, (String, usize))> = data.iter().map(|r| (hash(&r.group), r.group.clone())).collect();
     groups.sort();
     groups.dedup();
-    let n_out = if groups.len() >= 2 { ((groups.len() as f64 * share).round() as usize).clamp(1, groups.len() - 1) } else { 0 };
+    let n_out = if share > 0.0 && groups.len() >= 2 {
+        ((groups.len() as f64 * share).round() as usize).clamp(1, groups.len() - 1)
+    } else {
+        0
+    };
     let out: std::collections::HashSet<(String, usize)> = groups.into_iter().take(n_out).map(|(_, g)| g).collect();
     data.into_iter().partition(|r| !out.contains(&r.group))
 }
@@ -637,6 +771,7 @@ pub fn fit_reduced(
         held_out_log_likelihood: held_ll,
         held_out_nis,
         level: options.level,
+        evaluator: None,
     })
 }
 
@@ -735,6 +870,9 @@ impl Fit {
             fit["held_out"]["average_nis_after"] = a.into();
             fit["held_out"]["average_nis_interval"] = serde_json::json!([lo, hi]);
         }
+        if let Some(check) = &self.evaluator {
+            fit["evaluator"] = serde_json::to_value(check).expect("plain numbers and strings");
+        }
         serde_json::json!({ "task": self.task.name(), "factors": self.factors_json(), "fit": fit })
     }
 }
@@ -781,4 +919,34 @@ pub fn parse_factors(text: &str, source_name: &str) -> Result<(Option<Task>, Fac
     let scene = serde_json::json!({ "dims": 2, "targets": [{ "position": [0.0, 0.0], "radius": 0.25 }], "factors": block });
     let scene = crate::scene::Scene::from_json_str(&scene.to_string(), source_name)?;
     Ok((task, scene.factors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::ExperimentConfig;
+    use crate::vocab::BackendChoice;
+
+    #[test]
+    fn the_width_scan_finds_the_best_width_on_a_fine_grid() {
+        // At several θ and both powers, no width of a fine grid (nor the bounds) beats the scan's,
+        // and the scan's maximum is the likelihood at the width it returns.
+        let config = ExperimentConfig { steps: 20, plots: false, backend: BackendChoice::Cpu, ..ExperimentConfig::default() };
+        let log = crate::sim::training_log(&config, Task::Metric, 2, 5).unwrap();
+        let data = reduce(&log, Task::Metric, Objective::MetricErrors).unwrap();
+        assert!(exact_width(&data));
+        let (lo, hi) = BOUNDS[LIGHT_WIDTH];
+        for (theta, p) in [(paper_theta(), 1), ([6.0, 4.0, 2.0, 2.0, 0.3], 2), ([1.0, 9.0, 0.5, 0.0, 1.0], 1)] {
+            let (w, l) = best_light_width(&data, &theta, p);
+            assert!((lo..=hi).contains(&w));
+            let mut t = theta;
+            t[LIGHT_WIDTH] = w;
+            assert!((log_likelihood(&data, &t, p) - l).abs() < 1e-9);
+            for k in 0..=2000 {
+                t[LIGHT_WIDTH] = lo + (hi - lo) * (k as f64 / 2000.0).powi(2);
+                let other = log_likelihood(&data, &t, p);
+                assert!(other <= l + 1e-9, "θ {theta:?}: w = {} gives {other} > {l} at the scan's w = {w}", t[LIGHT_WIDTH]);
+            }
+        }
+    }
 }
