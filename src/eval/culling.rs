@@ -92,22 +92,10 @@ pub struct ReachMasks {
 }
 
 impl ReachMasks {
-    /// The most loop iterations an invocation spends visiting its group's masks: a word each and
-    /// a factor each marked bit, over every target and the poses (an upper bound).
-    pub fn most_visits(&self) -> usize {
-        if self.stride == 0 {
-            return 0;
-        }
-        self.words
-            .chunks(self.stride)
-            .map(|g| g.len() + g.iter().map(|w| w.count_ones() as usize).sum::<usize>())
-            .max()
-            .unwrap_or(0)
-    }
-
-    /// The most loop iterations an invocation of `points` points spends on its group's masks
-    /// ([`ReachMasks::most_visits`]) and on the visibility rays to the targets in range, at most
-    /// `pair_iterations` a (point, target) pair (an upper bound).
+    /// The most loop iterations an invocation of `points` points spends on its group's masks (a
+    /// word each and a factor each marked bit, over every target and the poses) and on the
+    /// visibility rays to the targets in range, at most `pair_iterations` a (point, target) pair
+    /// (an upper bound).
     pub fn most_iterations(&self, points: u64, pair_iterations: u64) -> u64 {
         let visits = |g: &[u32]| (g.len() + g.iter().map(|w| w.count_ones() as usize).sum::<usize>()) as u64;
         if self.stride == 0 {
