@@ -77,7 +77,7 @@ if command -v cargo >/dev/null; then
     timeout "$(left 240)" cargo build --release --bins || { echo "FAIL: release build"; exit 1; }
     BIN=target/release/permap
     TESTS=""
-    for t in gpu_equivalence splitting culling; do
+    for t in gpu_equivalence splitting culling visibility; do
         exe=$(timeout "$(left 240)" cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
             | grep -o "\"executable\":\"[^\"]*/deps/$t-[^\"]*\"" | tail -1 | cut -d'"' -f4)
         if [ -n "$exe" ]; then TESTS="$TESTS $exe"; else echo "FAIL: no test binary for $t"; status=1; fi
@@ -86,7 +86,7 @@ else
     echo "no cargo: using the prebuilt release binaries in .gl/bin/"
     BIN=.gl/bin/permap
     TESTS=""
-    for t in gpu_equivalence splitting culling; do
+    for t in gpu_equivalence splitting culling visibility; do
         if [ -x ".gl/bin/$t" ]; then TESTS="$TESTS .gl/bin/$t"; else echo "FAIL: no .gl/bin/$t"; status=1; fi
     done
 fi
@@ -105,7 +105,11 @@ step "permap verify --backend gpu (32 scenes: every dimension, profile and ablat
 timeout "$(left 60)" "$BIN" verify --backend gpu --scenes 32 --seed 1 || status=1
 
 step "permap bench (GPU, fast CPU and reference paths)"
-timeout "$(left 200)" "$BIN" bench --json "$RESULTS/bench.json" --repeats 5 || status=1
+timeout "$(left 170)" "$BIN" bench --json "$RESULTS/bench.json" --repeats 5 || status=1
+
+step "permap bench, the maps workload (issue 13: 10^6 candidates, 10 targets, K = 8)"
+timeout "$(left 60)" "$BIN" bench --workloads maps-psi,maps-utility --sizes 1000000 --repeats 5 --paths cpu,gpu \
+    --json "$RESULTS/bench-maps.json" || status=1
 
 step "done, status $status"
 exit $status

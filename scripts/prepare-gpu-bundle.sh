@@ -11,7 +11,7 @@ apt-get $o update -qq
 (cd .gl && apt-get $o download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2)
 cargo build --release --bins
 cp target/release/permap .gl/bin/
-for t in gpu_equivalence splitting culling; do
+for t in gpu_equivalence splitting culling visibility; do
     exe=$(cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null \
         | grep -o "\"executable\":\"[^\"]*/deps/$t-[^\"]*\"" | tail -1 | cut -d'"' -f4 || true)
     [ -n "$exe" ] || { echo "no test binary for $t (cargo test --release --no-run --test $t failed?)" >&2; exit 1; }

@@ -342,6 +342,13 @@ fn every_bad_npy_names_the_file_and_what_is_wrong() {
             "(header)",
             "claims a header of 2147483648 bytes",
         ),
+        // npyz's header parser backtracks exponentially in the nesting (found by fuzzing: minutes).
+        (
+            "nested header",
+            npy("|u1", false, "((((((((((((((((((((1,),),),),),),),),),),),),),),),),),),), 1, 2)", &[0; 2]),
+            "(header)",
+            "nests brackets 21 deep",
+        ),
     ];
     for (name, bytes, key, says) in cases {
         let path = dir.path().join(format!("{}.npy", name.replace(' ', "_")));

@@ -29,6 +29,38 @@ pub fn voxels_from_bytes(bytes: &[u8], file: &Path, origin: Vec3, resolution: f6
             return Err(err("(header)", format!("claims a header of {len} bytes; the file holds {}", bytes.len())));
         }
     }
+    // npyz's parser of the header's Python literal backtracks exponentially in the depth of nested
+    // brackets (a header of `{{{{{{{{{{{` took minutes); a voxel header nests three at most (the
+    // dict, the shape's tuple), so deeper ones are refused first.
+    let header_at = match bytes.get(6) {
+        Some(1) => 10,
+        Some(2 | 3) => 12,
+        _ => 0,
+    };
+    if header_at > 0 && bytes.len() >= header_at {
+        let len = match header_at {
+            10 => u16::from_le_bytes([bytes[8], bytes[9]]) as usize,
+            _ => u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+        };
+        let text = &bytes[header_at..(header_at + len).min(bytes.len())];
+        let (mut depth, mut deepest) = (0i64, 0i64);
+        for &b in text {
+            match b {
+                b'{' | b'[' | b'(' => depth += 1,
+                b'}' | b']' | b')' => depth -= 1,
+                _ => {}
+            }
+            deepest = deepest.max(depth);
+        }
+        if deepest > MAX_HEADER_NESTING {
+            return Err(err(
+                "(header)",
+                format!(
+                    "nests brackets {deepest} deep; a voxel header is a dict with a shape tuple (at most {MAX_HEADER_NESTING})"
+                ),
+            ));
+        }
+    }
     // Reading the header advances `data` to the first value.
     let mut data: &[u8] = bytes;
     let header = NpyHeader::from_reader(&mut data).map_err(|e| err("(header)", format!("is not a readable .npy header: {e}")))?;
@@ -73,6 +105,10 @@ pub fn voxels_from_bytes(bytes: &[u8], file: &Path, origin: Vec3, resolution: f6
     let size = [shape[2] as usize, shape[1] as usize, shape[0] as usize];
     OccupancyMap::new(3, size, origin, resolution, cells).map_err(|e| err("(file)", e.to_string()))
 }
+
+/// The deepest nesting of brackets a voxel header may have: a structured dtype's list of tuples
+/// inside the dict (which is refused later, naming its `descr`).
+const MAX_HEADER_NESTING: i64 = 3;
 
 #[derive(Clone, Copy)]
 enum Kind {
