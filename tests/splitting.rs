@@ -25,9 +25,15 @@ fn split_runs_equal_the_unsplit_run() {
     for i in 0..4 {
         let (mut scene, _, _, _) = verify::workload(5, i);
         if scene.map.is_some() {
-            // A map is bound whole: under 4 KiB bindings it does not fit, and says so.
-            let cands = workloads::random_candidates(&scene, 10, 17);
-            let err = split.log_psi_candidates(&scene, &cands).unwrap_err();
+            // The map's clearance field goes into a texture, outside the storage-binding limit:
+            // the split run (its visibility pairs in chunks too) equals the whole one.
+            let cands = workloads::random_candidates(&scene, 300, 17);
+            assert_eq!(split.log_psi_candidates(&scene, &cands).unwrap(), whole.log_psi_candidates(&scene, &cands).unwrap());
+            // In the storage buffer it is bound whole: under 4 KiB bindings it does not fit, and says so.
+            let mut options = tiny();
+            options.map_in_buffer = true;
+            let mut buffered = common::gpu::gpu_evaluator_with("split_runs_equal_the_unsplit_run", options).unwrap();
+            let err = buffered.log_psi_candidates(&scene, &cands).unwrap_err();
             assert!(matches!(&err, PermapError::DoesNotFit(m) if m.contains("map's cells")), "{err}");
             scene.map = None;
             scene.factors.visibility.enabled = false;
