@@ -154,9 +154,7 @@ impl ReachMasks {
             None => 0,
             Some(map) => {
                 let mp = &map.params;
-                let centre: [f64; 3] = std::array::from_fn(|a| {
-                    (ball.centre[a] - (mp.origin[a] as f64 + mp.origin_lo[a] as f64)) * mp.inv_res as f64
-                });
+                let centre = map.cells_of(ball.centre);
                 let reach = mp.range_cells as f64 + ball.radius * mp.inv_res as f64 + 1.0;
                 let planar = scene.dims == 2;
                 map.targets

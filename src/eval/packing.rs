@@ -122,6 +122,18 @@ fn clearance_field(size: [usize; 3], blocks: impl Fn(usize) -> bool, outside_blo
 }
 
 impl PackedMap {
+    /// A point relative to the scene's origin in the map's cells, in `f64` (as the kernels place
+    /// it in `f32`).
+    pub fn cells_of(&self, q: [f64; 3]) -> [f64; 3] {
+        let mp = &self.params;
+        std::array::from_fn(|a| (q[a] - (mp.origin[a] as f64 + mp.origin_lo[a] as f64)) * mp.inv_res as f64)
+    }
+
+    /// The largest target radius, in cells.
+    pub fn largest_radius(&self) -> f32 {
+        self.targets.iter().map(|t| t.radius).fold(0.0, f32::max)
+    }
+
     /// Packs the map of `scene` (whose visibility factor is active), relative to `origin`.
     fn new(scene: &Scene, origin: &Vec3) -> Result<PackedMap> {
         let map = scene.map.as_ref().expect("an active visibility factor has a map");

@@ -5,8 +5,7 @@
 
 use rayon::prelude::*;
 
-use crate::eval::layout::MapParams;
-use crate::eval::packing::PackedScene;
+use crate::eval::packing::{PackedMap, PackedScene};
 use crate::scene::Viewpoint;
 
 /// A candidate as the pairs' tests see it: its position relative to the scene's origin, its yaw
@@ -85,8 +84,7 @@ pub fn list_pairs(scene: &PackedScene, views: &[RowView], in_view: bool, out: &m
                 let row = (b * BLOCK + j) as u32;
                 let q: [f64; 3] = std::array::from_fn(|a| v.position[a] - origin[a]);
                 let view = if in_view { basis(v) } else { [[0.0; 3]; 3] };
-                let cell: [f64; 3] =
-                    std::array::from_fn(|a| (q[a] - (mp.origin[a] as f64 + mp.origin_lo[a] as f64)) * mp.inv_res as f64);
+                let cell = map.cells_of(q);
                 for (k, (c, lo2, hi2, position)) in targets.iter().enumerate() {
                     let dz = if planar { 0.0 } else { c[2] - cell[2] };
                     let l2 = (c[0] - cell[0]).powi(2) + (c[1] - cell[1]).powi(2) + dz * dz;
@@ -109,8 +107,9 @@ pub fn list_pairs(scene: &PackedScene, views: &[RowView], in_view: bool, out: &m
 /// (at least two cells of travel an iteration) and `K` exact traversals, each iteration ending
 /// with a step across a cell boundary, of which a ray of length `λ` (at most the range plus the
 /// target's radius) crosses at most `Σ|Δ_a| ≤ √D·λ`.
-pub fn pair_loop_bound(mp: &MapParams, largest_radius: f32, dims: usize) -> u64 {
-    let length = (mp.range_cells + largest_radius) as f64 + 2.0;
+pub fn pair_loop_bound(map: &PackedMap, dims: usize) -> u64 {
+    let mp = &map.params;
+    let length = (mp.range_cells + map.largest_radius()) as f64 + 2.0;
     let prefix = length / 2.0 + 2.0;
     let ray = (dims as f64).sqrt() * length + 2.0;
     (prefix + mp.rays as f64 * ray).ceil() as u64

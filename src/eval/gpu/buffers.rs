@@ -22,7 +22,7 @@ impl GpuContext {
     /// Refuses masks whose visits a software adapter would cut short (see
     /// [`SOFTWARE_LOOP_ITERATIONS`]): the factor visits and, where the kernel casts the visibility
     /// rays itself (`rays_in_kernel`, 8 points an invocation), those rays' traversal steps.
-    pub(super) fn check_mask_visits(
+    pub(super) fn check_loop_iterations(
         &self,
         masks: &crate::eval::culling::ReachMasks,
         scene: &PackedScene,
@@ -32,10 +32,7 @@ impl GpuContext {
             return Ok(());
         }
         let pair = match &scene.map {
-            Some(map) if rays_in_kernel => {
-                let largest = map.targets.iter().map(|t| t.radius).fold(0.0, f32::max);
-                crate::eval::visible_pairs::pair_loop_bound(&map.params, largest, scene.dims)
-            }
+            Some(map) if rays_in_kernel => crate::eval::visible_pairs::pair_loop_bound(map, scene.dims),
             _ => 0,
         };
         let most = masks.most_iterations(8, pair);
@@ -55,15 +52,15 @@ impl GpuContext {
 
     /// Refuses the visibility pairs' pass where a software adapter would cut its loops short
     /// (see [`SOFTWARE_LOOP_ITERATIONS`] and [`crate::eval::visible_pairs::pair_loop_bound`]).
-    pub(super) fn check_pair_loops(&self, map: &MapParams, largest_radius: f32, dims: usize) -> Result<()> {
-        let bound = crate::eval::visible_pairs::pair_loop_bound(map, largest_radius, dims);
+    pub(super) fn check_pair_loops(&self, map: &crate::eval::packing::PackedMap, dims: usize) -> Result<()> {
+        let bound = crate::eval::visible_pairs::pair_loop_bound(map, dims);
         if self.is_software() && bound > SOFTWARE_LOOP_ITERATIONS {
             return Err(PermapError::DoesNotFit(format!(
                 "the visibility factor's {} rays of up to {:.0} cells may take {bound} traversal steps per (viewpoint, \
                  target), and this software adapter (lavapipe) ends a shader's loops after 65 535 iterations; the fast \
                  CPU path has no such limit",
-                map.rays,
-                map.range_cells + largest_radius
+                map.params.rays,
+                map.params.range_cells + map.largest_radius()
             )));
         }
         Ok(())

@@ -63,7 +63,7 @@ impl GpuContext {
                 [block_first[0] + g % cx, block_first[1] + (g / cx) % cy, block_first[2] + g / (cx * cy)]
             };
             masks.fill_balls(scene, n_blocks as usize, |g| base.block_ball(block(g)), only_target);
-            ctx.check_mask_visits(&masks, scene, true)?;
+            ctx.check_loop_iterations(&masks, scene, true)?;
             ctx.clock_mark(Phase::Pack)?;
             ctx.upload_side(&[bytemuck::cast_slice(&masks.words)])?;
             let params = Params {
@@ -106,7 +106,7 @@ impl GpuContext {
         let mut masks = std::mem::take(&mut self.reach_masks);
         let group = PSI_ITEMS_PER_WORKGROUP as usize;
         if let Some(map) = &scene.map {
-            self.check_pair_loops(&map.params, map.targets.iter().map(|t| t.radius).fold(0.0, f32::max), scene.dims)?;
+            self.check_pair_loops(map, scene.dims)?;
         }
         let mut pairs = std::mem::take(&mut self.visibility_pairs);
         let run = self.run_chunked(Kernel::PsiCandidates, (total, chunk, n_targets), true, out, |ctx, start, most| {
@@ -134,7 +134,7 @@ impl GpuContext {
                 }
                 break;
             }
-            ctx.check_mask_visits(&masks, scene, false)?;
+            ctx.check_loop_iterations(&masks, scene, false)?;
             ctx.clock_mark(Phase::Pack)?;
             if scene.map.is_some() {
                 // Room for every pair at once, so that the side buffer does not grow with the

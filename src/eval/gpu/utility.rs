@@ -45,7 +45,7 @@ impl GpuContext {
         let n_targets = scene.targets.len() as u64;
         let with_map = scene.map.is_some();
         if let Some(map) = &scene.map {
-            self.check_pair_loops(&map.params, map.targets.iter().map(|t| t.radius).fold(0.0, f32::max), scene.dims)?;
+            self.check_pair_loops(map, scene.dims)?;
         }
         let outputs = if with_map { 1 + n_targets } else { write_all as u64 };
         let mut chunk = self.candidate_chunk(total, outputs)?;
@@ -121,7 +121,7 @@ impl GpuContext {
                     list_pairs(scene, &views, true, &mut pairs);
                 }
             }
-            self.check_mask_visits(&masks, scene, false)?;
+            self.check_loop_iterations(&masks, scene, false)?;
             self.clock_mark(Phase::Pack)?;
             let side = [chunk_pitches, bytemuck::cast_slice(&masks.words), bytemuck::cast_slice(&pairs)];
             if with_map {

@@ -21,30 +21,23 @@ pub fn load_voxels(npy: impl AsRef<Path>, origin: Vec3, resolution: f64) -> Resu
 /// Reads a voxel grid from the bytes of a `.npy` file (`file` names it in errors).
 pub fn voxels_from_bytes(bytes: &[u8], file: &Path, origin: Vec3, resolution: f64) -> Result<OccupancyMap> {
     let err = |key: &str, msg: String| PermapError::map(file, key, msg);
-    // npyz allocates the header length it reads (up to 4 GiB in versions 2 and 3) before reading
-    // the header: a length beyond the file is refused first.
-    if let [0x93, b'N', b'U', b'M', b'P', b'Y', 2 | 3, _, a, b, c, d, ..] = *bytes {
-        let len = u32::from_le_bytes([a, b, c, d]) as usize;
-        if len > bytes.len() - 12 {
+    // The preamble: where the header starts and how long it says it is.
+    let header = match *bytes {
+        [0x93, b'N', b'U', b'M', b'P', b'Y', 1, _, a, b, ..] => Some((10, u16::from_le_bytes([a, b]) as usize)),
+        [0x93, b'N', b'U', b'M', b'P', b'Y', 2 | 3, _, a, b, c, d, ..] => Some((12, u32::from_le_bytes([a, b, c, d]) as usize)),
+        _ => None,
+    };
+    if let Some((at, len)) = header {
+        // npyz allocates the header length it reads (up to 4 GiB in versions 2 and 3) before
+        // reading the header: a length beyond the file is refused first.
+        if at == 12 && len > bytes.len() - 12 {
             return Err(err("(header)", format!("claims a header of {len} bytes; the file holds {}", bytes.len())));
         }
-    }
-    // npyz's parser of the header's Python literal backtracks exponentially in the depth of nested
-    // brackets (a header of `{{{{{{{{{{{` took minutes); a voxel header nests three at most (the
-    // dict, the shape's tuple), so deeper ones are refused first.
-    let header_at = match bytes.get(6) {
-        Some(1) => 10,
-        Some(2 | 3) => 12,
-        _ => 0,
-    };
-    if header_at > 0 && bytes.len() >= header_at {
-        let len = match header_at {
-            10 => u16::from_le_bytes([bytes[8], bytes[9]]) as usize,
-            _ => u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-        };
-        let text = &bytes[header_at..(header_at + len).min(bytes.len())];
+        // npyz's parser of the header's Python literal backtracks exponentially in the depth of
+        // nested brackets (a header of `{{{{{{{{{{{` took minutes); a voxel header nests three at
+        // most (the dict, the shape's tuple), so deeper ones are refused first.
         let (mut depth, mut deepest) = (0i64, 0i64);
-        for &b in text {
+        for &b in &bytes[at..(at + len).min(bytes.len())] {
             match b {
                 b'{' | b'[' | b'(' => depth += 1,
                 b'}' | b']' | b')' => depth -= 1,
