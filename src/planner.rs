@@ -1,5 +1,13 @@
 //! The next-best-view selector: seeded candidate sampling around the current pose, and the choice
-//! of the candidate with the largest utility (MODEL.md, horizon 1).
+//! of the candidate with the largest utility (MODEL.md, horizon 1); [`tree`] plans sequences of
+//! views ahead (the horizon planner: [`belief`] the expected beliefs along a branch, [`mcts`] its
+//! UCT search).
+
+pub mod belief;
+pub mod mcts;
+pub mod tree;
+
+pub use tree::{HorizonOptions, HorizonPlan, Reachable, Rollout, Search, ViewSource, plan_horizon};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -130,6 +138,12 @@ pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize,
     sample_chunks(scene, pose, budget, 0.0, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
 }
 
+/// [`sample_candidates`] with every map cell within `clearance` of a candidate free, as
+/// [`plan_streamed`] draws them: all chunks at once.
+pub(crate) fn sample_with_clearance(scene: &Scene, pose: &Viewpoint, budget: f64, clearance: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
+    sample_chunks(scene, pose, budget, clearance, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
+}
+
 /// The sampling chunks `chunks` of [`sample_candidates`]`(scene, pose, budget, n, seed)`, in order:
 /// the candidates of a request drawn part by part are those of the whole request.
 fn sample_chunks(
@@ -183,7 +197,7 @@ fn check_budget(budget: f64) -> Result<()> {
 }
 
 /// An error when only `drawn` of `n` candidates could be drawn.
-fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
+pub(crate) fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
     if drawn < n {
         return Err(PermapError::InvalidRequest(format!(
             "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders and in the map's free cells (with the clearance) is empty or too small",

@@ -146,10 +146,19 @@ def plan(
     backend: Backend = "auto",
     evaluator: Optional[Evaluator] = None,
     clearance: float = 0.0,
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> dict[str, Any]:
     """The next best view from pose, as permap plan chooses it: the content of best.json.
 
-    With a map, candidates lie in free cells with `clearance` metres of free space around them."""
+    With a map, candidates lie in free cells with `clearance` metres of free space around them.
+    With horizon above 1, the planned sequence of that many views (`sequence`, each with its
+    gains and path; `best` is its first view), searched by `planner`."""
 
 def sample_candidates(scene: Scene, pose: ArrayLike, n: int, radius: float = 2.0, seed: int = 0) -> Float64Array:
     """The n candidates permap.plan draws around pose: (n, 3) in 2D, (n, 5) in 3D."""
@@ -169,6 +178,13 @@ def experiment(
     out: Optional[Union[str, os.PathLike[str]]] = None,
     plots: bool = True,
     env_range: None = None,
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> dict[str, Any]: ...
 @overload
 def experiment(
@@ -183,6 +199,13 @@ def experiment(
     plots: bool = True,
     *,
     env_range: Union[Tuple[int, int], Sequence[int], range],
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> ExperimentPart: ...
 def merge(parts: Sequence[ExperimentPart], out: Optional[Union[str, os.PathLike[str]]] = None) -> dict[str, Any]:
     """Joins parts covering every environment once into the summary of one run."""

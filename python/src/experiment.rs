@@ -24,6 +24,28 @@ struct ExperimentArgs {
     candidates: usize,
     backend: String,
     plots: bool,
+    planner: PlannerArgs,
+}
+
+/// The planner options of `permap.experiment`: horizon, planner, discount, travel_cost,
+/// iterations, exploration, rollout.
+type PlannerArgs = (usize, String, f64, f64, usize, f64, String);
+
+/// The horizon planner's options of `args`, checked.
+fn horizon_options(args: &PlannerArgs) -> PyResult<permap::planner::HorizonOptions> {
+    let (horizon, planner, discount, travel_cost, iterations, exploration, rollout) = args.clone();
+    let o = permap::planner::HorizonOptions {
+        horizon,
+        search: parse(&planner, "planner")?,
+        discount,
+        travel_cost,
+        iterations,
+        exploration,
+        rollout: parse(&rollout, "rollout")?,
+        seed: 0,
+    };
+    o.check().map_err(|e| value_error(e.to_string().trim_start_matches("invalid request: ").to_string()))?;
+    Ok(o)
 }
 
 impl ExperimentArgs {
@@ -44,6 +66,7 @@ impl ExperimentArgs {
             candidates: self.candidates,
             plots: self.plots,
             backend,
+            planner: horizon_options(&self.planner)?,
             ..ExperimentConfig::default()
         };
         config.check().map_err(|e| match e {
@@ -54,7 +77,7 @@ impl ExperimentArgs {
     }
 
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        (&self.task, self.envs, self.steps, self.seed, self.methods.clone(), self.candidates, &self.backend, self.plots)
+        (&self.task, self.envs, self.steps, self.seed, self.methods.clone(), self.candidates, &self.backend, self.plots, self.planner.clone())
             .into_pyobject(py)
     }
 }
@@ -106,11 +129,11 @@ impl PyExperimentPart {
 #[allow(clippy::type_complexity)]
 pub fn _part_from_state(
     py: Python<'_>,
-    state: (String, usize, usize, u64, Option<Vec<String>>, usize, String, bool),
+    state: (String, usize, usize, u64, Option<Vec<String>>, usize, String, bool, PlannerArgs),
     json: &str,
 ) -> PyResult<PyExperimentPart> {
-    let (task, envs, steps, seed, methods, candidates, backend, plots) = state;
-    let args = ExperimentArgs { task, envs, steps, seed, methods, candidates, backend, plots };
+    let (task, envs, steps, seed, methods, candidates, backend, plots, planner) = state;
+    let args = ExperimentArgs { task, envs, steps, seed, methods, candidates, backend, plots, planner };
     let config = args.config()?;
     let part = library(py, || ExperimentPart::from_json(&config, json))?;
     Ok(PyExperimentPart { args, part })
@@ -178,8 +201,11 @@ fn summary_dict<'py>(py: Python<'py>, results: &ExperimentResults) -> PyResult<B
 /// With ``env_range=(start, stop)`` it runs only those environments (the same runs they get in
 /// the whole experiment) and returns a picklable ``permap.ExperimentPart``; ``permap.merge`` of
 /// parts that cover ``0..envs`` gives the summary of the whole run, to the bit.
+///
+/// ``horizon``, ``planner``, ``discount``, ``travel_cost``, ``iterations``, ``exploration`` and
+/// ``rollout`` are the planner's options, as ``permap experiment``'s of the same names.
 #[pyfunction]
-#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None))]
+#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None, horizon = 1, planner = "greedy", discount = permap::planner::tree::DEFAULT_DISCOUNT, travel_cost = permap::planner::tree::DEFAULT_TRAVEL_COST, iterations = permap::planner::tree::DEFAULT_ITERATIONS, exploration = permap::planner::tree::DEFAULT_EXPLORATION, rollout = "greedy"))]
 #[allow(clippy::too_many_arguments)]
 pub fn experiment<'py>(
     py: Python<'py>,
@@ -193,8 +219,16 @@ pub fn experiment<'py>(
     out: Option<PathBuf>,
     plots: bool,
     env_range: Option<&Bound<'py, PyAny>>,
+    horizon: usize,
+    planner: &str,
+    discount: f64,
+    travel_cost: f64,
+    iterations: usize,
+    exploration: f64,
+    rollout: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = ExperimentArgs { task: task.into(), envs, steps, seed, methods, candidates, backend: backend.into(), plots };
+    let planner = (horizon, planner.to_string(), discount, travel_cost, iterations, exploration, rollout.to_string());
+    let args = ExperimentArgs { task: task.into(), envs, steps, seed, methods, candidates, backend: backend.into(), plots, planner };
     let config = args.config()?;
     match env_range.map(self::env_range).transpose()? {
         Some(range) => {

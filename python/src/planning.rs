@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2};
-use permap::planner::{self, PlanOptions};
+use permap::planner::{self, PlanOptions, tree};
 use permap::{Scene, Task};
 use pyo3::prelude::*;
 
@@ -37,8 +37,13 @@ fn rows<'py>(py: Python<'py>, cands: &[permap::Viewpoint], dims: usize) -> Bound
 /// ``heading`` or ``yaw`` and ``pitch``, ``utility``, ``gains``; ``candidates``, ``task``,
 /// ``backend``). Any ``samples`` runs in constant memory. ``evaluator`` reuses an open
 /// ``Evaluator`` (and its device) instead of opening one for ``backend``.
+///
+/// ``horizon`` above 1 plans that many views ahead with ``planner`` (``"greedy"`` or ``"mcts"``;
+/// ``discount``, ``travel_cost``, ``iterations``, ``exploration`` and ``rollout`` as ``permap
+/// plan``'s options of the same names): the dict is then that ``best.json``, with ``sequence``
+/// (every planned view with its gains and path) and ``best`` its first view.
 #[pyfunction]
-#[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None, clearance = 0.0))]
+#[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None, clearance = 0.0, horizon = 1, planner = "greedy", discount = tree::DEFAULT_DISCOUNT, travel_cost = tree::DEFAULT_TRAVEL_COST, iterations = tree::DEFAULT_ITERATIONS, exploration = tree::DEFAULT_EXPLORATION, rollout = "greedy"))]
 #[allow(clippy::too_many_arguments)]
 pub fn plan<'py>(
     py: Python<'py>,
@@ -51,8 +56,26 @@ pub fn plan<'py>(
     backend: &str,
     evaluator: Option<&PyEvaluator>,
     clearance: f64,
+    horizon: usize,
+    planner: &str,
+    discount: f64,
+    travel_cost: f64,
+    iterations: usize,
+    exploration: f64,
+    rollout: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let task: Task = parse(task, "task")?;
+    let search = tree::HorizonOptions {
+        horizon,
+        search: parse(planner, "planner")?,
+        discount,
+        travel_cost,
+        iterations,
+        exploration,
+        rollout: parse(rollout, "rollout")?,
+        seed,
+    };
+    search.check().map_err(|e| value_error(e.to_string().trim_start_matches("invalid request: ").to_string()))?;
     if !(clearance.is_finite() && clearance >= 0.0) {
         return Err(value_error(format!("clearance: {clearance} is not a finite distance >= 0 (metres)")));
     }
@@ -77,6 +100,11 @@ pub fn plan<'py>(
     };
     let options = PlanOptions { samples, budget: radius, seed, clearance };
     let json = library(py, || {
+        if search.horizon > 1 {
+            let source = tree::DiscViews { options };
+            let plan = planner::plan_horizon(&mut ev.lock(), &inner, &view, &source, &search, task)?;
+            return Ok(plan.to_json(inner.dims, task).to_string());
+        }
         let plan = planner::plan_from_pose(&mut ev.lock(), &inner, &view, &options, task)?;
         Ok(plan.to_json(inner.dims, task).to_string())
     })?;

@@ -65,6 +65,9 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
+    /// The planner's horizon and search (the rollouts' seeds come from --seed).
+    #[command(flatten)]
+    pub horizon: crate::cli::plan_horizon::HorizonArgs,
 }
 
 /// The metric objectives of `--calibrate-metric` (MODEL.md "Calibrated factors").
@@ -114,6 +117,7 @@ impl ExperimentArgs {
             candidates: self.candidates,
             plots: !self.no_plots,
             backend: self.backend,
+            planner: self.horizon.options(0)?,
             ..ExperimentConfig::default()
         };
         config.check()?;
@@ -194,16 +198,21 @@ pub fn summary_table(summary: &Summary) -> String {
             permap::Task::Semantic => ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy]),
         };
         let [a, b] = names;
-        s.push_str(&format!("{heading}\n  {:<w$} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));
+        s.push_str(&format!(
+            "{heading}\n  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
+            "method", a, b, "occl.hits", "light hits", "seen", "path (m)"
+        ));
         for m in &t.methods {
             let [x, y] = finals(m);
             s.push_str(&format!(
-                "  {:<w$} {:>10} {:>10} {:>10} {:>10}\n",
+                "  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10.3} {:>10.1}\n",
                 m.method.name(),
                 f(x),
                 f(y),
                 m.occlusion_hits,
-                m.light_hits
+                m.light_hits,
+                m.targets_seen,
+                m.path_length
             ));
         }
     }

@@ -12,4 +12,5 @@ pub mod map;
 pub mod npy;
 pub mod output;
 pub mod plan;
+pub mod plan_horizon;
 pub mod verify;

@@ -49,6 +49,8 @@ pub struct PlanArgs {
     /// Which evaluator computes the utilities.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
+    #[command(flatten)]
+    pub horizon: crate::cli::plan_horizon::HorizonArgs,
 }
 
 /// The JSON of a plan (the format `permap plan --out` writes).
@@ -79,6 +81,10 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     if let Some(p) = &args.utilities {
         output::check_output_file(p, "--utilities", &[])?;
+    }
+    let horizon = args.horizon.options(args.seed)?;
+    if horizon.horizon > 1 {
+        return run_horizon(args, &scene, &pose, &horizon);
     }
     let mut ev = evaluator(args.backend)?;
     let mut staged = Vec::new();
@@ -149,6 +155,30 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     if let Some(path) = &args.out {
         println!("{}: the chosen view", path.display());
+    }
+    Ok(())
+}
+
+/// `permap plan --horizon H` with `H > 1`: the horizon planner among sampled views.
+fn run_horizon(args: &PlanArgs, scene: &permap::Scene, pose: &Viewpoint, horizon: &permap::planner::HorizonOptions) -> Result<()> {
+    if args.candidates.is_some() {
+        bail!("--horizon {}: the horizon planner draws the views around every pose of a sequence; give --samples, not --candidates", horizon.horizon);
+    }
+    if args.utilities.is_some() {
+        bail!("--utilities: written by a horizon-1 plan only (--horizon {})", horizon.horizon);
+    }
+    if args.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    let mut ev = evaluator(args.backend)?;
+    let options = PlanOptions { samples: args.samples, budget: args.budget, seed: args.seed, clearance: args.clearance };
+    let plan = crate::cli::plan_horizon::run(&mut ev, scene, pose, &options, horizon, args.task)?;
+    if let Some(path) = &args.out {
+        let text = serde_json::to_string_pretty(&plan.to_json(scene.dims, args.task))? + "\n";
+        let mut file = output::Staged::create(path)?;
+        file.write(text.as_bytes())?;
+        output::commit_all(vec![file])?;
+        println!("{}: the planned sequence", path.display());
     }
     Ok(())
 }

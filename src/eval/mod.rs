@@ -83,6 +83,11 @@ impl Evaluator {
         self.memory_limit = bytes;
     }
 
+    /// The limit of [`Evaluator::set_memory_limit`], if one is set.
+    pub fn memory_limit(&self) -> Option<u64> {
+        self.memory_limit
+    }
+
     /// Refuses a request for `items` items of `bytes_per_item` each, named `what`, that would not
     /// fit in memory.
     fn check_memory(&self, items: usize, bytes_per_item: usize, what: &str) -> Result<()> {

@@ -294,6 +294,9 @@ pub struct ExperimentConfig {
     pub backend: BackendChoice,
     /// The `Calibrated` method's factors (used only when it runs).
     pub calibration: Calibration,
+    /// The planner's horizon and search (default: horizon 1, the paper's next best view); above
+    /// horizon 1 the tree of [`crate::planner::tree`] over the experiment's candidates.
+    pub planner: crate::planner::HorizonOptions,
 }
 
 impl Default for ExperimentConfig {
@@ -316,6 +319,7 @@ impl Default for ExperimentConfig {
             plots: true,
             backend: BackendChoice::default(),
             calibration: Calibration::default(),
+            planner: crate::planner::HorizonOptions::default(),
         }
     }
 }
@@ -352,6 +356,7 @@ impl ExperimentConfig {
         if !(self.prior_sigma.is_finite() && self.prior_sigma > 0.0) {
             return bad(format!("the prior sigma {} is not positive", self.prior_sigma));
         }
+        self.planner.check()?;
         if self.world.targets == 0 {
             return bad("an environment needs at least one target".into());
         }
@@ -402,6 +407,9 @@ impl ExperimentConfig {
             "planner": self.planner_description(),
         });
         json["world_kind"] = self.world_kind.name().into();
+        if self.planner.horizon > 1 {
+            json["horizon_planner"] = self.planner.to_json();
+        }
         if self.methods.contains(&Method::Calibrated) {
             let mut c = serde_json::json!({
                 "train_envs": self.calibration.train_envs,

@@ -212,6 +212,8 @@ fn run_one(
         .collect::<Result<_>>()?;
     let mut pose = world.start;
     let mut path = vec![pose];
+    let mut seen = vec![false; n];
+    let mut travelled = 0.0;
     let mut records = Vec::with_capacity(config.steps + 1);
     let blank = StepRecord {
         task,
@@ -235,20 +237,27 @@ fn run_one(
         rmse: None,
         confidence: None,
         accuracy: None,
+        seen: 0,
+        travelled: 0.0,
     };
     records.push(with_metrics(blank.clone(), world, &estimators));
     for step in 1..=config.steps {
         let scene = scene_for(world, &estimators, &path, factors, sensor);
-        let cands = candidates(config, world, &scene, &pose, env, step);
-        let (index, utility) = if cands.is_empty() {
-            (usize::MAX, 0.0)
+        let (view, utility) = if config.planner.horizon > 1 {
+            crate::sim::horizon::next_view(config, world, &scene, &pose, env, step, evaluator, task)?.unwrap_or((pose, 0.0))
         } else {
-            let best = evaluator.best(&scene, &cands, task)?;
-            (best.index, best.utility)
+            let cands = candidates(config, world, &scene, &pose, env, step, 0);
+            let (index, utility) = if cands.is_empty() {
+                (usize::MAX, 0.0)
+            } else {
+                let best = evaluator.best(&scene, &cands, task)?;
+                (best.index, best.utility)
+            };
+            // No feasible candidate (never seen in practice): stay and look again.
+            (cands.get(index).copied().unwrap_or(pose), utility)
         };
-        // No feasible candidate (never seen in practice): stay and look again.
-        let view = cands.get(index).copied().unwrap_or(pose);
-        let mut rec = StepRecord { step, pose: view, utility, ..blank.clone() };
+        travelled += crate::planner::Reachable::straight(&pose, view, 2).length;
+        let mut rec = StepRecord { step, pose: view, utility, travelled, ..blank.clone() };
         let logged_scene = log.then(|| std::sync::Arc::new(scene.clone()));
         let (mut psi_sum, mut gamma_sum, mut ratio_sum) = (0.0, 0.0, 0.0);
         for (k, est) in estimators.iter_mut().enumerate() {
@@ -304,6 +313,7 @@ fn run_one(
                     ratio_sum += c.gamma * c.gamma / psi;
                     rec.under_modelled += (c.gamma * c.gamma > psi * (1.0 + 1e-9)) as usize;
                     rec.measured += 1;
+                    seen[k] = true;
                 }
                 Detection::OutOfView => {}
             }
@@ -315,6 +325,7 @@ fn run_one(
         if rec.in_view > 0 {
             rec.mean_gamma = gamma_sum / rec.in_view as f64;
         }
+        rec.seen = seen.iter().filter(|&&s| s).count();
         records.push(with_metrics(rec, world, &estimators));
         pose = view;
         path.push(view);
@@ -367,14 +378,16 @@ fn log_entry(
 
 /// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off
 /// from every target estimate and, in a floor plan, reachable in a straight line ([`World::can_move`]):
-/// drawn in rounds of 4× the count, the first feasible ones kept.
-fn candidates(
+/// drawn in rounds of 4× the count, the first feasible ones kept. `node` is the horizon planner's
+/// node (0: the robot's pose), whose draws have seeds of their own.
+pub(crate) fn candidates(
     config: &ExperimentConfig,
     world: &World,
     scene: &Scene,
     pose: &Viewpoint,
     env: usize,
     step: usize,
+    node: u64,
 ) -> Vec<Viewpoint> {
     let far_enough = |c: &Viewpoint| {
         scene.targets.iter().all(|t| {
@@ -384,7 +397,11 @@ fn candidates(
     };
     let mut out = Vec::with_capacity(config.candidates);
     for round in 0..8u64 {
-        let seed = mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round]);
+        let seed = if node == 0 {
+            mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round])
+        } else {
+            mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round, node])
+        };
         let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
         out.extend(
             drawn
@@ -487,6 +504,8 @@ pub(crate) fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Su
                 final_rmse: mean(&|r| r.rmse),
                 final_confidence: mean(&|r| r.confidence),
                 final_accuracy: mean(&|r| r.accuracy),
+                targets_seen: mean(&|r| Some(r.seen as f64 / config.world.targets as f64)).unwrap_or(0.0),
+                path_length: mean(&|r| Some(r.travelled)).unwrap_or(0.0),
                 occlusion_hits: mine.iter().map(|r| r.occlusion_hits as u64).sum(),
                 light_hits: mine.iter().map(|r| r.light_hits as u64).sum(),
             });

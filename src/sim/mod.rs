@@ -10,6 +10,7 @@
 pub mod config;
 pub mod experiment;
 pub mod floorplan;
+mod horizon;
 pub mod output;
 #[cfg(feature = "plots")]
 pub mod plot_style;

@@ -49,6 +49,10 @@ pub struct StepRecord {
     pub confidence: Option<f64>,
     /// Semantic: fraction of targets whose true class strictly tops the belief.
     pub accuracy: Option<f64>,
+    /// Targets measured (a measurement fused) at least once so far.
+    pub seen: usize,
+    /// Metres travelled so far.
+    pub travelled: f64,
 }
 
 /// The end state of one run, for the environment picture.
@@ -73,6 +77,11 @@ pub struct MethodSummary {
     /// Semantic: the true-class confidence at the last step, averaged over environments.
     pub final_confidence: Option<f64>,
     pub final_accuracy: Option<f64>,
+    /// The fraction of the targets measured at least once by the last step, averaged over
+    /// environments.
+    pub targets_seen: f64,
+    /// Metres travelled by the last step, averaged over environments.
+    pub path_length: f64,
     /// Measurement attempts affected by occlusion, over all environments and steps.
     pub occlusion_hits: u64,
     /// Measurement attempts affected by back-lighting, over all environments and steps.
@@ -111,10 +120,12 @@ impl Summary {
                 let v = match t.task {
                     Task::Metric => serde_json::json!({
                         "final_nees": m.final_nees, "final_rmse": m.final_rmse,
+                        "targets_seen": m.targets_seen, "path_length": m.path_length,
                         "occlusion_hits": m.occlusion_hits, "light_hits": m.light_hits,
                     }),
                     Task::Semantic => serde_json::json!({
                         "final_confidence": m.final_confidence, "final_accuracy": m.final_accuracy,
+                        "targets_seen": m.targets_seen, "path_length": m.path_length,
                         "occlusion_hits": m.occlusion_hits, "light_hits": m.light_hits,
                     }),
                 };

@@ -203,6 +203,8 @@ struct WireRecord {
     rmse: Option<Bits>,
     confidence: Option<Bits>,
     accuracy: Option<Bits>,
+    seen: usize,
+    travelled: Bits,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -259,6 +261,8 @@ fn wire_record(r: &StepRecord) -> WireRecord {
         rmse: opt(r.rmse),
         confidence: opt(r.confidence),
         accuracy: opt(r.accuracy),
+        seen: r.seen,
+        travelled: r.travelled.into(),
     }
 }
 
@@ -286,6 +290,8 @@ fn record_of(w: &WireRecord) -> Result<StepRecord> {
         rmse: opt(w.rmse),
         confidence: opt(w.confidence),
         accuracy: opt(w.accuracy),
+        seen: w.seen,
+        travelled: w.travelled.into(),
     })
 }
 

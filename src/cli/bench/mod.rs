@@ -1,6 +1,7 @@
 //! `permap bench`: the standard workload on every available path, as a table and optionally JSON.
 
 mod runner;
+mod tree;
 
 use std::path::PathBuf;
 

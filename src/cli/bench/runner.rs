@@ -36,6 +36,12 @@ pub enum Workload {
     MapsPsi,
     /// The maps workload: the metric utility with the visibility factor and the argmax.
     MapsUtility,
+    /// A horizon-3 MCTS plan on the office example (size: the views it evaluated); not in the
+    /// default set.
+    Tree,
+    /// The flat utility and argmax of as many views around the same pose, in one request (runs
+    /// with `tree`).
+    TreeFlat,
 }
 
 impl Workload {
@@ -125,7 +131,7 @@ pub fn machine_description() -> String {
 }
 
 /// The median of `repeats` runs of `f` after one warm-up run.
-fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+pub(super) fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     f()?;
     let mut times = Vec::with_capacity(repeats);
     for _ in 0..repeats.max(1) {
@@ -274,6 +280,10 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     if config.workloads.contains(&Workload::MapsPsi) || config.workloads.contains(&Workload::MapsUtility) {
         maps_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
     }
+    if config.workloads.contains(&Workload::Tree) || config.workloads.contains(&Workload::TreeFlat) {
+        let scene = std::path::Path::new(super::tree::TREE_SCENE);
+        super::tree::tree_rows(scene, repeats, &mut evaluators, &mut rows, &mut log, &push)?;
+    }
 
     let grids: Vec<(Workload, &Scene, Grid)> = config
         .grid2d_sides
@@ -309,7 +319,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 }
 
 /// The row pusher of [`run`].
-type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
+pub(super) type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
 
 /// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
 /// and cell steps each call takes.

@@ -1,0 +1,132 @@
+//! Monte Carlo tree search with UCT over the horizon planner's tree ([`crate::planner::tree`]).
+//!
+//! An iteration descends from the root: at an expanded node it takes, among the children with a
+//! finite reward, an unvisited one first (the largest reward first, ties: the lowest index) and
+//! otherwise the one with the largest `Q + c·s·√(ln N / n)` (`Q` the child's mean return, `n` its
+//! visits, `N` the node's, `s` the root's largest one-step reward, so that `c` does not depend on
+//! the gains' scale). At an unvisited child it rolls out to the horizon ([`Rollout`]: the child
+//! with the largest reward or a seeded uniform one, each rollout node expanded and kept in the
+//! tree) and backs the return `r + γ·G` up the path. Every expansion is one evaluator request for
+//! all of a node's children. The loop is sequential, so the tree, and the plan, do not depend on
+//! the thread count.
+//!
+//! The plan: from the root, the visited child with the largest mean return (ties: the lowest
+//! index), then the same below it; where a node's children were evaluated by a rollout but none
+//! visited, the one with the largest reward.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::Result;
+use crate::planner::tree::{Rollout, Tree};
+
+/// Runs `tree.options.iterations` iterations from the expanded root and returns the chosen
+/// `(node, child)` pairs, root first (empty when the root has no child with a finite reward).
+pub(crate) fn search(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
+    let horizon = tree.options.horizon;
+    let scale = tree.children(0).iter().map(|c| c.reward.abs()).filter(|r| r.is_finite()).fold(0.0, f64::max);
+    let scale = if scale > 0.0 { scale } else { 1.0 };
+    let exploration = tree.options.exploration * scale;
+    let mut rng = ChaCha8Rng::seed_from_u64(tree.options.seed);
+    for _ in 0..tree.options.iterations {
+        let mut path: Vec<(usize, usize)> = Vec::new();
+        let mut id = 0;
+        let mut tail = 0.0;
+        loop {
+            tree.expand(id)?;
+            let Some(c) = select(tree, id, exploration) else { break };
+            path.push((id, c));
+            if tree.children(id)[c].visits == 0 {
+                tail = rollout(tree, id, c, &mut rng)?;
+                break;
+            }
+            if tree.nodes[id].depth + 1 >= horizon {
+                break;
+            }
+            id = tree.child_node(id, c);
+        }
+        if path.is_empty() {
+            break;
+        }
+        let mut g = tail;
+        for &(id, c) in path.iter().rev() {
+            let discount = tree.options.discount;
+            let node = &mut tree.nodes[id];
+            node.visits += 1;
+            let child = &mut node.children.as_mut().expect("expanded")[c];
+            g = child.reward + discount * g;
+            child.visits += 1;
+            child.total += g;
+        }
+    }
+    Ok(chosen(tree))
+}
+
+/// The child UCT picks at node `id` (see the module doc), if any has a finite reward.
+fn select(tree: &Tree<'_>, id: usize, exploration: f64) -> Option<usize> {
+    let children = tree.children(id);
+    let finite = |c: &&crate::planner::tree::Child| c.reward.is_finite();
+    let mut best: Option<(bool, f64, usize)> = None;
+    let ln_n = (tree.nodes[id].visits.max(1) as f64).ln();
+    for (i, c) in children.iter().enumerate() {
+        if !finite(&c) {
+            continue;
+        }
+        let unvisited = c.visits == 0;
+        let score = if unvisited { c.reward } else { c.mean() + exploration * (ln_n / c.visits as f64).sqrt() };
+        let better = match best {
+            None => true,
+            Some((b_unvisited, b_score, _)) => (unvisited && !b_unvisited) || (unvisited == b_unvisited && score > b_score),
+        };
+        if better {
+            best = Some((unvisited, score, i));
+        }
+    }
+    best.map(|(_, _, i)| i)
+}
+
+/// The discounted return after child `c` of node `id`: its node's rollout to the horizon.
+fn rollout(tree: &mut Tree<'_>, id: usize, c: usize, rng: &mut ChaCha8Rng) -> Result<f64> {
+    let horizon = tree.options.horizon;
+    let mut rewards = Vec::new();
+    let (mut id, mut c) = (id, c);
+    while tree.nodes[id].depth + 1 < horizon {
+        let next = tree.child_node(id, c);
+        tree.expand(next)?;
+        let pick = match tree.options.rollout {
+            Rollout::Greedy => tree.best_by_reward(next),
+            Rollout::Random => {
+                let finite: Vec<usize> =
+                    tree.children(next).iter().enumerate().filter(|(_, ch)| ch.reward.is_finite()).map(|(i, _)| i).collect();
+                (!finite.is_empty()).then(|| finite[rng.random_range(0..finite.len())])
+            }
+        };
+        let Some(p) = pick else { break };
+        rewards.push(tree.children(next)[p].reward);
+        (id, c) = (next, p);
+    }
+    let discount = tree.options.discount;
+    Ok(rewards.iter().rev().fold(0.0, |g, r| r + discount * g))
+}
+
+/// The plan the statistics point to (see the module doc).
+fn chosen(tree: &Tree<'_>) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut id = 0;
+    loop {
+        let Some(children) = tree.nodes[id].children.as_deref() else { break };
+        let visited: Vec<f64> =
+            children.iter().map(|c| if c.visits > 0 && c.reward.is_finite() { c.mean() } else { f64::NAN }).collect();
+        let pick = match crate::vocab::argmax(&visited) {
+            Some(b) => Some(b.index),
+            None => tree.best_by_reward(id),
+        };
+        let Some(c) = pick else { break };
+        out.push((id, c));
+        match children[c].node {
+            Some(n) if tree.nodes[n].depth < tree.options.horizon => id = n,
+            _ => break,
+        }
+    }
+    out
+}

@@ -1,0 +1,56 @@
+//! The experiment's planner above horizon 1 ([`crate::planner::tree`]): the tree's children at
+//! every node are the experiment's candidates from that node's pose (the stand-off from every
+//! target estimate, moves the floor plan allows), and the robot executes the first view.
+
+use crate::error::{PermapError, Result};
+use crate::eval::Evaluator;
+use crate::planner::tree::{self, Reachable, ViewSource};
+use crate::scene::{Scene, Viewpoint};
+use crate::sim::config::ExperimentConfig;
+use crate::sim::experiment::candidates;
+use crate::sim::world::{World, mix_seed};
+use crate::vocab::Task;
+
+/// The candidates of step `step` in environment `env`, at every node of the tree.
+struct StepViews<'a> {
+    config: &'a ExperimentConfig,
+    world: &'a World,
+    env: usize,
+    step: usize,
+}
+
+impl ViewSource for StepViews<'_> {
+    fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
+        let views = candidates(self.config, self.world, scene, pose, self.env, self.step, node);
+        Ok(views.into_iter().map(|v| Reachable::straight(pose, v, scene.dims)).collect())
+    }
+
+    fn most_views(&self) -> usize {
+        self.config.candidates
+    }
+}
+
+/// The first view of the horizon plan from `pose` and its utility, or `None` when no candidate
+/// can be taken (the robot then stays and looks again, as at horizon 1).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn next_view(
+    config: &ExperimentConfig,
+    world: &World,
+    scene: &Scene,
+    pose: &Viewpoint,
+    env: usize,
+    step: usize,
+    evaluator: &mut Evaluator,
+    task: Task,
+) -> Result<Option<(Viewpoint, f64)>> {
+    let source = StepViews { config, world, env, step };
+    let options = tree::HorizonOptions { seed: mix_seed(config.seed, &[ROLLOUTS, env as u64, step as u64]), ..config.planner };
+    match tree::plan_horizon(evaluator, scene, pose, &source, &options, task) {
+        Ok(plan) => Ok(Some((plan.steps[0].reach.view, plan.steps[0].utility))),
+        Err(PermapError::Numerical(_)) => Ok(None),
+        Err(PermapError::InvalidRequest(m)) if m == "no candidates to choose from" => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+const ROLLOUTS: u64 = 0x524f_4c4c;
