@@ -44,29 +44,44 @@ pub struct PackedMap {
 }
 
 /// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
-/// planner packs the same map at every step, and the field costs milliseconds.
-fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
+/// planner packs the same map at every step (the horizon planner at every node of its tree), and
+/// the field costs milliseconds. The same `Arc` is found without hashing its cells (the cache holds
+/// a `Weak`, so the map cannot have changed in place: `Arc::get_mut` refuses while it exists);
+/// another `Arc` by the hash of the cells.
+fn packed_cells(map: &std::sync::Arc<crate::scene::OccupancyMap>) -> std::sync::Arc<[u32]> {
     use std::hash::{Hash, Hasher};
-    use std::sync::{Arc, Mutex};
-    type Entry = (u64, Arc<[u32]>);
+    use std::sync::{Arc, Mutex, Weak};
+    type Entry = (u64, Weak<crate::scene::OccupancyMap>, Arc<[u32]>);
     static RECENT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
     const KEEP: usize = 8;
+    let same = |e: &Entry| Weak::ptr_eq(&e.1, &Arc::downgrade(map)) && e.1.strong_count() > 0;
+    if let Some((_, _, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| same(e)) {
+        return c.clone();
+    }
     let mut h = std::collections::hash_map::DefaultHasher::new();
-    (map.size, map.unknown, &map.cells).hash(&mut h);
+    (map.size, map.unknown).hash(&mut h);
+    // The cells as bytes, 4 KiB at a time (one enum at a time took 1 ms for the office map).
+    let mut bytes = [0u8; 4096];
+    for chunk in map.cells.chunks(bytes.len()) {
+        for (b, &c) in bytes.iter_mut().zip(chunk) {
+            *b = c as u8;
+        }
+        h.write(&bytes[..chunk.len()]);
+    }
     let key = h.finish();
-    if let Some((_, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
+    if let Some((_, _, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
         return c.clone();
     }
     let field = clearance_field(map.size, |i| map.blocks(map.cells[i]), map.blocks(crate::scene::Cell::Unknown));
     let clearance: Vec<u32> =
         field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))).collect();
-    let entry: Entry = (key, clearance.into());
+    let entry: Entry = (key, Arc::downgrade(map), clearance.into());
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
     if recent.len() >= KEEP {
         recent.remove(0);
     }
     recent.push(entry.clone());
-    entry.1
+    entry.2
 }
 
 /// The Chebyshev distance of every cell to the nearest blocking cell (two chamfer passes over the
