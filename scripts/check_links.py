@@ -34,21 +34,24 @@ def slug(heading: str) -> str:
     return "".join(out)
 
 
-def strip_code(lines):
-    """The lines with fenced blocks blanked and inline code removed, numbered from 1."""
+def strip_code(lines, inline=True):
+    """The lines with fenced blocks blanked (and inline code removed), numbered from 1."""
     fenced = False
     for number, line in enumerate(lines, 1):
         if line.lstrip().startswith("```"):
             fenced = not fenced
             yield number, ""
             continue
-        yield number, "" if fenced else re.sub(r"`[^`]*`", "", line)
+        if fenced:
+            yield number, ""
+        else:
+            yield number, re.sub(r"`[^`]*`", "", line) if inline else line
 
 
 def anchors(path: Path, cache={}):
     if path not in cache:
         seen, found = {}, set()
-        for _, line in strip_code(path.read_text(encoding="utf-8").splitlines()):
+        for _, line in strip_code(path.read_text(encoding="utf-8").splitlines(), inline=False):
             match = re.match(r"^#{1,6}\s+(.*?)\s*#*\s*$", line)
             if not match:
                 continue
