@@ -13,6 +13,7 @@ the GIL.
     ev.log_psi(scene, cands)                                    # (N, T) float64
     ev.utility(scene, cands, task="metric")                     # (N,) float64
     permap.plan(scene, pose=(3.8, 3.7, 0.8), backend="cpu")     # the content of best.json
+    permap.calibrate("metric", "run.jsonl")                     # the fit of permap calibrate
 """
 
 from ._permap import (
@@ -22,12 +23,14 @@ from ._permap import (
     ExperimentPart,
     GpuError,
     InternalError,
+    LogError,
     NoAdapterError,
     NumericalError,
     Scene,
     SceneError,
     __version__,
     adapters,
+    calibrate,
     experiment,
     merge,
     plan,
@@ -43,12 +46,14 @@ __all__ = [
     "ExperimentPart",
     "GpuError",
     "InternalError",
+    "LogError",
     "NoAdapterError",
     "NumericalError",
     "Scene",
     "SceneError",
     "__version__",
     "adapters",
+    "calibrate",
     "read_log",
     "experiment",
     "merge",

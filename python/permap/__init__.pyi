@@ -1,7 +1,7 @@
 """Type stubs of the permap package (the extension module permap._permap)."""
 
 import os
-from typing import Any, Literal, Optional, Sequence, Tuple, Union, overload
+from typing import Any, List, Literal, Mapping, Optional, Sequence, Tuple, TypedDict, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -11,10 +11,451 @@ __version__: str
 ArrayLike = npt.ArrayLike
 Backend = Literal["auto", "gpu", "cpu", "reference"]
 TaskName = Literal["metric", "semantic"]
+WorldName = Literal["circles", "maps"]
 Float64Array = npt.NDArray[np.float64]
+
+# The dicts the package returns. A class `_X` holds the keys always present and `X(_X,
+# total=False)` adds those present only sometimes (2D or 3D, metric or semantic, a map, ...).
+
+# Scenes (SCENE.md), as Scene.to_dict() writes them (every default spelt out).
+
+class SceneBounds(TypedDict):
+    min: List[float]
+    max: List[float]
+
+class _SceneTarget(TypedDict):
+    position: List[float]
+    radius: float
+    covariance: List[List[float]]
+
+class SceneTarget(_SceneTarget, total=False):
+    class_probs: List[float]
+
+class SceneDisc(TypedDict):
+    position: List[float]
+    radius: float
+
+class SceneLight(TypedDict, total=False):
+    """A point light (``position``) or a directional one (``direction``)."""
+
+    position: List[float]
+    direction: List[float]
+
+class _ScenePose(TypedDict):
+    position: List[float]
+
+class ScenePose(_ScenePose, total=False):
+    """2D: ``heading``; 3D: ``yaw`` and ``pitch``."""
+
+    heading: float
+    yaw: float
+    pitch: float
+
+class OcclusionFactor(TypedDict):
+    enabled: bool
+    delta: float
+    width: Optional[float]
+
+class LightFactor(TypedDict):
+    enabled: bool
+    delta: float
+    width: float
+
+class RedundancyFactor(TypedDict):
+    enabled: bool
+    delta: float
+    sigma: float
+
+class _SceneVisibility(TypedDict):
+    delta: float
+
+class SceneVisibility(_SceneVisibility, total=False):
+    enabled: bool
+    rays: int
+
+class _SceneFactors(TypedDict):
+    occlusion: OcclusionFactor
+    light: LightFactor
+    redundancy: RedundancyFactor
+    visibility: SceneVisibility
+    profile: Literal["paper", "smooth"]
+
+class SceneFactors(_SceneFactors, total=False):
+    psi_power: int
+
+class SceneSensor(TypedDict):
+    range: float
+    fov_deg: float
+    vfov_deg: float
+    sigma_range: float
+    sigma_bearing: float
+    confidence_near: float
+    confidence_far: float
+
+class SceneMap(TypedDict, total=False):
+    """One of ``occupancy``, ``voxels`` or ``points`` (a file), and its settings (MAPS.md)."""
+
+    occupancy: str
+    voxels: str
+    points: str
+    origin: List[float]
+    resolution: float
+    unknown: Literal["occupied", "free"]
+
+class _SceneDict(TypedDict):
+    dims: int
+    bounds: SceneBounds
+    targets: List[SceneTarget]
+    occluders: List[SceneDisc]
+    lights: List[SceneLight]
+    previous_poses: List[ScenePose]
+    factors: SceneFactors
+    sensor: SceneSensor
+
+class SceneDict(_SceneDict, total=False):
+    map: SceneMap
+
+# permap.plan: the content of best.json.
+
+class _BestView(TypedDict):
+    index: int
+    position: List[float]
+    utility: float
+    gains: List[float]
+
+class BestView(_BestView, total=False):
+    """2D: ``heading``; 3D: ``yaw`` and ``pitch``."""
+
+    heading: float
+    yaw: float
+    pitch: float
+
+class PlanResult(TypedDict):
+    best: BestView
+    candidates: int
+    task: TaskName
+    backend: str
+
+# permap.experiment and permap.merge: the content of summary.json.
+
+class MetricMethodSummary(TypedDict):
+    final_nees: Optional[float]
+    final_rmse: Optional[float]
+    occlusion_hits: int
+    light_hits: int
+
+class SemanticMethodSummary(TypedDict):
+    final_confidence: Optional[float]
+    final_accuracy: Optional[float]
+    occlusion_hits: int
+    light_hits: int
+
+class MetricSummary(TypedDict, total=False):
+    """One entry per method that ran, and the 95% interval of the average NEES."""
+
+    Basic: MetricMethodSummary
+    Occlusions: MetricMethodSummary
+    Light: MetricMethodSummary
+    PreviousPoses: MetricMethodSummary
+    Visibility: MetricMethodSummary
+    Complete: MetricMethodSummary
+    CompleteVisibility: MetricMethodSummary
+    Calibrated: MetricMethodSummary
+    nees_interval: List[float]
+
+class SemanticSummary(TypedDict, total=False):
+    """One entry per method that ran."""
+
+    Basic: SemanticMethodSummary
+    Occlusions: SemanticMethodSummary
+    Light: SemanticMethodSummary
+    PreviousPoses: SemanticMethodSummary
+    Visibility: SemanticMethodSummary
+    Complete: SemanticMethodSummary
+    CompleteVisibility: SemanticMethodSummary
+    Calibrated: SemanticMethodSummary
+
+class _WorldSettings(TypedDict):
+    size: float
+    targets: int
+    lights: int
+    classes: int
+    target_radius: float
+    clearance: float
+    border_margin: float
+    confusing_half_width: float
+
+class WorldSettings(_WorldSettings, total=False):
+    """``occluders`` and ``occluder_radius``: the circle worlds only."""
+
+    occluders: int
+    occluder_radius: List[float]
+
+class TruthSettings(TypedDict):
+    sigma_range: float
+    sigma_bearing: float
+    occlusion_gain: float
+    light_increment: float
+    backlight_half_angle: float
+    gamma_max: float
+    miss_max: float
+    confidence_near: float
+    confidence_far: float
+    noise_near: float
+    noise_far: float
+    outlier_base: float
+    outlier_per_gamma: float
+
+class ExperimentSensor(TypedDict):
+    range: float
+    fov_deg: float
+    sigma_range: float
+    sigma_bearing: float
+    confidence_near: float
+    confidence_far: float
+
+class _ExperimentFactors(TypedDict):
+    delta_o: float
+    delta_l: float
+    w_l: float
+    delta_p: float
+    sigma_p: float
+    occlusion_width: str
+
+class ExperimentFactors(_ExperimentFactors, total=False):
+    """``delta_v``, ``visibility_rays`` and ``occluders``: the floor-plan worlds only."""
+
+    delta_v: float
+    visibility_rays: int
+    occluders: str
+
+class FloorPlanSettings(TypedDict):
+    resolution: float
+    wall_thickness: float
+    min_room: float
+    max_room: float
+    door_width: float
+    door_margin: float
+    furniture_per_room: List[int]
+    furniture_size: List[float]
+    passage: float
+    target_clearance: float
+    robot_clearance: float
+    disc_pitch: float
+
+class _CalibrationSettings(TypedDict):
+    train_envs: int
+    training_seed: int
+    gathered_by: str
+    metric_objective: str
+    semantic_objective: str
+
+class CalibrationSettings(_CalibrationSettings, total=False):
+    """The factors given for a task (rather than fitted), under its name."""
+
+    metric: FactorsBlock
+    semantic: FactorsBlock
+
+class _ExperimentConfig(TypedDict):
+    task: Literal["metric", "semantic", "all"]
+    envs: int
+    steps: int
+    seed: int
+    methods: List[str]
+    candidates: int
+    budget: float
+    standoff: float
+    prior_sigma: float
+    world: WorldSettings
+    truth: TruthSettings
+    sensor: ExperimentSensor
+    factors: ExperimentFactors
+    planner: str
+    world_kind: WorldName
+
+class ExperimentConfig(_ExperimentConfig, total=False):
+    """``calibration``: when the Calibrated method runs; ``floorplan``: the floor-plan worlds."""
+
+    calibration: CalibrationSettings
+    floorplan: FloorPlanSettings
+
+class _ExperimentSummary(TypedDict):
+    config: ExperimentConfig
+
+class ExperimentSummary(_ExperimentSummary, total=False):
+    """``metric`` and ``semantic``: the tasks that ran."""
+
+    metric: MetricSummary
+    semantic: SemanticSummary
+
+# permap.calibrate: the content of the JSON that permap calibrate writes.
+
+class _FactorsBlock(TypedDict):
+    occlusion: OcclusionFactor
+    light: LightFactor
+    redundancy: RedundancyFactor
+    profile: Literal["paper", "smooth"]
+    psi_power: int
+
+class FactorsBlock(_FactorsBlock, total=False):
+    """A scene's ``factors`` block (SCENE.md); ``visibility`` when it is enabled."""
+
+    visibility: VisibilityFactor
+
+class VisibilityFactor(TypedDict):
+    enabled: bool
+    delta: float
+    rays: int
+
+class FittedParameter(TypedDict):
+    value: float
+    interval: List[float]
+    interval_at_bound: List[bool]
+
+FittedParameters = TypedDict(
+    "FittedParameters",
+    {
+        "occlusion.delta": FittedParameter,
+        "light.delta": FittedParameter,
+        "light.width": FittedParameter,
+        "redundancy.delta": FittedParameter,
+        "redundancy.sigma": FittedParameter,
+    },
+)
+
+LikelihoodByPsiPower = TypedDict("LikelihoodByPsiPower", {"1": Optional[float], "2": Optional[float]})
+
+class FitMeasurements(TypedDict):
+    train: int
+    held_out: int
+
+class LikelihoodChange(TypedDict):
+    before: float
+    after: float
+
+class _HeldOutCheck(TypedDict):
+    log_likelihood_before: float
+    log_likelihood_after: float
+
+class HeldOutCheck(_HeldOutCheck, total=False):
+    """The average NIS keys: the metric task only."""
+
+    average_nis_before: float
+    average_nis_after: float
+    average_nis_interval: List[float]
+
+class EvaluatorAgreement(TypedDict):
+    log_likelihood: List[float]
+    worst_rel_error: Optional[float]
+    beyond_tolerance: int
+
+class EvaluatorCheck(TypedDict):
+    path: str
+    measurements: int
+    scenes: int
+    at_start: EvaluatorAgreement
+    at_fit: EvaluatorAgreement
+    seconds_reduced: float
+    seconds_evaluator: float
+
+class _FitReport(TypedDict):
+    objective: str
+    level: float
+    parameters: FittedParameters
+    psi_power: int
+    log_likelihood_by_psi_power: LikelihoodByPsiPower
+    measurements: FitMeasurements
+    log_likelihood: LikelihoodChange
+    held_out: HeldOutCheck
+
+class FitReport(_FitReport, total=False):
+    """``evaluator``: unless calibrate(backend=None)."""
+
+    evaluator: EvaluatorCheck
+
+class CalibrateResult(TypedDict):
+    task: TaskName
+    factors: FactorsBlock
+    fit: FitReport
+
+# permap.read_log: the measurements of a log (LOG.md), each with its scene.
+
+class _LogView(TypedDict):
+    position: List[float]
+
+class LogView(_LogView, total=False):
+    """2D: ``heading``; 3D: ``yaw`` and ``pitch``."""
+
+    heading: float
+    yaw: float
+    pitch: float
+
+class MetricEstimate(TypedDict):
+    position: List[float]
+    covariance: List[List[float]]
+
+class _RangeBearing(TypedDict):
+    range: float
+    bearing: float
+
+class RangeBearing(_RangeBearing, total=False):
+    """``elevation``: 3D only."""
+
+    elevation: float
+
+class ClassProbs(TypedDict):
+    class_probs: List[float]
+
+class PositionTruth(TypedDict):
+    position: List[float]
+
+ClassTruth = TypedDict("ClassTruth", {"class": int})
+
+class _LogMeasurementBase(TypedDict):
+    kind: Literal["measurement"]
+    scene: SceneDict
+    run: str
+    step: int
+    target: int
+    view: LogView
+
+class _MetricLogMeasurement(_LogMeasurementBase):
+    task: Literal["metric"]
+    estimate: MetricEstimate
+    z: RangeBearing
+
+class MetricLogMeasurement(_MetricLogMeasurement, total=False):
+    """``truth``: when the log has the ground truth."""
+
+    truth: PositionTruth
+
+class _SemanticLogMeasurement(_LogMeasurementBase):
+    task: Literal["semantic"]
+    estimate: ClassProbs
+    z: ClassProbs
+
+class SemanticLogMeasurement(_SemanticLogMeasurement, total=False):
+    """``truth``: when the log has the ground truth."""
+
+    truth: ClassTruth
+
+LogMeasurement = Union[MetricLogMeasurement, SemanticLogMeasurement]
+
+# permap.adapters: the GPU adapters, as permap info lists them.
+
+class AdapterInfo(TypedDict):
+    name: str
+    backend: str
+    device_type: str
+    driver: str
+    max_storage_buffer_binding_size: int
+    max_buffer_size: int
 
 class SceneError(ValueError):
     """A scene (or its map) that is malformed or inconsistent; the message names the source and the field."""
+
+class LogError(ValueError):
+    """A measurement log (LOG.md) that is malformed, or a scene line in it; the message names the log, the line and the field."""
 
 class GpuError(RuntimeError):
     """A failure on the GPU (a wgpu error, a lost device, a request the device cannot hold)."""
@@ -38,11 +479,11 @@ class Scene:
     def from_json(text: str, source: str = "<scene>") -> Scene:
         """Parses and validates a scene from JSON text; ``source`` names it in errors."""
     @staticmethod
-    def from_dict(d: dict[str, Any]) -> Scene:
+    def from_dict(d: Mapping[str, Any]) -> Scene:
         """Validates a scene given as a dict with the JSON's structure (errors name ``<dict>``)."""
     def to_json(self) -> str:
         """The scene as JSON text (every default spelt out)."""
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> SceneDict:
         """The scene as a dict; ``Scene.from_dict`` reads it back."""
     @property
     def dims(self) -> int:
@@ -133,7 +574,7 @@ class ExperimentPart:
     @property
     def env_range(self) -> Tuple[int, int]: ...
     @property
-    def config(self) -> dict[str, Any]: ...
+    def config(self) -> ExperimentConfig: ...
     def to_json(self) -> str: ...
 
 def plan(
@@ -146,7 +587,7 @@ def plan(
     backend: Backend = "auto",
     evaluator: Optional[Evaluator] = None,
     clearance: float = 0.0,
-) -> dict[str, Any]:
+) -> PlanResult:
     """The next best view from pose, as permap plan chooses it: the content of best.json.
 
     With a map, candidates lie in free cells with `clearance` metres of free space around them."""
@@ -169,7 +610,8 @@ def experiment(
     out: Optional[Union[str, os.PathLike[str]]] = None,
     plots: bool = True,
     env_range: None = None,
-) -> dict[str, Any]: ...
+    world: WorldName = "circles",
+) -> ExperimentSummary: ...
 @overload
 def experiment(
     task: Literal["metric", "semantic", "all"] = "all",
@@ -183,13 +625,35 @@ def experiment(
     plots: bool = True,
     *,
     env_range: Union[Tuple[int, int], Sequence[int], range],
+    world: WorldName = "circles",
 ) -> ExperimentPart: ...
-def merge(parts: Sequence[ExperimentPart], out: Optional[Union[str, os.PathLike[str]]] = None) -> dict[str, Any]:
+def merge(parts: Sequence[ExperimentPart], out: Optional[Union[str, os.PathLike[str]]] = None) -> ExperimentSummary:
     """Joins parts covering every environment once into the summary of one run."""
 
-def adapters() -> list[dict[str, Any]]:
+def adapters() -> List[AdapterInfo]:
     """The GPU adapters wgpu sees."""
 
-def read_log(path: Union[str, os.PathLike[str]]) -> list[dict[str, Any]]:
+def read_log(path: Union[str, os.PathLike[str]]) -> List[LogMeasurement]:
     """A measurement log (docs/design/LOG.md): its measurements in file order, each with ``scene``
-    replaced by the scene dict it names; a bad line raises SceneError naming the line and field."""
+    replaced by the scene dict it names; a bad line raises LogError naming the file, the line and the field."""
+
+def calibrate(
+    task: TaskName,
+    log: Optional[Union[str, os.PathLike[str]]] = None,
+    *,
+    log_text: Optional[str] = None,
+    envs: Optional[int] = None,
+    steps: Optional[int] = None,
+    world: Optional[WorldName] = None,
+    seed: int = 0,
+    no_truth: bool = False,
+    objective: Literal["auto", "errors", "innovations", "filter", "truth", "next"] = "auto",
+    psi_power: Optional[Union[Literal["auto", "1", "2"], Literal[1, 2]]] = None,
+    level: float = 0.95,
+    held_out: float = 0.2,
+    backend: Optional[Literal["auto", "gpu", "cpu", "reference", "none"]] = "auto",
+) -> CalibrateResult:
+    """The fit of permap calibrate: the factors' parameters fitted to the log ``log`` (a file),
+    ``log_text`` (its content) or, with neither, to one simulated from ``envs`` (20) training
+    environments of ``steps`` (50) steps in ``world`` ("circles"). ``psi_power`` None: "auto";
+    ``backend`` None: no evaluator check. A bad log raises LogError."""

@@ -18,6 +18,12 @@ pyo3::create_exception!(
 );
 pyo3::create_exception!(
     permap,
+    LogError,
+    PyValueError,
+    "A measurement log (docs/design/LOG.md) that is malformed, or a scene line in it; the message names the log, the line and the field."
+);
+pyo3::create_exception!(
+    permap,
     GpuError,
     PyRuntimeError,
     "A failure on the GPU (a wgpu error, a lost device, a request the device cannot hold)."
@@ -40,9 +46,8 @@ pyo3::create_exception!(
 pub fn to_py(e: PermapError) -> PyErr {
     let text = e.to_string();
     match e {
-        PermapError::Scene { .. } | PermapError::Map { .. } | PermapError::Candidates { .. } | PermapError::Log { .. } => {
-            SceneError::new_err(text)
-        }
+        PermapError::Scene { .. } | PermapError::Map { .. } | PermapError::Candidates { .. } => SceneError::new_err(text),
+        PermapError::Log { .. } => LogError::new_err(text),
         PermapError::InvalidRequest(message) => PyValueError::new_err(message),
         PermapError::NoAdapter(_) => NoAdapterError::new_err(text),
         PermapError::Gpu(_) | PermapError::DoesNotFit(_) => GpuError::new_err(text),
@@ -55,6 +60,16 @@ pub fn to_py(e: PermapError) -> PyErr {
             _ => PyOSError::new_err(text),
         },
         _ => PyRuntimeError::new_err(text),
+    }
+}
+
+/// The Python exception for an error met while reading a measurement log: a bad scene line is a bad
+/// log, so it raises [`LogError`] too (its message names the log and the line). A map file that a
+/// scene line names keeps its own error ([`SceneError`], naming the map file).
+pub fn log_to_py(e: PermapError) -> PyErr {
+    match e {
+        PermapError::Scene { .. } => LogError::new_err(e.to_string()),
+        other => to_py(other),
     }
 }
 

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use permap::sim::{self, ExperimentConfig, ExperimentPart, ExperimentResults, Method, TaskSelection};
+use permap::sim::{self, ExperimentConfig, ExperimentPart, ExperimentResults, Method, TaskSelection, WorldKind};
 use permap::{BackendChoice, PermapError};
 use pyo3::prelude::*;
 use pyo3::types::{PyRange, PyRangeMethods, PyTuple};
@@ -17,6 +17,7 @@ use crate::evaluator::parse;
 #[derive(Clone, Debug, PartialEq)]
 struct ExperimentArgs {
     task: String,
+    world: String,
     envs: usize,
     steps: usize,
     seed: u64,
@@ -31,8 +32,9 @@ impl ExperimentArgs {
     fn config(&self) -> PyResult<ExperimentConfig> {
         let task: TaskSelection = parse(&self.task, "task")?;
         let backend: BackendChoice = parse(&self.backend, "backend")?;
+        let world_kind: WorldKind = parse(&self.world, "world")?;
         let methods = match &self.methods {
-            None => Method::ALL.to_vec(),
+            None => world_kind.default_methods(),
             Some(names) => names.iter().map(|m| parse::<Method>(m.trim(), "methods")).collect::<PyResult<Vec<_>>>()?,
         };
         let config = ExperimentConfig {
@@ -41,6 +43,7 @@ impl ExperimentArgs {
             steps: self.steps,
             seed: self.seed,
             methods,
+            world_kind,
             candidates: self.candidates,
             plots: self.plots,
             backend,
@@ -54,7 +57,7 @@ impl ExperimentArgs {
     }
 
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        (&self.task, self.envs, self.steps, self.seed, self.methods.clone(), self.candidates, &self.backend, self.plots)
+        (&self.task, &self.world, self.envs, self.steps, self.seed, self.methods.clone(), self.candidates, &self.backend, self.plots)
             .into_pyobject(py)
     }
 }
@@ -95,8 +98,14 @@ impl PyExperimentPart {
 
     fn __repr__(&self) -> String {
         format!(
-            "ExperimentPart(env_range=({}, {}), envs={}, steps={}, seed={}, task={:?})",
-            self.part.envs.start, self.part.envs.end, self.args.envs, self.args.steps, self.args.seed, self.args.task
+            "ExperimentPart(env_range=({}, {}), envs={}, steps={}, seed={}, task={:?}, world={:?})",
+            self.part.envs.start,
+            self.part.envs.end,
+            self.args.envs,
+            self.args.steps,
+            self.args.seed,
+            self.args.task,
+            self.args.world
         )
     }
 }
@@ -106,11 +115,11 @@ impl PyExperimentPart {
 #[allow(clippy::type_complexity)]
 pub fn _part_from_state(
     py: Python<'_>,
-    state: (String, usize, usize, u64, Option<Vec<String>>, usize, String, bool),
+    state: (String, String, usize, usize, u64, Option<Vec<String>>, usize, String, bool),
     json: &str,
 ) -> PyResult<PyExperimentPart> {
-    let (task, envs, steps, seed, methods, candidates, backend, plots) = state;
-    let args = ExperimentArgs { task, envs, steps, seed, methods, candidates, backend, plots };
+    let (task, world, envs, steps, seed, methods, candidates, backend, plots) = state;
+    let args = ExperimentArgs { task, world, envs, steps, seed, methods, candidates, backend, plots };
     let config = args.config()?;
     let part = library(py, || ExperimentPart::from_json(&config, json))?;
     Ok(PyExperimentPart { args, part })
@@ -169,9 +178,13 @@ fn summary_dict<'py>(py: Python<'py>, results: &ExperimentResults) -> PyResult<B
 }
 
 /// The paper's simulated experiments, as ``permap experiment`` runs them: for each task
-/// (``"metric"``, ``"semantic"`` or ``"all"``), method (``Basic``, ``Occlusions``, ``Light``,
-/// ``PreviousPoses``, ``Complete``; default all) and environment, ``steps`` planning steps with
-/// ``candidates`` candidates each, the planner's utilities on ``backend``. Returns the summary as
+/// (``"metric"``, ``"semantic"`` or ``"all"``), method and environment, ``steps`` planning steps
+/// with ``candidates`` candidates each, the planner's utilities on ``backend``. ``world`` is
+/// ``"circles"`` (the paper's: disc occluders in a 10 m square; methods ``Basic``, ``Occlusions``,
+/// ``Light``, ``PreviousPoses``, ``Complete``, the default, and ``Calibrated``) or ``"maps"``
+/// (10 m floor plans with rooms, walls, doors and furniture and their occupancy map; these also
+/// run ``Visibility`` and ``CompleteVisibility``; default ``Basic``, ``Visibility``,
+/// ``Complete``, ``CompleteVisibility``). Returns the summary as
 /// a dict (the content of ``summary.json``); with ``out``, also writes ``steps.csv``,
 /// ``means.csv``, ``summary.json`` and (``plots``) the PNG plots there.
 ///
@@ -179,7 +192,7 @@ fn summary_dict<'py>(py: Python<'py>, results: &ExperimentResults) -> PyResult<B
 /// the whole experiment) and returns a picklable ``permap.ExperimentPart``; ``permap.merge`` of
 /// parts that cover ``0..envs`` gives the summary of the whole run, to the bit.
 #[pyfunction]
-#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None))]
+#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None, world = "circles"))]
 #[allow(clippy::too_many_arguments)]
 pub fn experiment<'py>(
     py: Python<'py>,
@@ -193,8 +206,9 @@ pub fn experiment<'py>(
     out: Option<PathBuf>,
     plots: bool,
     env_range: Option<&Bound<'py, PyAny>>,
+    world: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = ExperimentArgs { task: task.into(), envs, steps, seed, methods, candidates, backend: backend.into(), plots };
+    let args = ExperimentArgs { task: task.into(), world: world.into(), envs, steps, seed, methods, candidates, backend: backend.into(), plots };
     let config = args.config()?;
     match env_range.map(self::env_range).transpose()? {
         Some(range) => {

@@ -1,7 +1,8 @@
 //! The extension module `permap._permap` behind the Python package `permap`: the library's public
 //! API for NumPy users (no second implementation of any of its maths). One file per part:
 //! [`errors`] (exceptions, the GIL-free and panic-free call guard), [`arrays`] (NumPy in and
-//! out), [`scene`], [`evaluator`], [`planning`], [`estimators`] and [`experiment`].
+//! out), [`scene`], [`evaluator`], [`planning`], [`estimators`], [`experiment`], [`log`] (the
+//! measurement log) and [`calibrate`]; [`testing`] holds the hooks of the package's own tests.
 
 mod arrays;
 mod calibrate;
@@ -9,18 +10,13 @@ mod errors;
 mod estimators;
 mod evaluator;
 mod experiment;
+mod log;
 mod planning;
 mod scene;
+mod testing;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-
-/// Raises ``permap.InternalError`` through the same guard as every call, as a Rust panic would:
-/// for the tests that check that no panic reaches Python.
-#[pyfunction]
-fn _panic_for_test(py: Python<'_>) -> PyResult<()> {
-    errors::detached(py, || -> PyResult<()> { panic!("a deliberate panic (permap._permap._panic_for_test)") })
-}
 
 /// The GPU adapters wgpu sees, as dicts (``name``, ``backend``, ``device_type``, ``driver`` and
 /// limits), as ``permap info`` lists them.
@@ -46,6 +42,7 @@ fn _permap(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("SceneError", py.get_type::<errors::SceneError>())?;
+    m.add("LogError", py.get_type::<errors::LogError>())?;
     m.add("GpuError", py.get_type::<errors::GpuError>())?;
     m.add("NoAdapterError", py.get_type::<errors::NoAdapterError>())?;
     m.add("NumericalError", py.get_type::<errors::NumericalError>())?;
@@ -62,7 +59,8 @@ fn _permap(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment::merge, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::_part_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(adapters, m)?)?;
-    m.add_function(wrap_pyfunction!(calibrate::read_log, m)?)?;
-    m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
+    m.add_function(wrap_pyfunction!(log::read_log, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate::calibrate, m)?)?;
+    m.add_submodule(&testing::submodule(m)?)?;
     Ok(())
 }
