@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The test command (README, .ci/run): the Rust tests, then the Python package built from this tree
 # into a temporary virtual environment (maturin, release) and its pytest suite (python/tests),
-# which compares the package with the `permap` binary that `cargo test --release` built.
+# which compares the package with the `permap` binary that `cargo test --release` built, and mypy
+# over the package's type stub and those tests.
 # The caller's environment passes through (e.g. PERMAP_REQUIRE_GPU=1). PYTHON picks the
 # interpreter (default python3).
 set -euo pipefail
@@ -16,7 +17,7 @@ trap 'rm -rf "$venv"' EXIT
 "$python" -m venv "$venv"
 export PATH="$venv/bin:$PATH"
 pip_install() { pip install --quiet --disable-pip-version-check "$@"; }
-pip_install "maturin==1.16.0" "numpy==2.4.6" "pytest==9.2.0" "dask[distributed]==2026.11.0"
+pip_install "maturin==1.16.0" "numpy==2.4.6" "pytest==9.2.0" "dask[distributed]==2026.11.0" "mypy==2.5.0"
 start=$(date +%s)
 # Builds the wheel with maturin (release; the target/ folder of the Rust tests is reused).
 pip_install --no-build-isolation "$root"
@@ -24,3 +25,6 @@ echo "python package built and installed in $(( $(date +%s) - start )) s"
 # From the tests' folder, so that `import permap` finds the installed package, not python/permap.
 cd "$root/python/tests"
 PERMAP_BIN="$root/target/release/permap" python -m pytest -q -p no:cacheprovider .
+# The stub against the tests' use of it (the configuration is pyproject.toml's [tool.mypy]).
+cd "$root"
+python -m mypy --no-incremental

@@ -50,3 +50,21 @@ def gpu_or_skip():
 
 def evaluator(backend):
     return gpu_or_skip() if backend == "gpu" else permap.Evaluator(backend)
+
+
+@pytest.fixture(scope="session")
+def experiment_log(cli, tmp_path_factory):
+    """`experiment_log(world, methods)`: the measurement log of `permap experiment --log` (both
+    tasks, 2 environments of 6 steps, the CPU path), made once per (world, methods)."""
+    made = {}
+
+    def make(world="circles", methods="Complete"):
+        if (world, methods) not in made:
+            folder = tmp_path_factory.mktemp(f"log-{world}-{methods.replace(',', '-')}")
+            log = folder / "run.jsonl"
+            cli("experiment", "--task", "all", "--world", world, "--envs", 2, "--steps", 6, "--methods", methods,
+                "--candidates", 30, "--no-plots", "--backend", "cpu", "--out", folder / "out", "--log", log)
+            made[(world, methods)] = log
+        return made[(world, methods)]
+
+    return make

@@ -4,6 +4,7 @@
 evaluator, so this checks the conversions in between (CSV/JSON/npy against NumPy)."""
 import csv
 import json
+from typing import Any, Dict
 
 import numpy as np
 import pytest
@@ -123,13 +124,21 @@ def test_plan_equals_best_json_and_utilities_csv(tmp_path, cli, name, pose, task
     assert np.float32(utility) == np.float32(u[index])
 
 
-def test_experiment_equals_the_cli_files(tmp_path, cli):
-    common = dict(task="all", envs=3, steps=3, seed=4, candidates=30, backend="cpu")
-    cli("experiment", "--task", "all", "--envs", 3, "--steps", 3, "--seed", 4, "--candidates", 30,
-        "--methods", "Basic,Complete", "--backend", "cpu", "--no-plots", "--out", tmp_path / "cli")
-    summary = permap.experiment(methods=["Basic", "Complete"], out=tmp_path / "py", plots=False, **common)
+@pytest.mark.parametrize(
+    "world,methods",
+    [("circles", ["Basic", "Complete"]), ("maps", ["Basic", "Visibility", "CompleteVisibility"]), ("maps", None)],
+)
+def test_experiment_equals_the_cli_files(tmp_path, cli, world, methods):
+    common: Dict[str, Any] = dict(task="all", envs=3, steps=3, seed=4, candidates=30, backend="cpu")
+    method_args = ["--methods", ",".join(methods)] if methods else []
+    cli("experiment", "--task", "all", "--world", world, "--envs", 3, "--steps", 3, "--seed", 4, "--candidates", 30,
+        *method_args, "--backend", "cpu", "--no-plots", "--out", tmp_path / "cli")
+    summary = permap.experiment(world=world, methods=methods, out=tmp_path / "py", plots=False, **common)
     assert summary == json.loads((tmp_path / "cli" / "summary.json").read_text())
     for name in ["summary.json", "steps.csv", "means.csv"]:
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
     assert set(summary) == {"metric", "semantic", "config"}
-    assert summary["metric"]["Complete"]["final_nees"] is not None
+    assert summary["config"]["world_kind"] == world
+    ran = methods or ["Basic", "Visibility", "Complete", "CompleteVisibility"]
+    assert summary["config"]["methods"] == ran and set(summary["metric"]) == {*ran, "nees_interval"}
+    assert summary["metric"]["Complete" if "Complete" in ran else "Visibility"]["final_nees"] is not None

@@ -5,6 +5,7 @@ import json
 import pathlib
 import pickle
 import sys
+from typing import Any, Dict
 
 import pytest
 
@@ -14,7 +15,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "examples" / "python"))
 import dask_sweep  # noqa: E402
 
-ARGS = dict(task="all", envs=5, steps=4, seed=3, methods=["Basic", "Occlusions", "Complete"], candidates=40, backend="cpu", plots=False)
+ARGS: Dict[str, Any] = dict(task="all", envs=5, steps=4, seed=3, methods=["Basic", "Occlusions", "Complete"], candidates=40, backend="cpu", plots=False)
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +41,18 @@ def test_parts_pickled_and_merged_equal_one_run(whole, tmp_path):
     assert alone["metric"] != summary["metric"]
 
 
+def test_floor_plan_parts_pickled_and_merged_equal_one_run():
+    args: Dict[str, Any] = dict(task="all", world="maps", envs=3, steps=3, seed=2, candidates=20, backend="cpu", plots=False)
+    whole = permap.experiment(**args)
+    assert whole["config"]["world_kind"] == "maps" and "floorplan" in whole["config"]
+    parts = [pickle.loads(pickle.dumps(permap.experiment(env_range=r, **args))) for r in [(1, 3), (0, 1)]]
+    assert "world='maps'" in repr(parts[0])
+    assert permap.merge(parts) == whole
+    # The floor plans and the circles are different worlds: their runs differ.
+    assert permap.experiment(**{**args, "world": "circles", "methods": ["Basic", "Complete"]})["metric"] != {
+        k: v for k, v in whole["metric"].items() if k in ("Basic", "Complete", "nees_interval")}
+
+
 def test_bad_splits_are_refused():
     a = permap.experiment(env_range=(0, 2), **ARGS)
     c = permap.experiment(env_range=(3, 5), **ARGS)
@@ -54,13 +67,17 @@ def test_bad_splits_are_refused():
     with pytest.raises(ValueError, match=r"environments 4\.\.6: expected a non-empty range within 0\.\.5"):
         permap.experiment(env_range=(4, 6), **ARGS)
     with pytest.raises(ValueError, match="env_range: expected"):
-        permap.experiment(env_range="0:2", **ARGS)
+        permap.experiment(env_range="0:2", **ARGS)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="out: a part writes no files"):
-        permap.experiment(env_range=(0, 2), out="x", **ARGS)
+        permap.experiment(env_range=(0, 2), out="x", **ARGS)  # type: ignore[call-overload]
     with pytest.raises(ValueError, match="methods: unknown method"):
         permap.experiment(**{**ARGS, "methods": ["Basic", "Nope"]})
     with pytest.raises(ValueError, match="envs, steps and candidates must be at least 1"):
         permap.experiment(**{**ARGS, "envs": 0})
+    with pytest.raises(ValueError, match="world: unknown world"):
+        permap.experiment(**{**ARGS, "world": "moon"})
+    with pytest.raises(ValueError, match="method Visibility uses the map's visibility factor"):
+        permap.experiment(**{**ARGS, "methods": ["Visibility"]})
 
 
 def test_the_dask_example_equals_the_serial_run(whole):

@@ -1,5 +1,5 @@
-"""Long calls release the GIL: a Python thread keeps running while the evaluator, the planner and
-the experiment work."""
+"""Long calls release the GIL: a Python thread keeps running while the evaluator, the planner, the
+experiment and the calibration work."""
 import threading
 import time
 
@@ -37,7 +37,7 @@ def workload():
     return permap.standard_workload(100_000)
 
 
-@pytest.mark.parametrize("call", ["utility", "log_psi", "best", "grid", "plan", "experiment"])
+@pytest.mark.parametrize("call", ["utility", "log_psi", "best", "grid", "plan", "experiment", "calibrate"])
 def test_a_python_thread_runs_during_a_long_call(workload, call):
     import numpy as np
 
@@ -51,6 +51,7 @@ def test_a_python_thread_runs_during_a_long_call(workload, call):
         "grid": lambda size: ev.log_psi_grid(scene, resolution=300 * size),
         "plan": lambda size: permap.plan(scene, (5.0, 5.0, 0.0), samples=100_000 * size, evaluator=ev),
         "experiment": lambda size: permap.experiment(task="metric", envs=10 * size, steps=50, backend="reference", plots=False),
+        "calibrate": lambda size: permap.calibrate("metric", envs=2 * size, steps=20, backend="reference"),
     }
     size = 1
     while True:

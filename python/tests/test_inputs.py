@@ -110,7 +110,7 @@ def test_bad_names_and_requests(ev, scene, cands):
     with pytest.raises(ValueError, match=r"task: unknown task \"bogus\""):
         ev.utility(scene, cands, task="bogus")
     with pytest.raises(ValueError, match="backend: unknown backend"):
-        permap.Evaluator("cuda")
+        permap.Evaluator("cuda")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="reduce: unknown reduction"):
         ev.log_psi_grid(scene, resolution=10, reduce="median")
     with pytest.raises(ValueError, match="target 9 does not exist; the scene has 4 targets"):
@@ -176,8 +176,10 @@ def test_scene_round_trips_through_dict_json_and_pickle(ev, cands):
 
 
 def test_no_panic_reaches_python(ev, scene, cands):
+    import permap._testing
+
     with pytest.raises(permap.InternalError, match="internal error in permap .*a deliberate panic"):
-        permap._permap._panic_for_test()
+        permap._testing.panic()
     # An Exception (PyO3's own PanicException is only a BaseException, which `except Exception` misses).
     assert issubclass(permap.InternalError, RuntimeError) and issubclass(permap.InternalError, Exception)
     # The module keeps working afterwards.

@@ -27,8 +27,37 @@ def test_read_log_matches_the_file(cli, tmp_path):
             assert abs(sum(m["z"]["class_probs"]) - 1.0) < 1e-9 and "class" in m["truth"]
 
 
-def test_a_bad_log_names_the_line_and_the_field(tmp_path):
+HEADER = '{"kind": "header", "format": "permap-measurement-log", "version": 1}'
+
+
+@pytest.mark.parametrize(
+    "lines,message",
+    [
+        (['{"kind": "header", "format": "permap-measurement-log", "version": 7}'], "line 1: version: is 7; this reader reads version 1"),
+        ([], "line 1: (file): is empty; a log starts with its header line"),
+        ([HEADER, "{not json"], "line 2: (line): is not JSON: "),
+        ([HEADER, '{"kind": "scene", "id": "s", "scene": {"dims": 2, "targets": [{"position": [1, 2, 3]}]}}'],
+         "line 2: scene: targets[0].position: has 3 components; a 2D scene expects 2"),
+        ([HEADER, '{"kind": "measurement", "task": "metric", "scene": "nope", "run": "r", "step": 0, "target": 0, '
+                  '"view": {"position": [0, 0], "heading": 0}, "estimate": {}, "z": {}}'],
+         'line 2: scene: "nope" is not the id of a scene line above this one'),
+        ([HEADER, HEADER], "line 2: kind: a second header"),
+    ],
+)
+def test_a_bad_log_raises_log_error_naming_the_file_the_line_and_the_field(tmp_path, lines, message):
+    assert issubclass(permap.LogError, ValueError) and not issubclass(permap.LogError, permap.SceneError)
     bad = tmp_path / "bad.jsonl"
-    bad.write_text('{"kind": "header", "format": "permap-measurement-log", "version": 7}\n')
-    with pytest.raises(permap.SceneError, match=r"bad.jsonl: line 1: version"):
+    bad.write_text("".join(line + "\n" for line in lines))
+    with pytest.raises(permap.LogError) as e:
         permap.read_log(bad)
+    text = str(e.value)
+    assert text.startswith(f"{bad}: {message}"), text
+    assert "\n" not in text
+
+
+def test_a_log_whose_scene_names_a_missing_map(tmp_path):
+    log = tmp_path / "run.jsonl"
+    scene = '{"dims": 2, "targets": [{"position": [1, 2]}], "map": {"occupancy": "gone.yaml"}}'
+    log.write_text(HEADER + "\n" + '{"kind": "scene", "id": "s", "scene": ' + scene + "}\n")
+    with pytest.raises(FileNotFoundError, match="gone.yaml"):
+        permap.read_log(log)
