@@ -59,5 +59,6 @@ def test_a_log_whose_scene_names_a_missing_map(tmp_path):
     log = tmp_path / "run.jsonl"
     scene = '{"dims": 2, "targets": [{"position": [1, 2]}], "map": {"occupancy": "gone.yaml"}}'
     log.write_text(HEADER + "\n" + '{"kind": "scene", "id": "s", "scene": ' + scene + "}\n")
-    with pytest.raises(FileNotFoundError, match="gone.yaml"):
+    # The map file's own error (naming it), as Scene.load raises it.
+    with pytest.raises(permap.SceneError, match=r"gone.yaml: \(file\): cannot be read"):
         permap.read_log(log)
