@@ -290,22 +290,15 @@ class ExperimentSummary(_ExperimentSummary, total=False):
 
 # permap.calibrate: the content of the JSON that permap calibrate writes.
 
-class _FactorsBlock(TypedDict):
+class FactorsBlock(TypedDict):
+    """A scene's ``factors`` block (SCENE.md), as a fit writes it (no fit the package runs enables
+    the visibility factor, so none has a ``visibility`` member)."""
+
     occlusion: OcclusionFactor
     light: LightFactor
     redundancy: RedundancyFactor
     profile: Literal["paper", "smooth"]
     psi_power: int
-
-class FactorsBlock(_FactorsBlock, total=False):
-    """A scene's ``factors`` block (SCENE.md); ``visibility`` when it is enabled."""
-
-    visibility: VisibilityFactor
-
-class VisibilityFactor(TypedDict):
-    enabled: bool
-    delta: float
-    rays: int
 
 class FittedParameter(TypedDict):
     value: float
