@@ -84,7 +84,7 @@ def test_calibrate_errors_name_the_argument(tmp_path, experiment_log):
         permap.calibrate("metric", log, envs=3)
     with pytest.raises(ValueError, match=r"^world: describes the simulated log"):
         permap.calibrate("metric", log_text=log.read_text(), world="maps")
-    with pytest.raises(ValueError, match=r"^held_out: 1.0 is not in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r"^held_out: 1 is not in \[0, 1\)"):
         permap.calibrate("metric", log, held_out=1.0)
     with pytest.raises(ValueError, match=r"^objective: unknown objective \"bogus\""):
         permap.calibrate("metric", log, objective="bogus")  # type: ignore[arg-type]
@@ -113,7 +113,7 @@ def test_a_bad_log_raises_log_error(tmp_path, experiment_log):
     bad.write_text("\n".join(lines[:i] + [lines[i].replace('"range":', '"rang":')] + lines[i + 1:]) + "\n")
     with pytest.raises(permap.LogError) as e:
         permap.calibrate("metric", bad)
-    assert str(e.value).startswith(f"{bad}: line {i + 1}: z: unknown field `rang`")
+    assert str(e.value).startswith(f"{bad}: line {i + 1}: z.rang: unknown field `rang`, expected one of")
     assert "\n" not in str(e.value)
     with pytest.raises(permap.LogError, match=r"^<log>: line 1: kind: is \"scene\"; the first line of a log is its header"):
         permap.calibrate("metric", log_text="\n".join(lines[1:]))

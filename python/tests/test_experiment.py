@@ -46,7 +46,7 @@ def test_floor_plan_parts_pickled_and_merged_equal_one_run():
     whole = permap.experiment(**args)
     assert whole["config"]["world_kind"] == "maps" and "floorplan" in whole["config"]
     parts = [pickle.loads(pickle.dumps(permap.experiment(env_range=r, **args))) for r in [(1, 3), (0, 1)]]
-    assert "world='maps'" in repr(parts[0])
+    assert 'world="maps"' in repr(parts[0])
     assert permap.merge(parts) == whole
     # The floor plans and the circles are different worlds: their runs differ.
     assert permap.experiment(**{**args, "world": "circles", "methods": ["Basic", "Complete"]})["metric"] != {
