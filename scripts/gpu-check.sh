@@ -107,7 +107,7 @@ timeout "$(left 60)" "$BIN" verify --backend gpu --scenes 32 --seed 1 || status=
 step "permap bench (GPU, fast CPU and reference paths)"
 timeout "$(left 170)" "$BIN" bench --json "$RESULTS/bench.json" --repeats 5 || status=1
 
-step "permap bench, the maps workload (issue 13: 10^6 candidates, 10 targets, K = 8)"
+step "permap bench, the maps workload (10^6 candidates, 10 targets, K = 8)"
 timeout "$(left 60)" "$BIN" bench --workloads maps-psi,maps-utility --sizes 1000000 --repeats 5 --paths cpu,gpu \
     --json "$RESULTS/bench-maps.json" || status=1
 

@@ -1,4 +1,7 @@
-//! Geometry shared by every path: angle wrapping, axis-aligned boxes and the balls around them.
+//! Geometry shared by every path: angle wrapping, axis-aligned boxes and the balls around them, and
+//! the planar rectangles of the floor plans.
+
+use nalgebra::Vector3;
 
 /// `x` wrapped to `(−π, π]`.
 pub fn wrap_angle(x: f64) -> f64 {
@@ -91,5 +94,64 @@ mod tests {
         assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
         assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
+    }
+}
+
+/// An axis-aligned rectangle `[min, max]` (a wall, a block of furniture, a door gap, a room).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Rect {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+}
+
+impl Rect {
+    pub fn new(x0: f64, y0: f64, x1: f64, y1: f64) -> Rect {
+        Rect { min: [x0, y0], max: [x1, y1] }
+    }
+
+    /// Whether `p` lies in the closed rectangle.
+    pub fn contains(&self, p: &Vector3<f64>) -> bool {
+        (0..2).all(|a| p[a] >= self.min[a] && p[a] <= self.max[a])
+    }
+
+    /// The distance from `p` to the rectangle (0 inside).
+    pub fn distance(&self, p: &Vector3<f64>) -> f64 {
+        let d = |a: usize| (self.min[a] - p[a]).max(p[a] - self.max[a]).max(0.0);
+        d(0).hypot(d(1))
+    }
+
+    /// The rectangle grown by `margin` on every side.
+    pub fn grown(&self, margin: f64) -> Rect {
+        Rect::new(self.min[0] - margin, self.min[1] - margin, self.max[0] + margin, self.max[1] + margin)
+    }
+
+    pub fn centre(&self) -> Vector3<f64> {
+        Vector3::new(0.5 * (self.min[0] + self.max[0]), 0.5 * (self.min[1] + self.max[1]), 0.0)
+    }
+
+    pub fn corners(&self) -> [Vector3<f64>; 4] {
+        let (a, b) = (self.min, self.max);
+        [Vector3::new(a[0], a[1], 0.0), Vector3::new(b[0], a[1], 0.0), Vector3::new(b[0], b[1], 0.0), Vector3::new(a[0], b[1], 0.0)]
+    }
+
+    /// The smallest `s` in `[0, s_max]` at which `q + s·d` lies in the closed rectangle (slab method),
+    /// or `None` when it never does.
+    pub fn entry(&self, q: &Vector3<f64>, d: &Vector3<f64>, s_max: f64) -> Option<f64> {
+        let (mut lo, mut hi) = (0.0f64, s_max);
+        for a in 0..2 {
+            if d[a].abs() < 1e-300 {
+                if q[a] < self.min[a] || q[a] > self.max[a] {
+                    return None;
+                }
+                continue;
+            }
+            let (t1, t2) = ((self.min[a] - q[a]) / d[a], (self.max[a] - q[a]) / d[a]);
+            lo = lo.max(t1.min(t2));
+            hi = hi.min(t1.max(t2));
+            if lo > hi {
+                return None;
+            }
+        }
+        Some(lo)
     }
 }

@@ -31,10 +31,13 @@
 pub mod calibrate;
 pub mod error;
 pub(crate) mod geometry;
+pub(crate) mod memory;
 pub mod model;
 pub mod planner;
 pub mod scene;
+pub(crate) mod seeds;
 pub mod sim;
+pub(crate) mod stats;
 pub mod vocab;
 
 pub(crate) mod eval;
@@ -44,7 +47,7 @@ pub mod testkit;
 
 pub use error::{PermapError, Result};
 pub use eval::gpu::{AdapterSummary, GpuOptions, list_adapters};
-pub use eval::memory::{process_memory_limit, set_process_memory_limit};
+pub use memory::{process_memory_limit, set_process_memory_limit};
 pub use eval::{AUTO_GPU_MIN_CANDIDATES, Evaluator};
 pub use planner::{Plan, PlanOptions};
 pub use scene::{Bounds, Grid, Scene, Vec3, Viewpoint};

@@ -1,4 +1,4 @@
-//! Calibration (issue 15): the measurement log round-trips and rejects bad lines by line and field,
+//! Calibration: the measurement log round-trips and rejects bad lines by line and field,
 //! the fit recovers known parameters, `psi_power` acts as documented, and the Calibrated method runs
 //! beside the others without changing them.
 
@@ -8,8 +8,8 @@ use std::io::Cursor;
 use std::path::Path;
 
 use common::s;
-use permap::calibrate::fit::{self, FitOptions};
-use permap::calibrate::{MeasurementLog, Observation, Truth};
+use permap::calibrate::{BOUNDS, FitOptions, MeasurementLog, Observation, Truth, fit_log, parse_factors};
+use permap::testkit::calibrate::{evaluator_log_psi, factors_with, paper_theta, reduce, theta_of};
 use permap::model::ekf;
 use permap::sim::{ExperimentConfig, Method, TaskSelection};
 use permap::{BackendChoice, Evaluator, PermapError, Scene, Task, Viewpoint};
@@ -128,7 +128,7 @@ fn model_log(seed: u64, theta: &[f64; 5], p: u32) -> MeasurementLog {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
     for m in &mut log.measurements {
         let mut scene = (*m.scene).clone();
-        scene.factors = fit::factors_with(&scene.factors, theta, p);
+        scene.factors = factors_with(&scene.factors, theta, p);
         let psi = permap::model::factors::psi(&scene, m.target, &m.view.position);
         let Some(Truth::Position(x)) = m.truth else { panic!("simulated logs have ground truth") };
         let h = ekf::measure(&m.view, &x, 2);
@@ -173,7 +173,7 @@ fn the_fit_recovers_known_parameters() {
         let log = model_log(seed, &theta, p);
         let powers = if p == 1 { [true, false] } else { [false, true] };
         let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers };
-        let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
+        let f = fit_log(&log, Task::Metric, &options).unwrap();
         assert_eq!((f.factors.psi_power, f.held_out, f.train), (p, 0, log.measurements.len()));
         assert!(f.log_likelihood.1 >= f.log_likelihood.0);
         for (i, fitted) in f.parameters.iter().enumerate() {
@@ -191,7 +191,7 @@ fn the_fit_recovers_known_parameters() {
         for i in [0, 1] {
             let fitted = &f.parameters[i];
             assert!(!fitted.at_bound.0 || !fitted.at_bound.1, "seed {seed}: {} is not identified", fitted.name);
-            assert!(fitted.interval.1 - fitted.interval.0 < 0.8 * (fit::BOUNDS[i].1 - fit::BOUNDS[i].0));
+            assert!(fitted.interval.1 - fitted.interval.0 < 0.8 * (BOUNDS[i].1 - BOUNDS[i].0));
         }
     }
     let bound = binomial_upper(intervals, 1.0 - LEVEL, 1e-3);
@@ -209,7 +209,7 @@ fn the_fit_recovers_known_parameters() {
 fn the_fit_prefers_the_power_the_data_were_drawn_with() {
     let theta = [4.0, 3.0, 2.0, 2.0, 0.3];
     let f2 =
-        fit::fit_log(&model_log(21, &theta, 2), Task::Metric, &FitOptions { intervals: false, ..Default::default() }).unwrap();
+        fit_log(&model_log(21, &theta, 2), Task::Metric, &FitOptions { intervals: false, ..Default::default() }).unwrap();
     assert!(f2.log_likelihood_by_power[1] >= f2.log_likelihood_by_power[0] - 1.0, "{:?}", f2.log_likelihood_by_power);
 }
 
@@ -259,7 +259,7 @@ fn calibrated_runs_beside_the_other_methods_without_changing_them() {
     let others: Vec<_> = b.records.iter().filter(|r| r.method != Method::Calibrated).cloned().collect();
     assert_eq!(a.records, others);
     assert!(b.records.iter().any(|r| r.method == Method::Calibrated));
-    permap::sim::output::write_all(&b, dir.path()).unwrap();
+    permap::sim::write_all(&b, dir.path()).unwrap();
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
     for task in ["metric", "semantic"] {
@@ -268,14 +268,14 @@ fn calibrated_runs_beside_the_other_methods_without_changing_them() {
         // The fitted factors are recorded, and read back as a scene's factor block.
         let block = &json["config"]["calibration"][task];
         let text = serde_json::json!({ "factors": block }).to_string();
-        let (_, f) = fit::parse_factors(&text, "summary.json").unwrap();
+        let (_, f) = parse_factors(&text, "summary.json").unwrap();
         assert!(f.occlusion.enabled && f.light.enabled && f.redundancy.enabled);
     }
     // The training environments are not the evaluated ones.
     let train = permap::sim::Calibration::training_seed(with.seed);
     for e in 0..2 {
         for t in 0..2 {
-            assert_ne!(permap::sim::world::world_seed(with.seed, e), permap::sim::world::world_seed(train, t));
+            assert_ne!(permap::testkit::sim::world_seed(with.seed, e), permap::testkit::sim::world_seed(train, t));
         }
     }
 }
@@ -334,12 +334,12 @@ fn the_fits_reduced_geometry_gives_the_models_psi() {
     // The fit evaluates ln Ψ(θ) from each measurement's reduced geometry: at any θ it must equal
     // the f64 model's in that measurement's scene.
     let log = permap::sim::training_log(&small(10), Task::Metric, 2, 3).unwrap();
-    let data = fit::reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
+    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
     assert_eq!(data.len(), log.measurements.len());
-    for theta in [fit::paper_theta(), [7.0, 0.5, 1.2, 4.0, 0.6]] {
+    for theta in [paper_theta(), [7.0, 0.5, 1.2, 4.0, 0.6]] {
         for (r, m) in data.iter().zip(&log.measurements) {
             let mut scene = (*m.scene).clone();
-            scene.factors = fit::factors_with(&scene.factors, &theta, 1);
+            scene.factors = factors_with(&scene.factors, &theta, 1);
             let want = permap::model::factors::log_psi(&scene, m.target, &m.view.position);
             assert!((r.log_psi(&theta) - want).abs() < 1e-12, "{} vs {want}", r.log_psi(&theta));
         }
@@ -353,13 +353,13 @@ fn the_fits_psi_through_the_evaluator_matches_the_reduced_geometry() {
     // tolerance; a different θ does not.
     let log = model_log(5, &[4.0, 3.0, 2.0, 2.0, 0.3], 2);
     let options = FitOptions { intervals: false, powers: [false, true], ..Default::default() };
-    let f = fit::fit_log(&log, Task::Metric, &options).unwrap();
+    let f = fit_log(&log, Task::Metric, &options).unwrap();
     let mut evs = vec![Evaluator::new(BackendChoice::Cpu).unwrap()];
     if let Some(g) = common::gpu::gpu_evaluator_with("the fit through the GPU", common::gpu::test_options()) {
         evs.push(g);
     }
     for mut ev in evs {
-        let c = permap::calibrate::evaluate::check_with_evaluator(&log, &f, &mut ev).unwrap();
+        let c = permap::calibrate::check_with_evaluator(&log, &f, &mut ev).unwrap();
         assert_eq!(c.measurements, log.measurements.len());
         assert!(c.scenes > 1 && c.scenes < c.measurements, "{} scenes", c.scenes);
         for a in [&c.at_start, &c.at_fit] {
@@ -367,12 +367,36 @@ fn the_fits_psi_through_the_evaluator_matches_the_reduced_geometry() {
             assert!((a.log_likelihood.0 - a.log_likelihood.1).abs() < 1e-3 * a.log_likelihood.0.abs().max(1.0), "{a:?}");
         }
         assert!(c.seconds_reduced > 0.0 && c.seconds_evaluator > 0.0);
-        let data = fit::reduce(&log, Task::Metric, f.objective).unwrap();
-        let other = permap::calibrate::evaluate::evaluator_log_psi(&log, &data, &[1.0, 1.0, 1.0, 1.0, 1.0], 2, &mut ev).unwrap();
-        let theta = fit::theta_of(&f.factors);
+        let data = reduce(&log, Task::Metric, f.objective).unwrap();
+        let other = evaluator_log_psi(&log, &data, &[1.0, 1.0, 1.0, 1.0, 1.0], 2, &mut ev).unwrap();
+        let theta = theta_of(&f.factors);
         let differ = data.iter().zip(&other).filter(|(r, o)| (2.0 * r.log_psi(&theta) - **o).abs() > 1e-3).count();
         assert!(differ > data.len() / 10, "another θ gives another ln Ψ on only {differ} measurements");
     }
     let json = f.to_json();
     assert!(json["fit"].get("evaluator").is_none(), "no check, no key");
+}
+
+#[test]
+fn the_width_scan_finds_the_best_width_on_a_fine_grid() {
+    use permap::testkit::calibrate::{LIGHT_WIDTH, best_light_width, exact_width, log_likelihood};
+    // At several θ and both powers, no width of a fine grid (nor the bounds) beats the scan's,
+    // and the scan's maximum is the likelihood at the width it returns.
+    let config = ExperimentConfig { steps: 20, plots: false, backend: BackendChoice::Cpu, ..ExperimentConfig::default() };
+    let log = permap::sim::training_log(&config, Task::Metric, 2, 5).unwrap();
+    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
+    assert!(exact_width(&data));
+    let (lo, hi) = BOUNDS[LIGHT_WIDTH];
+    for (theta, p) in [(paper_theta(), 1), ([6.0, 4.0, 2.0, 2.0, 0.3], 2), ([1.0, 9.0, 0.5, 0.0, 1.0], 1)] {
+        let (w, l) = best_light_width(&data, &theta, p);
+        assert!((lo..=hi).contains(&w));
+        let mut t = theta;
+        t[LIGHT_WIDTH] = w;
+        assert!((log_likelihood(&data, &t, p) - l).abs() < 1e-9);
+        for k in 0..=2000 {
+            t[LIGHT_WIDTH] = lo + (hi - lo) * (k as f64 / 2000.0).powi(2);
+            let other = log_likelihood(&data, &t, p);
+            assert!(other <= l + 1e-9, "θ {theta:?}: w = {} gives {other} > {l} at the scan's w = {w}", t[LIGHT_WIDTH]);
+        }
+    }
 }

@@ -1,4 +1,4 @@
-//! Extreme but valid scenes (issue 16): a million previous poses, ten thousand occluders, targets a
+//! Extreme but valid scenes: a million previous poses, ten thousand occluders, targets a
 //! millimetre apart, coordinates a thousand kilometres from the origin. Each runs on every path,
 //! stays finite where the maths is finite, and the fast paths keep MODEL.md's tolerance against the
 //! reference.

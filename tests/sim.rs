@@ -6,9 +6,10 @@ use std::f64::consts::PI;
 use nalgebra::Matrix3;
 use permap::model::ekf::{Ekf, RangeBearing};
 use permap::scene::{Bounds, Occluder, SensorConfig, Vec3, Viewpoint};
-use permap::sim::stats::nees_interval;
-use permap::sim::truth::{Detection, TruthModel, conditions, occlusion_fractions};
-use permap::sim::world::TrueTarget;
+use permap::testkit::sim::nees_interval;
+use permap::sim::TruthModel;
+use permap::testkit::sim::{Detection, conditions, occlusion_fractions};
+use permap::sim::TrueTarget;
 use permap::sim::{ExperimentConfig, Method, TaskSelection, World, run_experiment};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,7 +138,7 @@ fn average_nees(seed: u64, targets: usize, updates: usize, noise_scale: f64) -> 
                 ekf.update(&view, &RangeBearing { range: z.range, azimuth: z.bearing, elevation: 0.0 }, &sensor, 1.0).unwrap();
             }
         }
-        total += permap::sim::experiment::nees_2d(&(ekf.mean - w.targets[0].position), &ekf.covariance);
+        total += permap::testkit::sim::nees_2d(&(ekf.mean - w.targets[0].position), &ekf.covariance);
     }
     total / targets as f64
 }

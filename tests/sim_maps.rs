@@ -7,9 +7,11 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 use permap::scene::{Bounds, Cell, SensorConfig, Vec3, Viewpoint};
-use permap::sim::floorplan::{self, FloorPlan, FloorPlanConfig, Rect};
-use permap::sim::truth::{Detection, TruthModel, conditions, occlusion_fractions};
-use permap::sim::world::TrueTarget;
+use permap::sim::{FloorPlan, FloorPlanConfig, Rect};
+use permap::testkit::sim as floorplan;
+use permap::sim::TruthModel;
+use permap::testkit::sim::{Detection, conditions, occlusion_fractions};
+use permap::sim::TrueTarget;
 use permap::sim::{ExperimentConfig, Method, TaskSelection, World, WorldConfig, WorldKind, run_experiment, simulate};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -264,10 +266,10 @@ fn the_robot_is_kept_out_of_walls_and_furniture() {
 fn the_planner_scene_carries_the_map_and_the_discs() {
     let w = &plans(1)[0];
     let plan = w.plan.as_ref().unwrap();
-    let beliefs: Vec<permap::sim::world::TargetBelief> = w
+    let beliefs: Vec<permap::sim::TargetBelief> = w
         .targets
         .iter()
-        .map(|t| permap::sim::world::TargetBelief {
+        .map(|t| permap::sim::TargetBelief {
             position: t.position,
             covariance: permap::scene::identity_block(2) * 0.25,
             class_probs: Some(vec![1.0 / 3.0; 3]),

@@ -36,7 +36,7 @@ fn parts_merged_in_any_order_equal_one_run() {
     assert_eq!(merged.worlds, whole.worlds);
     assert_eq!(merged.summary, whole.summary);
     assert_eq!(merged.summary.to_json().to_string(), whole.summary.to_json().to_string());
-    assert_eq!(permap::sim::output::steps_csv(&merged.records), permap::sim::output::steps_csv(&whole.records));
+    assert_eq!(permap::testkit::sim::steps_csv(&merged.records), permap::testkit::sim::steps_csv(&whole.records));
     // The summary depends on every environment: a part alone summarises differently.
     let alone = merge(vec![simulate_envs(&ExperimentConfig { envs: 2, ..cfg.clone() }, 0..2, None).unwrap()]).unwrap();
     assert_ne!(alone.summary.to_json(), whole.summary.to_json());

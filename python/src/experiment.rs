@@ -142,7 +142,7 @@ fn write_files(results: &ExperimentResults, out: &Path) -> permap::Result<()> {
     };
     std::fs::create_dir_all(&parent).map_err(|e| PermapError::io(&parent, e))?;
     let staging = parent.join(format!(".{name}.partial-{}-{}", std::process::id(), unique()));
-    let moved = sim::output::write_all(results, &staging).and_then(|()| {
+    let moved = sim::write_all(results, &staging).and_then(|()| {
         std::fs::create_dir_all(out).map_err(|e| PermapError::io(out, e))?;
         let entries = std::fs::read_dir(&staging).map_err(|e| PermapError::io(&staging, e))?;
         for entry in entries {

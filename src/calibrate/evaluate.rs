@@ -1,6 +1,6 @@
 //! The fit's `ln Ψ(θ)` through the [`Evaluator`] (the GPU where there is one, else the fast CPU
 //! path): each measurement's scene with θ, the measurements that share a scene evaluated together
-//! as its candidates. The optimisation reads the reduced geometry instead (`fit.rs`): 5× faster
+//! as its candidates. The optimisation reads the reduced geometry instead (`likelihood.rs`): 5× faster
 //! than the fast CPU path per evaluation and 85× faster than lavapipe, in `f64`
 //! (BENCHMARKS.md#calibration-reduced-geometry-or-the-evaluator); this checks it against the
 //! Evaluator at the start and at the optimum.
@@ -9,7 +9,9 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::fit::{self, Fit, Reduced};
+use super::fit::{Agreement, EvaluatorCheck, Fit};
+use super::likelihood::{Reduced, log_likelihood_given, reduce};
+use super::parameters::{factors_with, paper_theta, theta_of};
 use super::log::MeasurementLog;
 use crate::error::Result;
 use crate::eval::Evaluator;
@@ -41,7 +43,7 @@ pub fn evaluator_log_psi(
     let mut values = Vec::new();
     for (scene, members) in &groups {
         let mut s = (**scene).clone();
-        s.factors = fit::factors_with(&s.factors, theta, p);
+        s.factors = factors_with(&s.factors, theta, p);
         let cands: Vec<Viewpoint> = members.iter().map(|&i| log.measurements[data[i].source()].view).collect();
         ev.log_psi_candidates_into(&s, &cands, &mut values)?;
         let nt = s.targets.len();
@@ -52,42 +54,12 @@ pub fn evaluator_log_psi(
     Ok(out)
 }
 
-/// The Evaluator's `ln Ψ^p` against the reduced geometry's at one θ.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct Agreement {
-    /// The log-likelihood of all the fit's measurements (training and held out) from the reduced
-    /// geometry, and from the Evaluator's `ln Ψ^p`.
-    pub log_likelihood: (f64, f64),
-    /// The largest `|Δ ln Ψ^p| / max(1, |ln Ψ^p|)` over the measurements.
-    pub worst_rel_error: f64,
-    /// The measurements beyond MODEL.md's tolerance (an `f32` path may fall on the other side of
-    /// a parabola's edge).
-    pub beyond_tolerance: usize,
-}
-
-/// The check of a fit's `ln Ψ` through an Evaluator, at the start (the paper's θ, `p = 1`) and at
-/// the fitted θ and `p`, with the time one evaluation of every measurement takes each way.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct EvaluatorCheck {
-    /// The path that ran (`Evaluator::describe`).
-    pub path: String,
-    pub measurements: usize,
-    /// The scenes they were evaluated in (one Evaluator request each).
-    pub scenes: usize,
-    pub at_start: Agreement,
-    pub at_fit: Agreement,
-    /// Seconds per evaluation of `ln Ψ(θ)` of every measurement: from the reduced geometry (the
-    /// mean of repeated runs), and through the Evaluator (the mean of the two checks).
-    pub seconds_reduced: f64,
-    pub seconds_evaluator: f64,
-}
-
 /// Checks `fit` (of `log`) through `ev`: every measurement the fit used, at the start and at the
 /// optimum.
 pub fn check_with_evaluator(log: &MeasurementLog, fit: &Fit, ev: &mut Evaluator) -> Result<EvaluatorCheck> {
-    let data = fit::reduce(log, fit.task, fit.objective)?;
-    let start = fit::paper_theta();
-    let theta = fit::theta_of(&fit.factors);
+    let data = reduce(log, fit.task, fit.objective)?;
+    let start = paper_theta();
+    let theta = theta_of(&fit.factors);
     let p = fit.factors.psi_power;
     let mut evaluator_seconds = 0.0;
     let mut agree = |t: &[f64; 5], p: u32, ev: &mut Evaluator| -> Result<Agreement> {
@@ -102,7 +74,7 @@ pub fn check_with_evaluator(log: &MeasurementLog, fit: &Fit, ev: &mut Evaluator)
             .map(|(g, w)| Some((g - w).abs() / w.abs().max(1.0)).filter(|e| !e.is_nan()).unwrap_or(f64::INFINITY))
             .collect();
         Ok(Agreement {
-            log_likelihood: (fit::log_likelihood_given(&data, &want), fit::log_likelihood_given(&data, &got)),
+            log_likelihood: (log_likelihood_given(&data, &want), log_likelihood_given(&data, &got)),
             worst_rel_error: rel.iter().copied().fold(0.0, f64::max),
             beyond_tolerance: rel.iter().filter(|&&e| e > TOLERANCE).count(),
         })

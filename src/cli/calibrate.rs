@@ -145,11 +145,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     };
     let mut fit = match objective {
         None => fit_log(&log, args.task, &options)?,
-        Some(o) => permap::calibrate::fit::fit_log_with(&log, args.task, o, &options)?,
+        Some(o) => permap::calibrate::fit_log_with(&log, args.task, o, &options)?,
     };
     if let Some(choice) = args.backend.choice() {
         let mut ev = evaluator(choice)?;
-        fit.evaluator = Some(permap::calibrate::evaluate::check_with_evaluator(&log, &fit, &mut ev)?);
+        fit.evaluator = Some(permap::calibrate::check_with_evaluator(&log, &fit, &mut ev)?);
     }
     let text = serde_json::to_string_pretty(&fit.to_json())? + "\n";
     output::write_text(&args.out, &text)?;

@@ -95,7 +95,7 @@ impl ExperimentArgs {
         let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, metric_objective, ..Default::default() };
         for path in &self.factors {
             let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
-            let (task, f) = permap::calibrate::fit::parse_factors(&text, &path.display().to_string())?;
+            let (task, f) = permap::calibrate::parse_factors(&text, &path.display().to_string())?;
             if matches!(task, None | Some(permap::Task::Metric)) {
                 calibration.metric = Some(f);
             }
@@ -163,7 +163,7 @@ pub fn run_config_logged(config: &ExperimentConfig, out: &Path, show_progress: b
     };
     let (results, log_bytes) = results;
     let staging = output::staging_dir(out)?;
-    let written = permap::sim::output::write_all(&results, &staging);
+    let written = permap::sim::write_all(&results, &staging);
     let moved = written.map_err(anyhow::Error::from).and_then(|()| output::move_contents(&staging, out));
     let _ = std::fs::remove_dir_all(&staging);
     moved?;

@@ -4,7 +4,7 @@
 
 use anyhow::{Result, anyhow};
 use permap::scene::{Cell, Light, Scene, Vec3, Viewpoint};
-use permap::sim::plot_style::{FONT_FAMILY, register_fonts};
+use permap::sim::{FONT_FAMILY, register_fonts};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

@@ -13,7 +13,6 @@ pub mod culling;
 pub mod env;
 pub mod gpu;
 pub mod layout;
-pub mod memory;
 pub mod ordering;
 pub mod packing;
 pub mod reference;
@@ -86,7 +85,7 @@ impl Evaluator {
     /// Refuses a request for `items` items of `bytes_per_item` each, named `what`, that would not
     /// fit in memory.
     fn check_memory(&self, items: usize, bytes_per_item: usize, what: &str) -> Result<()> {
-        memory::check(items as u128 * bytes_per_item as u128, self.memory_limit, what)
+        crate::memory::check(items as u128 * bytes_per_item as u128, self.memory_limit, what)
     }
 
     /// The GPU failures this evaluator recovered from on the fast CPU path (under `auto`; under

@@ -6,7 +6,7 @@ use std::str::FromStr;
 
 use crate::error::{PermapError, Result};
 use crate::scene::{FactorConfig, SensorConfig};
-use crate::sim::floorplan::FloorPlanConfig;
+use crate::sim::building::FloorPlanConfig;
 use crate::sim::truth::TruthModel;
 use crate::sim::world::WorldConfig;
 use crate::vocab::{BackendChoice, Task};
@@ -111,11 +111,10 @@ impl FromStr for Method {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum WorldKind {
-    /// The paper's: disc occluders in an open square ([`crate::sim::World::generate`]).
+    /// The paper's: disc occluders in an open square.
     #[default]
     Circles,
-    /// Floor plans: rooms, walls with doors and furniture, with their occupancy map
-    /// ([`crate::sim::floorplan`]).
+    /// Floor plans: rooms, walls with doors and furniture, with their occupancy map.
     Maps,
 }
 
@@ -242,7 +241,7 @@ impl Calibration {
     /// training environment `e` is `world_seed(training_seed(seed), e)` where evaluated environment
     /// `e` is `world_seed(seed, e)`.
     pub fn training_seed(seed: u64) -> u64 {
-        crate::sim::world::mix_seed(seed, &[0x5452_4149_4e49_4e47])
+        crate::seeds::mix_seed(seed, &[0x5452_4149_4e49_4e47])
     }
 
     /// The given factors of `task`.
@@ -334,51 +333,6 @@ impl ExperimentConfig {
         }
     }
 
-    /// Rejects configurations that cannot run.
-    pub fn check(&self) -> Result<()> {
-        let bad = |m: String| Err(PermapError::InvalidRequest(m));
-        if self.envs == 0 || self.steps == 0 || self.candidates == 0 {
-            return bad("envs, steps and candidates must be at least 1".into());
-        }
-        if self.methods.is_empty() {
-            return bad("no methods to run".into());
-        }
-        if !(self.budget.is_finite() && self.budget > 0.0) {
-            return bad(format!("the budget {} is not a positive distance", self.budget));
-        }
-        if !(self.standoff.is_finite() && self.standoff >= 0.0) {
-            return bad(format!("the stand-off {} is not a distance >= 0", self.standoff));
-        }
-        if !(self.prior_sigma.is_finite() && self.prior_sigma > 0.0) {
-            return bad(format!("the prior sigma {} is not positive", self.prior_sigma));
-        }
-        if self.world.targets == 0 {
-            return bad("an environment needs at least one target".into());
-        }
-        if self.world_kind == WorldKind::Circles
-            && let Some(m) = self.methods.iter().find(|m| m.uses_map())
-        {
-            return bad(format!(
-                "method {m} uses the map's visibility factor, and the circle worlds have no map: run it with --world maps"
-            ));
-        }
-        if self.world_kind == WorldKind::Maps {
-            self.floorplan.check(&self.world)?;
-        }
-        if self.methods.contains(&Method::Calibrated)
-            && self.calibration.train_envs == 0
-            && self.task.tasks().iter().any(|&t| self.calibration.given(t).is_none())
-        {
-            return bad("the Calibrated method is fitted on training environments: --train-envs must be at least 1".into());
-        }
-        // Every step's record is kept until the files are written.
-        let runs = self.task.tasks().len() as u128 * self.methods.len() as u128 * self.envs as u128;
-        let records = runs * (self.steps as u128 + 1);
-        let what = format!("an experiment of {runs} runs of {} steps", self.steps);
-        crate::eval::memory::check(records * std::mem::size_of::<crate::sim::StepRecord>() as u128, None, &what)?;
-        Ok(())
-    }
-
     /// The configuration as JSON (the `config` member of `summary.json`).
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.sensor;
@@ -412,7 +366,7 @@ impl ExperimentConfig {
             });
             for task in self.task.tasks() {
                 if let Some(f) = self.calibration.given(task) {
-                    c[task.name()] = crate::calibrate::fit::factors_block(&f);
+                    c[task.name()] = crate::calibrate::factors_block(&f);
                 }
             }
             json["calibration"] = c;

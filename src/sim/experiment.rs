@@ -19,8 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
-use crate::calibrate::fit;
-use crate::calibrate::log::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
+use crate::calibrate::{Estimate, FitOptions, LogMeasurement, MeasurementLog, Observation, Truth, fit_log_with};
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::categorical;
@@ -29,12 +28,13 @@ use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
 use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind, planner_backend};
-use crate::sim::floorplan;
+use crate::sim::environments::environment;
 use crate::sim::records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
-use crate::sim::stats::nees_interval;
+use crate::stats::nees_interval;
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
 use crate::sim::truth::Detection;
-use crate::sim::world::{TargetBelief, World, mix_seed, world_seed};
+use crate::seeds::{mix_seed, world_seed};
+use crate::sim::world::{TargetBelief, World};
 use crate::vocab::Task;
 
 /// The progress callback: `(runs done, runs in all)`, a run being one (task, method, environment).
@@ -131,7 +131,7 @@ pub fn training_log(config: &ExperimentConfig, task: Task, envs: usize, seed: u6
 
 /// `config` with the `Calibrated` method's factors fitted for every task that has none given: on
 /// the log of Complete's runs in `calibration.train_envs` environments from
-/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by [`fit::fit_log_with`] and
+/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by `fit_log_with` and
 /// the calibration's objective, without intervals. Unchanged when Calibrated does not run.
 pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
     let mut out = config.clone();
@@ -144,28 +144,18 @@ pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
         }
         let seed = Calibration::training_seed(config.seed);
         let log = training_log(config, task, config.calibration.train_envs, seed)?;
-        let options = fit::FitOptions { intervals: false, seed, ..fit::FitOptions::default() };
+        let options = FitOptions { intervals: false, seed, ..FitOptions::default() };
         let objective = match task {
             Task::Metric => config.calibration.metric_objective,
             Task::Semantic => config.calibration.semantic_objective,
         };
-        let f = fit::fit_log_with(&log, task, objective, &options)?.factors;
+        let f = fit_log_with(&log, task, objective, &options)?.factors;
         match task {
             Task::Metric => out.calibration.metric = Some(f),
             Task::Semantic => out.calibration.semantic = Some(f),
         }
     }
     Ok(out)
-}
-
-/// Environment `e` of an experiment: a circle world or a floor plan, from the experiment's seed.
-pub(crate) fn environment(config: &ExperimentConfig, e: usize) -> Result<World> {
-    match config.world_kind {
-        WorldKind::Circles => World::generate(&config.world, world_seed(config.seed, e)),
-        WorldKind::Maps => {
-            floorplan::generate(&config.world, &config.floorplan, mix_seed(config.seed, &[floorplan::FLOORPLAN, e as u64]))
-        }
-    }
 }
 
 /// Runs the experiment and writes `steps.csv`, `means.csv`, `summary.json` and (feature `cli`,
@@ -465,36 +455,6 @@ fn with_metrics(mut rec: StepRecord, world: &World, estimators: &[Estimator]) ->
         None => {}
     }
     rec
-}
-
-/// The summary of `records`, which hold every environment of `config` in record order (task,
-/// method, environment, step).
-pub(crate) fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Summary {
-    let last = config.steps;
-    let mut tasks = Vec::new();
-    for task in config.task.tasks() {
-        let mut methods = Vec::new();
-        for &method in &config.methods {
-            let mine: Vec<&StepRecord> = records.iter().filter(|r| r.task == task && r.method == method).collect();
-            let finals: Vec<&&StepRecord> = mine.iter().filter(|r| r.step == last).collect();
-            let mean = |f: &dyn Fn(&StepRecord) -> Option<f64>| -> Option<f64> {
-                let v: Vec<f64> = finals.iter().filter_map(|r| f(r)).collect();
-                (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-            };
-            methods.push(MethodSummary {
-                method,
-                final_nees: mean(&|r| r.nees),
-                final_rmse: mean(&|r| r.rmse),
-                final_confidence: mean(&|r| r.confidence),
-                final_accuracy: mean(&|r| r.accuracy),
-                occlusion_hits: mine.iter().map(|r| r.occlusion_hits as u64).sum(),
-                light_hits: mine.iter().map(|r| r.light_hits as u64).sum(),
-            });
-        }
-        let nees_interval = (task == Task::Metric).then(|| nees_interval(2, config.envs * config.world.targets, 0.95));
-        tasks.push(TaskSummary { task, methods, nees_interval });
-    }
-    Summary { tasks, config: config.to_json() }
 }
 
 #[cfg(test)]

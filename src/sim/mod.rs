@@ -2,27 +2,46 @@
 //! next-best-view loop for every method, the metrics, and their CSV/JSON (and, with the `plots`
 //! feature, PNG) outputs.
 //!
-//! The order of the data: [`config`] → [`world`] and [`truth`] → [`experiment`] (the runs) →
-//! [`records`] (with [`stats`]) → [`output`] and `plots`; [`floorplan`] draws the worlds of
-//! `--world maps`. Entry point: [`run_experiment`] (or [`simulate`] to keep the results in memory;
-//! [`simulate_envs`] and [`merge`] in [`sweep`] split one experiment by environment).
+//! The order of the data, bottom up: the floor plans' geometry (`building`) and the worlds
+//! (`world`, drawn from circles or, by `floorplan`, from floor plans); the ground truth of a
+//! measurement (`truth`); the configuration (`config`); the records and their summary (`records`);
+//! the merge of runs split by environment (`sweep`); the runs (`experiment`); and the outputs
+//! (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
+//! memory; [`simulate_envs`] and [`merge`] split one experiment by environment).
 
-pub mod config;
-pub mod experiment;
-pub mod floorplan;
-pub mod output;
+mod building;
+mod config;
+mod config_check;
+mod environments;
+mod experiment;
+mod floorplan;
+mod output;
 #[cfg(feature = "plots")]
-pub mod plot_style;
+mod plot_style;
 #[cfg(feature = "plots")]
-pub mod plots;
-pub mod records;
-pub mod stats;
-pub mod sweep;
-pub mod truth;
-pub mod world;
+mod plots;
+mod records;
+mod sweep;
+mod truth;
+mod world;
 
+pub use crate::geometry::Rect;
+pub use building::{FloorPlan, FloorPlanConfig};
 pub use config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind};
 pub use experiment::{Progress, calibrate_config, run_experiment, simulate, simulate_envs, simulate_envs_logged, training_log};
+pub use output::write_all;
+#[cfg(feature = "plots")]
+pub use plot_style::{FONT_FAMILY, register_fonts};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use sweep::{ExperimentPart, merge};
-pub use world::{World, WorldConfig};
+pub use truth::TruthModel;
+pub use world::{TargetBelief, TrueTarget, World, WorldConfig};
+
+/// What tests need beyond the public face (re-exported by the test kit).
+#[cfg(any(test, feature = "testkit"))]
+pub(crate) mod internals {
+    pub use crate::sim::experiment::nees_2d;
+    pub use crate::sim::floorplan::{generate, generate_many};
+    pub use crate::sim::output::steps_csv;
+    pub use crate::sim::truth::{Detection, conditions, occlusion_fractions};
+}

@@ -4,6 +4,7 @@
 use crate::scene::Viewpoint;
 use crate::sim::config::{ExperimentConfig, Method};
 use crate::sim::world::{TargetBelief, World};
+use crate::stats::nees_interval;
 use crate::vocab::Task;
 
 /// The metrics of one (task, method, environment) after one step (step 0: the priors).
@@ -156,4 +157,34 @@ pub fn step_means(records: &[StepRecord], pick: impl Fn(&StepRecord) -> Option<f
     acc.into_iter()
         .map(|((t, m, s), (sum, n))| (if t == Task::Metric as u8 { Task::Metric } else { Task::Semantic }, m, s, sum / n as f64))
         .collect()
+}
+
+/// The summary of `records`, which hold every environment of `config` in record order (task,
+/// method, environment, step).
+pub(crate) fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Summary {
+    let last = config.steps;
+    let mut tasks = Vec::new();
+    for task in config.task.tasks() {
+        let mut methods = Vec::new();
+        for &method in &config.methods {
+            let mine: Vec<&StepRecord> = records.iter().filter(|r| r.task == task && r.method == method).collect();
+            let finals: Vec<&&StepRecord> = mine.iter().filter(|r| r.step == last).collect();
+            let mean = |f: &dyn Fn(&StepRecord) -> Option<f64>| -> Option<f64> {
+                let v: Vec<f64> = finals.iter().filter_map(|r| f(r)).collect();
+                (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            };
+            methods.push(MethodSummary {
+                method,
+                final_nees: mean(&|r| r.nees),
+                final_rmse: mean(&|r| r.rmse),
+                final_confidence: mean(&|r| r.confidence),
+                final_accuracy: mean(&|r| r.accuracy),
+                occlusion_hits: mine.iter().map(|r| r.occlusion_hits as u64).sum(),
+                light_hits: mine.iter().map(|r| r.light_hits as u64).sum(),
+            });
+        }
+        let nees_interval = (task == Task::Metric).then(|| nees_interval(2, config.envs * config.world.targets, 0.95));
+        tasks.push(TaskSummary { task, methods, nees_interval });
+    }
+    Summary { tasks, config: config.to_json() }
 }

@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PermapError, Result};
 use crate::scene::{Vec3, Viewpoint};
 use crate::sim::config::{ExperimentConfig, Method};
-use crate::sim::experiment::summarise;
-use crate::sim::records::{ExperimentResults, RunTrace, StepRecord};
+use crate::sim::environments::environment;
+use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, summarise};
 use crate::sim::world::{TargetBelief, World};
 use crate::vocab::Task;
 
@@ -397,7 +397,7 @@ impl ExperimentPart {
             )));
         }
         let traces = wire.traces.iter().map(trace_of).collect::<Result<Vec<_>>>()?;
-        let worlds = envs.clone().map(|e| crate::sim::experiment::environment(config, e)).collect::<Result<Vec<_>>>()?;
+        let worlds = envs.clone().map(|e| environment(config, e)).collect::<Result<Vec<_>>>()?;
         Ok(ExperimentPart { config: config.clone(), envs, worlds, records, traces })
     }
 }

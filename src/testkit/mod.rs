@@ -11,3 +11,16 @@ pub use crate::eval::culling::ReachMasks;
 pub use crate::eval::gpu::shaders;
 pub use crate::eval::gpu::{GpuContext, Phases};
 pub use crate::eval::layout;
+
+/// The experiments' internals that the integration tests check directly, with the seed of an
+/// environment and the NEES interval.
+pub mod sim {
+    pub use crate::seeds::world_seed;
+    pub use crate::sim::internals::*;
+    pub use crate::stats::nees_interval;
+}
+
+/// The calibration's internals that the integration tests check directly.
+pub mod calibrate {
+    pub use crate::calibrate::internals::*;
+}

@@ -289,7 +289,7 @@ pub fn with_random_map(mut scene: Scene, seed: u64) -> Scene {
 /// Seed of the maps workload.
 pub const MAPS_SEED: u64 = 2026;
 
-/// The maps workload (issue 13's benchmark): a 30 m × 15 m floor at 5 cm (600 × 300 cells) of
+/// The maps workload (the occupancy-map benchmark): a 30 m × 15 m floor at 5 cm (600 × 300 cells) of
 /// 5 m rooms with 10 cm walls, a 1 m door in each wall, furniture blocks, and 10 targets in free
 /// space; only the visibility factor is on (`K = 8`), so ln Ψ times the ray casting.
 pub fn maps_scene(seed: u64) -> Scene {

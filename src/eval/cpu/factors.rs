@@ -5,43 +5,13 @@
 
 use super::maths::{exp_f32, exp_lanes, expm1_f32, ln_f32};
 use super::visibility::hidden_lanes;
-use super::{F, LANES};
+use super::lanes::{F, LANES, Lanes};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{
     FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, SMALL_REDUNDANCY,
 };
 use crate::eval::packing::{PackedMap, PackedScene, split};
 use crate::scene::Viewpoint;
-
-/// Positions of a block of items (struct of arrays).
-#[derive(Clone, Copy, Debug, Default)]
-pub(super) struct Lanes {
-    pub x: F,
-    pub y: F,
-    pub z: F,
-}
-
-/// Sets lane `l` of the double-`f32` points `q + q_lo` to the position `p` (relative to the
-/// scene's origin).
-#[inline(always)]
-pub(super) fn set_point(q: &mut Lanes, q_lo: &mut Lanes, l: usize, p: [f64; 3]) {
-    (q.x[l], q_lo.x[l]) = split(p[0]);
-    (q.y[l], q_lo.y[l]) = split(p[1]);
-    (q.z[l], q_lo.z[l]) = split(p[2]);
-}
-
-/// Twin of `candidates_points`: the positions of a block of candidates relative to the scene's origin, as double-`f32`
-/// (hi, lo) lanes (the tail repeats the last candidate).
-#[inline(always)]
-pub(super) fn candidate_lanes(scene: &PackedScene, cands: &[Viewpoint]) -> (Lanes, Lanes) {
-    let (mut q, mut q_lo) = (Lanes::default(), Lanes::default());
-    let o = &scene.origin;
-    for l in 0..LANES {
-        let p = &cands[l.min(cands.len() - 1)].position;
-        set_point(&mut q, &mut q_lo, l, [p.x - o.x, p.y - o.y, p.z - o.z]);
-    }
-    (q, q_lo)
-}
 
 /// Twin of `LogAcc`: a product of factors whose binary exponent is moved into an integer sum when
 /// it exceeds 2^60 (exact: the product becomes its mantissa in [1, 2)), per lane.

@@ -4,7 +4,7 @@
 // The polynomial coefficients are written as published (Cephes); max/min keep NaN handling explicit.
 #![allow(clippy::excessive_precision, clippy::needless_range_loop, clippy::manual_clamp)]
 
-use super::{F, LANES};
+use super::lanes::{F, LANES};
 
 /// `exp(x)` in `f32`, branch-free (vectorisable); about 2 ulp; 0 below -87.
 #[inline(always)]

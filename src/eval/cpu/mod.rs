@@ -1,19 +1,11 @@
 //! The fast CPU path: the CPU twin of every WGSL kernel, in `f32` on all cores.
 //!
 //! Each kernel has the name of its shader twin (`shaders/*.wgsl`) and reads like it, but works on
-//! [`LANES`] items at once (struct-of-arrays blocks, branch-free inside-tests, `exp` only when some
+//! `LANES` items at once (struct-of-arrays blocks, branch-free inside-tests, `exp` only when some
 //! lane is inside a parabola), so that the compiler vectorises the factor loops. The hot loops are
 //! compiled three times, for the baseline x86-64, AVX2 + FMA and AVX-512 (chosen at run time:
 //! [`isa`]), and once per dimension (the 2D kernels carry no z terms).
 
-/// Items (cells or candidates) per block: one AVX-512 register of `f32`, two of AVX2
-/// (BENCHMARKS.md#16-lane-blocks-and-a-run-time-instruction-set-choice).
-pub const LANES: usize = 16;
-/// Blocks per parallel task.
-const BLOCKS_PER_TASK: usize = 64;
-
-/// A block of lanes.
-type F = [f32; LANES];
 
 /// Runs `body` compiled for [`isa`]: AVX-512, AVX2 + FMA, or the baseline.
 macro_rules! with_best_isa {
@@ -68,6 +60,7 @@ macro_rules! with_dims {
 
 mod factors;
 pub mod isa;
+mod lanes;
 pub mod maths;
 mod psi_candidates;
 mod psi_grid;

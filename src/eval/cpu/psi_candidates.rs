@@ -3,8 +3,8 @@
 
 use rayon::prelude::*;
 
-use super::LANES;
-use super::factors::{Lanes, redundancy_log_psi, set_point, target_log_psi};
+use super::factors::{redundancy_log_psi, target_log_psi};
+use super::lanes::{LANES, Lanes, set_point};
 use crate::eval::bigvec;
 use crate::eval::culling::Reach;
 use crate::eval::packing::PackedScene;

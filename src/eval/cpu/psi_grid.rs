@@ -3,8 +3,8 @@
 
 use rayon::prelude::*;
 
-use super::LANES;
-use super::factors::{Lanes, reduced_log_psi, redundancy_log_psi, set_point};
+use super::factors::{reduced_log_psi, redundancy_log_psi};
+use super::lanes::{LANES, Lanes, set_point};
 use crate::eval::bigvec;
 use crate::eval::culling::Reach;
 use crate::eval::layout::Params;

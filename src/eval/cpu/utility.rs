@@ -5,10 +5,10 @@
 
 use rayon::prelude::*;
 
-use super::factors::{Lanes, add_visibility_log, candidate_lanes, marked_target_log_psi, redundancy_log_psi};
+use super::factors::{add_visibility_log, marked_target_log_psi, redundancy_log_psi};
+use super::lanes::{BLOCKS_PER_TASK, F, LANES, Lanes, candidate_lanes};
 use super::maths::{exp_f32, ln_f32, log1p_f32, sin_cos_f32};
 use super::visibility::hidden_lanes;
-use super::{BLOCKS_PER_TASK, F, LANES};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{Params, TASK_METRIC, Target, task_code};
 use crate::eval::packing::PackedScene;

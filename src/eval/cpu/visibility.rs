@@ -3,9 +3,8 @@
 
 #![allow(clippy::needless_range_loop)]
 
-use super::factors::Lanes;
 use super::maths::sin_cos_f32;
-use super::{F, LANES};
+use super::lanes::{F, LANES, Lanes};
 use crate::eval::layout::{MapParams, MapTarget};
 use crate::eval::packing::PackedMap;
 

@@ -7,7 +7,7 @@ use std::io::Read;
 use std::path::Path;
 
 use crate::error::{PermapError, Result};
-use crate::eval::memory;
+use crate::memory;
 
 pub mod points;
 pub mod ros;
