@@ -215,14 +215,6 @@ pub fn fit_reduced(
     })
 }
 
-/// The profile log-likelihood of parameter `i` at `x`: the others re-maximised from `start`.
-pub fn profile_at(data: &[Reduced], p: u32, start: &[f64; 5], i: usize, x: f64) -> Result<f64> {
-    let others: Vec<usize> = (0..5).filter(|&j| j != i).collect();
-    let mut s = *start;
-    s[i] = x;
-    maximise(data, p, s, &others, 600).map(|(_, l)| l)
-}
-
 /// The profile-likelihood interval of parameter `i`: the outermost values on each side whose
 /// profile is within `threshold` of the maximum. The profile of a discontinuous factor (the paper's
 /// parabola edge) need not fall monotonically, so each side is scanned on a grid out to the bound

@@ -14,7 +14,7 @@ use crate::error::{PermapError, Result};
 use crate::geometry::wrap_angle;
 use crate::model::ekf;
 use crate::model::factors;
-use crate::scene::{FactorConfig, Profile};
+use crate::scene::Profile;
 use crate::vocab::Task;
 /// One measurement reduced to what `ln Ψ(θ)` and the objective need.
 #[derive(Clone, Debug)]
@@ -91,7 +91,7 @@ impl Reduced {
     }
 
     /// This measurement's log-likelihood with `ln Ψ^p = log_psi_p`.
-    fn log_likelihood(&self, log_psi_p: f64) -> f64 {
+    pub(super) fn log_likelihood(&self, log_psi_p: f64) -> f64 {
         const LN_2PI: f64 = 1.837_877_066_409_345_3;
         match &self.data {
             Data::Errors { u, log_det_r, dims } => {
@@ -126,7 +126,7 @@ impl Reduced {
     }
 
     /// The normalised innovation (or error) squared with `ln Ψ^p = log_psi_p` (metric only).
-    fn nis(&self, log_psi_p: f64) -> Option<f64> {
+    pub(super) fn nis(&self, log_psi_p: f64) -> Option<f64> {
         match &self.data {
             Data::Errors { u, .. } => Some(u * (-log_psi_p).exp()),
             Data::Innovation { nu, hph, var, dims } => {
@@ -142,7 +142,7 @@ impl Reduced {
         }
     }
 
-    fn dims(&self) -> usize {
+    pub(super) fn dims(&self) -> usize {
         match &self.data {
             Data::Errors { dims, .. } | Data::Innovation { dims, .. } => *dims,
             Data::Replay { prior, .. } => prior.as_ref().map_or(2, |e| e.dims),

@@ -5,7 +5,7 @@
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 
-use super::likelihood::{Data, Reduced, log_likelihood, replay};
+use super::likelihood::{Data, Reduced, log_likelihood};
 use super::parameters::{BOUNDS, LIGHT_WIDTH, from_unit, to_unit};
 use crate::error::{PermapError, Result};
 use crate::scene::Profile;

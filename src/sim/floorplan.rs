@@ -31,7 +31,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{PermapError, Result};
-use crate::scene::{Bounds, Cell, Occluder, OccupancyMap, Vec3, Viewpoint};
+use crate::scene::{Bounds, Vec3, Viewpoint};
 use crate::geometry::Rect;
 use crate::seeds::mix_seed;
 use crate::sim::building::{FloorPlan, FloorPlanConfig};

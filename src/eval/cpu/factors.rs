@@ -10,8 +10,7 @@ use crate::eval::culling::Reach;
 use crate::eval::layout::{
     FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, SMALL_REDUNDANCY,
 };
-use crate::eval::packing::{PackedMap, PackedScene, split};
-use crate::scene::Viewpoint;
+use crate::eval::packing::{PackedMap, PackedScene};
 
 /// Twin of `LogAcc`: a product of factors whose binary exponent is moved into an integer sum when
 /// it exceeds 2^60 (exact: the product becomes its mantissa in [1, 2)), per lane.
