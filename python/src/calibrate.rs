@@ -146,12 +146,12 @@ pub fn calibrate<'py>(
         }
         let mut fit = match objective {
             None => fit_log(&log, task, &options),
-            Some(o) => permap::calibrate::fit::fit_log_with(&log, task, o, &options),
+            Some(o) => permap::calibrate::fit_log_with(&log, task, o, &options),
         }
         .map_err(to_py)?;
         if let Some(choice) = check {
             let mut ev = Evaluator::new(choice).map_err(to_py)?;
-            fit.evaluator = Some(permap::calibrate::evaluate::check_with_evaluator(&log, &fit, &mut ev).map_err(to_py)?);
+            fit.evaluator = Some(permap::calibrate::check_with_evaluator(&log, &fit, &mut ev).map_err(to_py)?);
         }
         Ok(fit.to_json().to_string())
     })?;
