@@ -3,13 +3,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use common::cli::*;
 use common::s;
 use permap::Scene;
-use permap::model::factors as reference;
-use permap::{Grid, Reduction, TargetSelection};
 #[test]
 fn experiment_writes_its_files() {
     let dir = tempfile::tempdir().unwrap();

@@ -2,16 +2,10 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
 
 use common::cli::*;
 use common::s;
 use permap::Scene;
-use permap::model::factors as reference;
-use permap::{Grid, Reduction, TargetSelection};
-fn read_json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
 
 #[test]
 fn plan_picks_the_candidate_with_the_largest_utility() {

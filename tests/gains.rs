@@ -1,13 +1,15 @@
 //! The information gain: the reference and closed forms agree, never go negative, shrink as Ψ grows,
 //! and the utilities of a candidate set match the one-candidate form.
 
+mod common;
+
+use common::random_scene_json;
 use nalgebra::Matrix3;
-use permap::error::PermapError;
 use permap::model::ekf::{Ekf, measure};
 use permap::model::gain;
-use permap::planner::{self, PlanOptions};
+use permap::planner;
 use permap::scene::{Scene, Vec3, Viewpoint};
-use permap::{BackendChoice, Evaluator, Task};
+use permap::Task;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed, TestRunner};
 use serde_json::{Value, json};
@@ -126,29 +128,6 @@ fn larger_psi_gives_smaller_gain() {
             assert!(g[4] < 1e-6 && g[4] >= 0.0);
         }
     }
-}
-
-fn random_scene_json(dims: usize, seed: u64) -> Value {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let point = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f64> { (0..dims).map(|_| rng.random_range(-5.0..5.0)).collect() };
-    let n_classes = rng.random_range(2..=16);
-    let targets: Vec<Value> = (0..rng.random_range(1..6))
-        .map(|_| {
-            let w: Vec<f64> = (0..n_classes).map(|_| rng.random_range(0.01..1.0)).collect();
-            let s: f64 = w.iter().sum();
-            let sd: f64 = rng.random_range(0.05..2.0);
-            let cov: Vec<Vec<f64>> = (0..dims).map(|i| (0..dims).map(|j| if i == j { sd * sd } else { 0.0 }).collect()).collect();
-            json!({"position": point(&mut rng), "radius": rng.random_range(0.0..0.5), "covariance": cov,
-                   "class_probs": w.iter().map(|v| v / s).collect::<Vec<_>>()})
-        })
-        .collect();
-    let occluders: Vec<Value> =
-        (0..rng.random_range(0..5)).map(|_| json!({"position": point(&mut rng), "radius": rng.random_range(0.0..1.0)})).collect();
-    let lights: Vec<Value> = (0..rng.random_range(0..3)).map(|_| json!({"position": point(&mut rng)})).collect();
-    let poses: Vec<Value> = (0..rng.random_range(0..4)).map(|_| json!({"position": point(&mut rng)})).collect();
-    json!({"dims": dims, "bounds": {"min": vec![-6.0; dims], "max": vec![6.0; dims]}, "targets": targets,
-           "occluders": occluders, "lights": lights, "previous_poses": poses})
 }
 
 /// Gains are finite and never negative, on random scenes, both tasks, 2D and 3D.

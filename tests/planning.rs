@@ -1,32 +1,20 @@
 //! The planner: candidate sampling, and the behaviour of the next-best-view selector in scenes built
 //! so that each factor's effect is plain.
 
-use nalgebra::Matrix3;
+mod common;
+
+use common::random_scene_json;
 use permap::error::PermapError;
-use permap::model::ekf::{Ekf, measure};
 use permap::model::gain;
 use permap::planner::{self, PlanOptions};
 use permap::scene::{Scene, Vec3, Viewpoint};
 use permap::{BackendChoice, Evaluator, Task};
-use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
 use serde_json::{Value, json};
-
-fn seeded(cases: u32, seed: u64) -> Config {
-    Config { cases, rng_seed: RngSeed::Fixed(seed), failure_persistence: None, ..Config::default() }
-}
 
 fn scene(value: Value) -> Scene {
     Scene::from_json_str(&value.to_string(), "<test>").unwrap()
 }
 
-/// A view at `q` looking at `t` (plus an angular offset).
-fn looking_at(q: Vec3, t: Vec3, dyaw: f64, dpitch: f64) -> Viewpoint {
-    let d = t - q;
-    let yaw = d.y.atan2(d.x) + dyaw;
-    let pitch = d.z.atan2((d.x * d.x + d.y * d.y).sqrt()) + dpitch;
-    Viewpoint { position: q, yaw, pitch }
-}
 
 
 

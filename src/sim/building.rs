@@ -122,7 +122,7 @@ impl FloorPlan {
 }
 
 /// Discs covering `r`: a grid of pieces at most `pitch` a side, one disc through each piece's corners.
-fn covering_discs(r: &Rect, pitch: f64) -> Vec<Occluder> {
+pub(super) fn covering_discs(r: &Rect, pitch: f64) -> Vec<Occluder> {
     let (w, h) = (r.max[0] - r.min[0], r.max[1] - r.min[1]);
     let (nx, ny) = ((w / pitch).ceil().max(1.0) as usize, (h / pitch).ceil().max(1.0) as usize);
     let (pw, ph) = (w / nx as f64, h / ny as f64);

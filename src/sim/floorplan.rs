@@ -325,6 +325,8 @@ pub fn generate_many(world: &WorldConfig, config: &FloorPlanConfig, seed: u64, c
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::Cell;
+    use crate::sim::building::covering_discs;
 
     #[test]
     fn rect_entry_and_distance() {

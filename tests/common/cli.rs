@@ -75,3 +75,7 @@ pub fn assert_close_to_reference(values: &[f64], scene: &Scene, grid: &Grid, sel
     }
     assert!(skipped * 1000 <= values.len(), "{skipped} of {} cells near a boundary", values.len());
 }
+
+pub fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
