@@ -20,7 +20,7 @@ struct MapParams {
     outside_blocks: u32,
     range_cells: f32,
     reach_extra: f32,
-    _pad: u32,
+    blocks: u32, // 1: the clearance field is in blocks (a table word per block, then the stored blocks)
 }
 
 // Rust twin: layout::MapTarget (cells, relative to the map's min corner).
@@ -39,24 +39,40 @@ struct MapTarget {
 
 const NO_CROSSING: f32 = 3.0e38;
 
-// The clearance of cell c: its Chebyshev distance in cells to the nearest blocking cell, so 0
-// where it blocks; outside the map 0 where the outside blocks (as unknown cells do), else 1 (no
-// jumps there). One load: lavapipe loads a storage word for each SIMD lane in turn.
+// Word w of the clearance field, from the texture or the storage buffer.
+fn map_word(w: u32) -> u32 {
+    if (MAP_TEXTURE) {
+        return textureLoad(map_texture, vec2<u32>(w % MAP_TEXTURE_WIDTH, w / MAP_TEXTURE_WIDTH), 0).x;
+    }
+    return map_cells[w];
+}
+
+// The clearance of cell c: its Chebyshev distance in cells to the nearest blocking cell (a lower
+// bound of it in a blocked field), so 0 where it blocks; outside the map 0 where the outside
+// blocks (as unknown cells do), else 1 (no jumps there). Dense: one load (lavapipe loads a storage
+// word for each SIMD lane in turn); in blocks: the block's table word (a clearance for the whole
+// block when its top bit is set), else a word of the block's stored bytes after the table.
 fn cell_clearance(c: vec3<i32>) -> i32 {
     let size = vec3<i32>(map_params.size);
     let inside = all(c >= vec3<i32>(0)) && all(c < size);
     if (!inside) {
         return select(1, 0, map_params.outside_blocks != 0u);
     }
-    let i = u32((c.z * size.y + c.y) * size.x + c.x);
-    var word: u32;
-    if (MAP_TEXTURE) {
-        let w = i >> 2u;
-        word = textureLoad(map_texture, vec2<u32>(w % MAP_TEXTURE_WIDTH, w / MAP_TEXTURE_WIDTH), 0).x;
+    let u = vec3<u32>(c);
+    var i: u32;
+    if (map_params.blocks != 0u) {
+        let nb = (map_params.size + vec3<u32>(7u)) >> vec3<u32>(3u);
+        let b = u >> vec3<u32>(3u);
+        let entry = map_word((b.z * nb.y + b.y) * nb.x + b.x);
+        if ((entry & 0x80000000u) != 0u) {
+            return i32(entry & 0xffu);
+        }
+        let local = ((u.z & 7u) << 6u) | ((u.y & 7u) << 3u) | (u.x & 7u);
+        i = (nb.x * nb.y * nb.z + entry * 128u) * 4u + local;
     } else {
-        word = map_cells[i >> 2u];
+        i = (u.z * map_params.size.y + u.y) * map_params.size.x + u.x;
     }
-    return i32((word >> (8u * (i & 3u))) & 0xffu);
+    return i32((map_word(i >> 2u) >> (8u * (i & 3u))) & 0xffu);
 }
 
 // The ray parameter at which the boundary after `cell` along one axis is crossed.

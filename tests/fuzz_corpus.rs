@@ -116,3 +116,29 @@ fn every_kept_ply_input_reads_or_fails_cleanly() {
         }
     });
 }
+
+#[test]
+fn every_kept_octomap_bt_input_reads_or_fails_cleanly() {
+    use permap::scene::map_files::octomap::octomap_from_bytes;
+    run_all_bytes("octomap_bt", |data| {
+        let Some((size, stream)) = data.split_first_chunk::<2>() else { return };
+        let size = u16::from_le_bytes(*size);
+        let mut bytes = format!("# Octomap OcTree binary file\nid OcTree\nsize {size}\nres 0.1\ndata\n").into_bytes();
+        bytes.extend_from_slice(stream);
+        if let Ok(map) = octomap_from_bytes(&bytes, Path::new("/fuzz/map.bt"), None) {
+            assert_eq!(map.cells.len(), map.size.iter().product::<usize>());
+        }
+    });
+}
+
+#[test]
+fn every_kept_octomap_ot_input_reads_or_fails_cleanly() {
+    use permap::scene::map_files::octomap::octomap_from_bytes;
+    run_all_bytes("octomap_ot", |data| {
+        for thresh in [None, Some(0.7)] {
+            if let Ok(map) = octomap_from_bytes(data, Path::new("/fuzz/map.ot"), thresh) {
+                assert_eq!(map.cells.len(), map.size.iter().product::<usize>());
+            }
+        }
+    });
+}

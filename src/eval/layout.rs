@@ -243,7 +243,8 @@ pub struct Params {
 const _: () = assert!(size_of::<Params>() == 208);
 
 /// The visibility factor's map (MAPS.md). WGSL twin: `MapParams` in visibility.wgsl. Positions in
-/// the kernels are in cells relative to the map's min corner: `p = (q - origin) · inv_res`, with
+/// the kernels are in cells relative to the map's min corner (for a map in blocks, its block
+/// grid's: `size` then counts the margin before the map too): `p = (q - origin) · inv_res`, with
 /// `q` and the origin relative to the scene's origin as double-`f32`s.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -264,7 +265,8 @@ pub struct MapParams {
     pub range_cells: f32,
     /// `√D / 2`: a cell belongs to a target when its centre is within `radius + reach_extra` cells.
     pub reach_extra: f32,
-    pub _pad: u32,
+    /// 1 when the clearance field is kept in blocks (`block_packing`), 0 when dense.
+    pub blocks: u32,
 }
 const _: () = assert!(size_of::<MapParams>() == 64);
 

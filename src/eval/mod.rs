@@ -7,6 +7,7 @@
 //! file per shader twin), [`gpu`], and the `f64` [`reference`].
 
 pub mod bigvec;
+pub mod block_packing;
 pub mod blocks;
 pub mod cpu;
 pub mod culling;

@@ -30,7 +30,8 @@ pub struct PackedScene {
     pub map: Option<PackedMap>,
 }
 
-/// The scene's map as the kernels read it: its clearance field, x fastest.
+/// The scene's map as the kernels read it: its clearance field, x fastest, dense or (for a map
+/// kept in blocks, `params.blocks` 1) in blocks as `block_packing` lays it out.
 #[derive(Clone, Debug)]
 pub struct PackedMap {
     pub params: MapParams,
@@ -45,10 +46,12 @@ pub struct PackedMap {
 
 /// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
 /// planner packs the same map at every step, and the field costs milliseconds.
-fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
+/// Also gives the size of the box the field covers, in cells, and its min corner relative to the
+/// map's, in cells (a blocked field starts at its block grid, before the map's first cell).
+fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, [usize; 3], [usize; 3]) {
     use std::hash::{Hash, Hasher};
     use std::sync::{Arc, Mutex};
-    type Entry = (u64, Arc<[u32]>);
+    type Entry = (u64, (Arc<[u32]>, [usize; 3], [usize; 3]));
     static RECENT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
     const KEEP: usize = 8;
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -57,10 +60,18 @@ fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
     if let Some((_, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
         return c.clone();
     }
-    let field = clearance_field(map.size, |i| map.blocks(map.cells[i]), map.blocks(crate::scene::Cell::Unknown));
-    let clearance: Vec<u32> =
-        field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))).collect();
-    let entry: Entry = (key, clearance.into());
+    let (clearance, size, offset) = match &map.cells {
+        crate::scene::CellStore::Dense(cells) => {
+            let field = clearance_field(map.size, |i| map.blocks(cells[i]), map.blocks(crate::scene::Cell::Unknown));
+            let words = field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i)));
+            (words.collect(), map.size, [0; 3])
+        }
+        crate::scene::CellStore::Blocks(cells) => {
+            let (words, size) = super::block_packing::blocked_clearance(map, cells);
+            (words, size, cells.offset())
+        }
+    };
+    let entry: Entry = (key, (clearance.into(), size, offset));
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
     if recent.len() >= KEEP {
         recent.remove(0);
@@ -72,7 +83,7 @@ fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
 /// The Chebyshev distance of every cell to the nearest blocking cell (two chamfer passes over the
 /// 8- or 26-neighbourhood, exact for that metric), capped at 255; the outside counts as blocking
 /// when `outside_blocks`.
-fn clearance_field(size: [usize; 3], blocks: impl Fn(usize) -> bool, outside_blocks: bool) -> Vec<u8> {
+pub(super) fn clearance_field(size: [usize; 3], blocks: impl Fn(usize) -> bool, outside_blocks: bool) -> Vec<u8> {
     let [nx, ny, nz] = size;
     let n = nx * ny * nz;
     let mut d = vec![255u8; n];
@@ -145,14 +156,21 @@ impl PackedMap {
             )));
         }
         let outside_blocks = map.blocks(crate::scene::Cell::Unknown);
-        let clearance = packed_cells(map);
+        let (clearance, size, offset) = packed_cells(map);
+        if clearance.len() >= 1 << 30 {
+            return Err(PermapError::DoesNotFit(format!(
+                "the map's clearance field takes {} words; the f32 paths index fewer than 2^30",
+                clearance.len()
+            )));
+        }
         let res = map.resolution;
-        let (o, o_lo) = rel_split(&map.origin, origin);
+        let corner = map.origin - Vec3::new(offset[0] as f64, offset[1] as f64, offset[2] as f64) * res;
+        let (o, o_lo) = rel_split(&corner, origin);
         let targets = scene
             .targets
             .iter()
             .map(|t| {
-                let p = (t.position - map.origin) / res;
+                let p = (t.position - corner) / res;
                 MapTarget { position: [p.x as f32, p.y as f32, p.z as f32], radius: (t.radius / res) as f32 }
             })
             .collect();
@@ -161,12 +179,12 @@ impl PackedMap {
             inv_res: (1.0 / res) as f32,
             origin_lo: o_lo,
             delta: scene.factors.visibility.delta as f32,
-            size: [map.size[0] as u32, map.size[1] as u32, map.size[2] as u32],
+            size: [size[0] as u32, size[1] as u32, size[2] as u32],
             rays: scene.visibility_rays() as u32,
             outside_blocks: outside_blocks as u32,
             range_cells: (scene.sensor.range / res) as f32,
             reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
-            _pad: 0,
+            blocks: matches!(map.cells, crate::scene::CellStore::Blocks(_)) as u32,
         };
         Ok(PackedMap { params, targets, clearance: clearance.to_vec() })
     }

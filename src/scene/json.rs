@@ -42,6 +42,10 @@ struct RawMap {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     points: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    octomap: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    occupied_thresh: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     origin: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     resolution: Option<f64>,
@@ -447,10 +451,27 @@ fn load_map(ck: &Checker, m: &RawMap, bounds: Option<&Bounds>, base_dir: &Path) 
     let refuse = |key: &str, present: bool, why: &str| -> Result<()> {
         if present { Err(ck.err(format!("map.{key}"), why.to_string())) } else { Ok(()) }
     };
+    if m.octomap.is_none() {
+        refuse("occupied_thresh", m.occupied_thresh.is_some(), "is taken by an octomap (.ot) map only")?;
+    }
     let mut map = match (&m.occupancy, &m.voxels, &m.points) {
+        _ if m.octomap.is_some() => {
+            let file = m.octomap.as_deref().unwrap_or_default();
+            if m.occupancy.is_some() || m.voxels.is_some() || m.points.is_some() {
+                return Err(ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\", \"points\" or \"octomap\" (3D)"));
+            }
+            if ck.dims != 3 {
+                return Err(ck.err("map.octomap", "is a 3D map; a 2D scene takes \"occupancy\""));
+            }
+            let why = "is given in the octomap file, not in the scene";
+            refuse("origin", m.origin.is_some(), why)?;
+            refuse("resolution", m.resolution.is_some(), why)?;
+            let thresh = m.occupied_thresh.map(|t| ck.finite("map.occupied_thresh", t)).transpose()?;
+            map_files::load_octomap(path("octomap", file)?, thresh)?
+        }
         (Some(yaml), None, None) => {
             if ck.dims != 2 {
-                return Err(ck.err("map.occupancy", "is a 2D map; a 3D scene takes \"voxels\" or \"points\""));
+                return Err(ck.err("map.occupancy", "is a 2D map; a 3D scene takes \"voxels\", \"points\" or \"octomap\""));
             }
             let why = "is given in the occupancy map's YAML file, not in the scene";
             refuse("origin", m.origin.is_some(), why)?;
@@ -497,7 +518,7 @@ fn load_map(ck: &Checker, m: &RawMap, bounds: Option<&Bounds>, base_dir: &Path) 
             map_files::load_points(path("points", ply)?, bounds, resolution)?.map
         }
         _ => {
-            return Err(ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\" or \"points\" (3D)"));
+            return Err(ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\", \"points\" or \"octomap\" (3D)"));
         }
     };
     map.unknown = m.unknown.unwrap_or_default();
@@ -519,6 +540,9 @@ fn raw_map(m: &OccupancyMap) -> Option<RawMap> {
         }),
         MapSource::Points { ply } => {
             Some(RawMap { points: Some(text(ply)), resolution: Some(m.resolution), unknown, ..RawMap::default() })
+        }
+        MapSource::Octomap { file, occupied_thresh } => {
+            Some(RawMap { octomap: Some(text(file)), occupied_thresh: *occupied_thresh, unknown, ..RawMap::default() })
         }
         MapSource::Memory => None,
     }

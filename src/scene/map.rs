@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::cells::{BlockCells, CellStore};
 use super::{Bounds, Vec3};
 use crate::error::{PermapError, Result};
 
@@ -35,20 +36,23 @@ pub enum MapSource {
     Voxels { npy: PathBuf },
     /// A PLY point cloud (3D), voxelised at the map's resolution over the scene's bounds.
     Points { ply: PathBuf },
+    /// An OctoMap file (3D, `.bt` or `.ot`), with the `occupied_thresh` the scene gave (`.ot` only).
+    Octomap { file: PathBuf, occupied_thresh: Option<f64> },
     /// Built in code (the simulator's floor plans, tests); not written to JSON.
     Memory,
 }
 
 /// A regular grid of cells: `size = [nx, ny, nz]` (`nz = 1` in 2D), cell `(i, j, k)` covering
 /// `[origin + (i, j, k)·resolution, + resolution)`, stored x fastest (`(k·ny + j)·nx + i`), with
-/// `j = 0` at the *bottom* (smallest y).
+/// `j = 0` at the *bottom* (smallest y). The cells are kept densely or, for maps read from
+/// sparse files, in blocks allocated only where the map holds more than one state.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OccupancyMap {
     pub dims: usize,
     pub size: [usize; 3],
     pub origin: Vec3,
     pub resolution: f64,
-    pub cells: Vec<Cell>,
+    pub cells: CellStore,
     pub unknown: UnknownAs,
     pub source: MapSource,
 }
@@ -56,6 +60,39 @@ pub struct OccupancyMap {
 impl OccupancyMap {
     /// A map from its cells; `size[2]` must be 1 in 2D and `origin.z` 0.
     pub fn new(dims: usize, size: [usize; 3], origin: Vec3, resolution: f64, cells: Vec<Cell>) -> Result<Self> {
+        Self::checked(dims, size, origin, resolution, cells.len())?;
+        Ok(OccupancyMap {
+            dims,
+            size,
+            origin,
+            resolution,
+            cells: CellStore::Dense(cells),
+            unknown: UnknownAs::Occupied,
+            source: MapSource::Memory,
+        })
+    }
+
+    /// A 3D map whose cells are kept in blocks (`cells` must cover `size`).
+    pub fn from_blocks(size: [usize; 3], origin: Vec3, resolution: f64, cells: BlockCells) -> Result<Self> {
+        let n = if cells.covers(size) { size.iter().product() } else { usize::MAX };
+        Self::checked(3, size, origin, resolution, n)?;
+        Ok(OccupancyMap {
+            dims: 3,
+            size,
+            origin,
+            resolution,
+            cells: CellStore::Blocks(cells),
+            unknown: UnknownAs::Occupied,
+            source: MapSource::Memory,
+        })
+    }
+
+    /// The same map with its cells kept densely (a byte per cell of its box).
+    pub fn to_dense(&self) -> OccupancyMap {
+        OccupancyMap { cells: CellStore::Dense(self.cells.to_dense()), ..self.clone() }
+    }
+
+    fn checked(dims: usize, size: [usize; 3], origin: Vec3, resolution: f64, cells: usize) -> Result<()> {
         let bad = |m: String| PermapError::InvalidRequest(format!("occupancy map: {m}"));
         if dims != 2 && dims != 3 {
             return Err(bad(format!("dims is {dims}; expected 2 or 3")));
@@ -70,10 +107,10 @@ impl OccupancyMap {
             return Err(bad("the origin must be finite".into()));
         }
         let n = size.iter().try_fold(1usize, |acc, &s| acc.checked_mul(s));
-        if size.contains(&0) || n != Some(cells.len()) {
-            return Err(bad(format!("size {size:?} does not match {} cells", cells.len())));
+        if size.contains(&0) || n != Some(cells) {
+            return Err(bad(format!("size {size:?} does not match {cells} cells")));
         }
-        Ok(OccupancyMap { dims, size, origin, resolution, cells, unknown: UnknownAs::Occupied, source: MapSource::Memory })
+        Ok(())
     }
 
     /// The flat index of cell `(i, j, k)`.
@@ -83,7 +120,10 @@ impl OccupancyMap {
 
     /// The cell `(i, j, k)` (which must be inside the map).
     pub fn cell(&self, i: usize, j: usize, k: usize) -> Cell {
-        self.cells[self.index(i, j, k)]
+        match &self.cells {
+            CellStore::Dense(v) => v[self.index(i, j, k)],
+            CellStore::Blocks(b) => *b.get(i, j, k),
+        }
     }
 
     /// The cell holding `p`, or `None` outside the map (in 2D, z is ignored).
@@ -168,8 +208,14 @@ impl OccupancyMap {
         Bounds { min: self.origin, max }
     }
 
-    /// The bytes the cells take, for memory checks.
+    /// The number of cells of the map's box.
     pub fn cell_count(&self) -> usize {
         self.cells.len()
+    }
+
+    /// The bytes the cells take in memory (less than [`OccupancyMap::cell_count`] where they are
+    /// kept in blocks).
+    pub fn stored_bytes(&self) -> usize {
+        self.cells.bytes()
     }
 }

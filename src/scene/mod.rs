@@ -12,11 +12,13 @@ use crate::error::{PermapError, Result};
 pub mod candidates;
 mod checks;
 pub mod grid;
+pub mod cells;
 mod json;
 pub mod map;
 pub mod map_files;
 
 pub use grid::Grid;
+pub use cells::{BlockCells, CellStore};
 pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
 
 /// A position or direction; `z = 0` in 2D.

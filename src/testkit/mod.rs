@@ -3,6 +3,7 @@
 //! reference, and the GPU path's counters, phase timing and test-only limits (methods of
 //! [`crate::GpuOptions`] and [`crate::Evaluator::gpu`]).
 
+pub mod octree_worlds;
 pub mod verify;
 pub mod workloads;
 

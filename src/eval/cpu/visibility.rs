@@ -7,10 +7,11 @@ use super::factors::Lanes;
 use super::maths::sin_cos_f32;
 use super::{F, LANES};
 use crate::eval::layout::{MapParams, MapTarget};
+use crate::eval::block_packing::UNIFORM_CLEARANCE;
 use crate::eval::packing::PackedMap;
 
 /// Twin of `cell_clearance`: the clearance of cell `c` (0 where it blocks; outside the map 0 where
-/// the outside blocks, else 1: no jumps there).
+/// the outside blocks, else 1: no jumps there), from the dense field or the blocked one.
 #[inline(always)]
 fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
     let s = map.params.size;
@@ -18,7 +19,19 @@ fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
     if !inside {
         return if map.params.outside_blocks != 0 { 0 } else { 1 };
     }
-    let i = ((c[2] as u32 * s[1] + c[1] as u32) * s[0] + c[0] as u32) as usize;
+    let c = c.map(|x| x as u32);
+    let i = if map.params.blocks != 0 {
+        let (bx, by) = ((s[0] + 7) >> 3, (s[1] + 7) >> 3);
+        let entry = map.clearance[(((c[2] >> 3) * by + (c[1] >> 3)) * bx + (c[0] >> 3)) as usize];
+        if entry & UNIFORM_CLEARANCE != 0 {
+            return (entry & 0xff) as i32;
+        }
+        let table = (bx * by * ((s[2] + 7) >> 3)) as usize;
+        let local = (((c[2] & 7) << 6) | ((c[1] & 7) << 3) | (c[0] & 7)) as usize;
+        (table + entry as usize * 128) * 4 + local
+    } else {
+        ((c[2] * s[1] + c[1]) * s[0] + c[0]) as usize
+    };
     ((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32
 }
 

@@ -1,5 +1,6 @@
 //! Readers of map files (MAPS.md): ROS map_server occupancy grids (`ros`), `.npy` voxel grids
-//! (`voxels`) and PLY point clouds (`points`). Each returns an [`OccupancyMap`](crate::scene::OccupancyMap) or a
+//! (`voxels`), PLY point clouds (`points`) and OctoMap trees (`octomap`, with its encoder in
+//! `octomap_encode`). Each returns an [`OccupancyMap`](crate::scene::OccupancyMap) or a
 //! [`PermapError::Map`] naming the file and the key; each has a from-bytes entry point (for the
 //! fuzzers) beside the one that reads a file.
 
@@ -9,10 +10,13 @@ use std::path::Path;
 use crate::error::{PermapError, Result};
 use crate::eval::memory;
 
+pub mod octomap;
+pub mod octomap_encode;
 pub mod points;
 pub mod ros;
 pub mod voxels;
 
+pub use octomap::load_octomap;
 pub use points::{VoxelisedPoints, load_points};
 pub use ros::load_occupancy;
 pub use voxels::load_voxels;
