@@ -197,16 +197,16 @@ fn bad_files_get_one_line_errors_that_name_the_file() {
     let mut long = bt.clone();
     long.push(0);
     assert!(error_of(&long, "lab.bt", None).contains("1 bytes follow the end of the node stream"));
-    // A size that disagrees with the nodes.
-    let text = String::from_utf8_lossy(&bt).replace("size 20", "size 21").into_bytes();
-    assert!(error_of(&text, "lab.bt", None).contains("size: says 21 nodes; the node stream holds 20"));
-    // Unknown id, missing keys, bad resolutions, bad magic, no data line.
+    // The header's text edited (the node stream after it kept as it is).
     let replace = |from: &str, to: &str| {
         let s = String::from_utf8_lossy(&bt[..data_at]).replace(from, to);
         let mut b = s.into_bytes();
         b.extend_from_slice(&bt[data_at..]);
         b
     };
+    // A size that disagrees with the nodes.
+    assert!(error_of(&replace("size 20", "size 21"), "lab.bt", None).contains("size: says 21 nodes; the node stream holds 20"));
+    // Unknown id, missing keys, bad resolutions, bad magic, no data line.
     assert!(error_of(&replace("id OcTree", "id ColorOcTree"), "lab.bt", None).contains("id: \"ColorOcTree\""));
     assert!(error_of(&replace("id OcTree", ""), "lab.bt", None).contains("id: is missing"));
     assert!(error_of(&replace("size 20", ""), "lab.bt", None).contains("size: is missing"));
