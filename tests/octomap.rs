@@ -427,3 +427,20 @@ fn boxes_fill_blocks_and_compact_back_to_uniform() {
     // Block 0 holds margin cells (unknown) and map cells (free): stored cell by cell.
     assert!(matches!(b.block(0), BlockView::Cells(_)));
 }
+
+#[test]
+fn the_3d_office_example_loads_and_the_fast_cpu_path_matches_the_reference_over_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/scenes/office3d.json");
+    let scene = Scene::load(&path).unwrap();
+    let map = scene.map.as_ref().unwrap();
+    assert_eq!(map.size, [380, 220, 80]);
+    assert!(matches!(map.cells, CellStore::Blocks(_)));
+    for t in &scene.targets {
+        assert!(map.is_free_at(&t.position), "target at {:?} is not in free space", t.position);
+    }
+    let cands: Vec<_> = workloads::random_candidates(&scene, 600, 3).into_iter().filter(|c| map.is_free_at(&c.position)).collect();
+    assert!(cands.len() > 50, "{} candidates in free space", cands.len());
+    let c = verify::check_candidates(&mut common::gpu::cpu_evaluator(), &scene, &cands).unwrap();
+    println!("office3d, {} candidates: {}", cands.len(), c.summary());
+    assert!(c.passed(), "{}", c.summary());
+}
