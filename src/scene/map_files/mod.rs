@@ -8,7 +8,7 @@ use std::io::Read;
 use std::path::Path;
 
 use crate::error::{PermapError, Result};
-use crate::eval::memory;
+use crate::memory;
 
 pub mod octomap;
 pub mod octomap_encode;
