@@ -38,7 +38,7 @@ pub fn blocked_clearance(map: &OccupancyMap, cells: &BlockCells) -> (Vec<u32>, [
                 }
         })
         .collect();
-    let block_distance = super::packing::clearance_field(grid, |b| blocking[b], outside_blocks);
+    let block_distance = super::clearance::clearance_field(grid, |b| blocking[b], outside_blocks);
     let mut words = vec![0u32; n];
     let mut pool: Vec<u32> = Vec::new();
     for b in 0..n {
@@ -60,7 +60,7 @@ pub fn blocked_clearance(map: &OccupancyMap, cells: &BlockCells) -> (Vec<u32>, [
                     BlockView::Uniform(c) => map.blocks(*c),
                     BlockView::Cells(cs) => map.blocks(cs[l]),
                 };
-                let field = super::packing::clearance_field([BLOCK; 3], blocks_at, true);
+                let field = super::clearance::clearance_field([BLOCK; 3], blocks_at, true);
                 words[b] = (pool.len() / (BLOCK_CELLS / 4)) as u32;
                 pool.extend(field.chunks(4).map(|q| q.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))));
             }

@@ -9,6 +9,7 @@
 pub mod bigvec;
 pub mod block_packing;
 pub mod blocks;
+mod clearance;
 pub mod cpu;
 pub mod culling;
 pub mod env;

@@ -5,7 +5,14 @@
 use std::hash::{Hash, Hasher};
 use std::ops::Index;
 
-use super::map::Cell;
+/// What one cell of a map holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Cell {
+    Free = 0,
+    Occupied = 1,
+    Unknown = 2,
+}
 
 /// Cells along each axis of a block.
 pub const BLOCK: usize = 8;

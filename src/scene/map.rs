@@ -5,18 +5,10 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+pub use super::cells::Cell;
 use super::cells::{BlockCells, CellStore};
 use super::{Bounds, Vec3};
 use crate::error::{PermapError, Result};
-
-/// What one cell of a map holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Cell {
-    Free = 0,
-    Occupied = 1,
-    Unknown = 2,
-}
 
 /// How unknown cells (and space outside the map) count: as walls (the default) or as free space.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
