@@ -94,10 +94,16 @@ class Evaluator:
 class Ekf:
     """The metric task's EKF with the measurement covariance inflated by Psi."""
 
-    def __init__(self, mean: ArrayLike, covariance: ArrayLike, sigma_range: float = 0.3, sigma_bearing: float = 0.1) -> None: ...
+    def __init__(
+        self, mean: ArrayLike, covariance: ArrayLike, sigma_range: float = 0.3, sigma_bearing: float = 0.1, update: str = "ekf"
+    ) -> None:
+        """update: "ekf" (the paper's filter), "iekf" (iterated EKF) or "ukf" (unscented update)."""
     @staticmethod
-    def from_target(scene: Scene, target: int) -> Ekf:
+    def from_target(scene: Scene, target: int, update: str = "ekf") -> Ekf:
         """The EKF of a scene's target (its position and covariance as the prior, the scene's sensor)."""
+    @property
+    def update_kind(self) -> str:
+        """"ekf", "iekf" or "ukf"."""
     @property
     def dims(self) -> int: ...
     @property
@@ -109,7 +115,7 @@ class Ekf:
     def predict(self, pose: ArrayLike) -> Float64Array:
         """The measurement the estimate predicts from a pose: [range, azimuth(, elevation)]."""
     def update(self, z: ArrayLike, pose: ArrayLike, psi: float = 1.0) -> None:
-        """Fuses measurement z taken from pose with noise R * psi."""
+        """Fuses measurement z taken from pose with noise R * psi, by the update chosen at construction."""
 
 class CategoricalFusion:
     """The semantic task's class belief, fused with detections tempered by alpha = 1/Psi."""

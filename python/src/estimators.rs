@@ -4,7 +4,7 @@
 use nalgebra::Matrix3;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
-use permap::model::categorical;
+use permap::model::{EstimatorKind, categorical};
 use permap::model::ekf::{Ekf, RangeBearing};
 use permap::scene::{SensorConfig, Vec3};
 use pyo3::prelude::*;
@@ -31,18 +31,33 @@ fn measurement(obj: &Bound<'_, PyAny>, dims: usize) -> PyResult<RangeBearing> {
 ///
 /// ``mean`` has 2 or 3 numbers (the dimension), ``covariance`` is ``(d, d)`` symmetric positive
 /// definite; ``sigma_range`` (m) and ``sigma_bearing`` (rad) are the sensor's noise (defaults: the
-/// paper's 0.3 and 0.1). ``mean`` and ``covariance`` read as new NumPy arrays.
+/// paper's 0.3 and 0.1). ``update`` is the measurement update every ``update()`` call makes:
+/// ``"ekf"`` (the default, the paper's filter), ``"iekf"`` (the iterated EKF) or ``"ukf"`` (the
+/// unscented update). ``mean`` and ``covariance`` read as new NumPy arrays.
 #[pyclass(module = "permap", name = "Ekf")]
 pub struct PyEkf {
     ekf: Ekf,
     sensor: SensorConfig,
+    kind: EstimatorKind,
+}
+
+/// The update named `update`, or a ValueError listing the valid names.
+fn update_kind(update: &str) -> PyResult<EstimatorKind> {
+    update.parse::<EstimatorKind>().map_err(|e| value_error(format!("update: {e}")))
 }
 
 #[pymethods]
 impl PyEkf {
     #[new]
-    #[pyo3(signature = (mean, covariance, sigma_range = 0.3, sigma_bearing = 0.1))]
-    fn new(mean: &Bound<'_, PyAny>, covariance: &Bound<'_, PyAny>, sigma_range: f64, sigma_bearing: f64) -> PyResult<PyEkf> {
+    #[pyo3(signature = (mean, covariance, sigma_range = 0.3, sigma_bearing = 0.1, update = "ekf"))]
+    fn new(
+        mean: &Bound<'_, PyAny>,
+        covariance: &Bound<'_, PyAny>,
+        sigma_range: f64,
+        sigma_bearing: f64,
+        update: &str,
+    ) -> PyResult<PyEkf> {
+        let kind = update_kind(update)?;
         let m = float_array(mean, "mean", "2 or 3 numbers")?;
         let m = m.as_array();
         let dims = match m.shape() {
@@ -65,16 +80,24 @@ impl PyEkf {
             permap::PermapError::InvalidRequest(m) => value_error(m),
             other => to_py(other),
         })?;
-        Ok(PyEkf { ekf, sensor })
+        Ok(PyEkf { ekf, sensor, kind })
     }
 
     /// The EKF of target ``target`` of ``scene``: its position and covariance as the prior, the
-    /// scene's sensor noise.
+    /// scene's sensor noise; ``update`` as in the constructor.
     #[staticmethod]
-    fn from_target(scene: &PyScene, target: usize) -> PyResult<PyEkf> {
+    #[pyo3(signature = (scene, target, update = "ekf"))]
+    fn from_target(scene: &PyScene, target: usize, update: &str) -> PyResult<PyEkf> {
+        let kind = update_kind(update)?;
         let t = target_of(scene, target)?;
         let ekf = Ekf::new(scene.inner.dims, t.position, t.covariance).map_err(to_py)?;
-        Ok(PyEkf { ekf, sensor: scene.inner.sensor })
+        Ok(PyEkf { ekf, sensor: scene.inner.sensor, kind })
+    }
+
+    /// The measurement update: ``"ekf"``, ``"iekf"`` or ``"ukf"``.
+    #[getter]
+    fn update_kind(&self) -> &'static str {
+        self.kind.name()
     }
 
     /// 2 or 3.
@@ -105,9 +128,10 @@ impl PyEkf {
     }
 
     /// Fuses the measurement ``z`` (range, azimuth[, elevation]) taken from ``pose`` with the
-    /// noise ``R·psi`` (``psi``: Ψ at the pose, finite and > 0). On a numerical failure (the
-    /// target at the sensor, a singular innovation covariance) raises ``permap.NumericalError``
-    /// and leaves the state as it was.
+    /// noise ``R·psi`` (``psi``: Ψ at the pose, finite and > 0), by the constructor's ``update``.
+    /// On a numerical failure (the target at the sensor, a singular innovation covariance, an
+    /// iteration that does not converge, sigma points without a positive definite covariance)
+    /// raises ``permap.NumericalError`` and leaves the state as it was.
     #[pyo3(signature = (z, pose, psi = 1.0))]
     fn update(&mut self, z: &Bound<'_, PyAny>, pose: &Bound<'_, PyAny>, psi: f64) -> PyResult<()> {
         let dims = self.ekf.dims;
@@ -116,12 +140,12 @@ impl PyEkf {
         if !(psi.is_finite() && psi > 0.0) {
             return Err(value_error(format!("psi: {psi}; expected a finite number > 0")));
         }
-        guarded(|| self.ekf.update(&view, &z, &self.sensor, psi).map_err(to_py))
+        guarded(|| self.ekf.update_with(self.kind, &view, &z, &self.sensor, psi).map_err(to_py))
     }
 
     fn __repr__(&self) -> String {
         let d = self.ekf.dims;
-        format!("Ekf(mean={:?}, dims={d})", self.ekf.mean.iter().take(d).collect::<Vec<_>>())
+        format!("Ekf(mean={:?}, dims={d}, update={:?})", self.ekf.mean.iter().take(d).collect::<Vec<_>>(), self.kind.name())
     }
 }
 

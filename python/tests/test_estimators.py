@@ -124,3 +124,74 @@ def test_categorical_errors_keep_the_belief():
         permap.CategoricalFusion([1.5, -0.5])
     scene = permap.Scene.load(scene_path("multi.json"))
     np.testing.assert_array_equal(permap.CategoricalFusion.from_target(scene, 0).belief, scene.to_dict()["targets"][0]["class_probs"])
+
+
+def h2(x, pose):
+    d = x - np.array(pose[:2])
+    return np.array([np.hypot(d[0], d[1]), wrap(np.arctan2(d[1], d[0]) - pose[2])])
+
+
+def jac2(x, pose):
+    d = x - np.array(pose[:2])
+    r2 = d @ d
+    r = np.sqrt(r2)
+    return np.array([[d[0] / r, d[1] / r], [-d[1] / r2, d[0] / r2]])
+
+
+def iekf_step(x0, P, pose, z, psi, iterations=50, sr=0.3, sb=0.1):
+    """The iterated EKF (MODEL.md) without its guard, for a case where every step lowers J."""
+    R = np.diag([sr**2, sb**2]) * psi
+    x = x0.copy()
+    for _ in range(iterations):
+        H = jac2(x, pose)
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        nu = np.array(z) - h2(x, pose)
+        nu[1] = wrap(nu[1])
+        x = x0 + K @ (nu + H @ (x - x0))
+    H = jac2(x, pose)
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    I_KH = np.eye(2) - K @ H
+    return x, I_KH @ P @ I_KH.T + K @ R @ K.T
+
+
+def ukf_step(x0, P, pose, z, psi, sr=0.3, sb=0.1):
+    """The unscented update with alpha = 1, beta = 2, kappa = 3 - n (MODEL.md)."""
+    n, c = 2, 3.0
+    L = np.linalg.cholesky(c * P)
+    X = [x0] + [x0 + L[:, i] for i in range(n)] + [x0 - L[:, i] for i in range(n)]
+    Wm = np.array([(c - n) / c] + [0.5 / c] * (2 * n))
+    Wc = Wm.copy()
+    Wc[0] += 2.0
+    Z = np.array([h2(x, pose) for x in X])
+    zhat = np.array([Wm @ Z[:, 0], np.arctan2(Wm @ np.sin(Z[:, 1]), Wm @ np.cos(Z[:, 1]))])
+    dZ = Z - zhat
+    dZ[:, 1] = wrap(dZ[:, 1])
+    dX = np.array(X) - x0
+    S = (Wc[:, None] * dZ).T @ dZ + np.diag([sr**2, sb**2]) * psi
+    Pxz = (Wc[:, None] * dX).T @ dZ
+    K = Pxz @ np.linalg.inv(S)
+    nu = np.array(z) - zhat
+    nu[1] = wrap(nu[1])
+    return x0 + K @ nu, P - K @ S @ K.T
+
+
+@pytest.mark.parametrize("update,step", [("iekf", iekf_step), ("ukf", ukf_step)])
+def test_iterated_and_unscented_updates_follow_the_model(update, step):
+    rng = np.random.default_rng(8)
+    x, P = np.array([2.0, 1.0]), np.array([[0.3, 0.05], [0.05, 0.2]])
+    ekf = permap.Ekf(x, P, update=update)
+    assert ekf.update_kind == update and update in repr(ekf)
+    for _ in range(10):
+        pose = (rng.uniform(-1, 0), rng.uniform(-1, 0), 0.5)
+        psi = rng.uniform(1.0, 3.0)
+        z = h2(np.array([2.1, 0.9]), pose) + rng.normal(0, [0.3, 0.1])
+        want_x, want_P = step(ekf.mean, ekf.covariance, pose, z, psi)
+        ekf.update(z, pose, psi=psi)
+        np.testing.assert_allclose(ekf.mean, want_x, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(ekf.covariance, want_P, rtol=1e-7, atol=1e-12)
+    assert permap.Ekf(x, P).update_kind == "ekf"
+
+
+def test_unknown_update_is_a_value_error_listing_the_names():
+    with pytest.raises(ValueError, match=r"update: unknown estimator \"kalman\"; expected ekf, iekf or ukf"):
+        permap.Ekf([0.0, 1.0], np.eye(2), update="kalman")

@@ -1,5 +1,5 @@
 //! `permap demo`: the README's main job. Heatmaps of every example scene, a utility map with the
-//! chosen next best view, and a short experiment with its plots.
+//! chosen next best view, and the paper's experiment with its plots.
 
 use std::path::{Path, PathBuf};
 
@@ -152,9 +152,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     demo.map(&office, "office.json", "office_utility.png", req)?;
 
-    // A short experiment, both tasks, all five methods.
+    // The paper's experiment at its full size (50 environments × 50 steps, both tasks, all five
+    // methods): smaller runs leave the methods' order to chance.
     let exp_dir = args.out.join("experiment");
-    let config = ExperimentConfig { task: TaskSelection::All, envs: 4, steps: 20, seed: 0, ..ExperimentConfig::default() };
+    let config = ExperimentConfig { task: TaskSelection::All, envs: 50, steps: 50, seed: 0, ..ExperimentConfig::default() };
     let summary = experiment::run_config(&config, &exp_dir, true)?;
     let mut files: Vec<PathBuf> = std::fs::read_dir(&exp_dir)
         .with_context(|| format!("{}: cannot list", exp_dir.display()))?

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use permap::BackendChoice;
+use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, Method, MethodSummary, Summary, TaskSelection, WorldKind};
 
 use crate::cli::output;
@@ -65,6 +66,14 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
+    /// The metric task's measurement update: ekf (the paper's filter), iekf (the iterated EKF) or
+    /// ukf (the unscented update).
+    #[arg(long, default_value_t = EstimatorKind::default())]
+    pub estimator: EstimatorKind,
+    /// A diagnostic: fuse metric measurements with the simulator's exact noise (its variances
+    /// times gamma squared) instead of R·Psi, leaving only the estimator's own error.
+    #[arg(long)]
+    pub exact_noise: bool,
 }
 
 /// The metric objectives of `--calibrate-metric` (MODEL.md "Calibrated factors").
@@ -114,6 +123,8 @@ impl ExperimentArgs {
             candidates: self.candidates,
             plots: !self.no_plots,
             backend: self.backend,
+            estimator: self.estimator,
+            exact_noise: self.exact_noise,
             ..ExperimentConfig::default()
         };
         config.check()?;

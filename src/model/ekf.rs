@@ -85,16 +85,61 @@ pub fn noise_variances(sensor: &SensorConfig) -> [f64; 3] {
     [d, b, b]
 }
 
-fn numerical(msg: impl Into<String>) -> PermapError {
+pub(crate) fn numerical(msg: impl Into<String>) -> PermapError {
     PermapError::Numerical(msg.into())
 }
 
-fn block<const D: usize>(m: &Matrix3<f64>) -> SMatrix<f64, D, D> {
+pub(crate) fn block<const D: usize>(m: &Matrix3<f64>) -> SMatrix<f64, D, D> {
     SMatrix::<f64, D, D>::from_fn(|i, j| m[(i, j)])
 }
 
-fn unblock<const D: usize>(m: &SMatrix<f64, D, D>) -> Matrix3<f64> {
+pub(crate) fn unblock<const D: usize>(m: &SMatrix<f64, D, D>) -> Matrix3<f64> {
     Matrix3::from_fn(|i, j| if i < D && j < D { m[(i, j)] } else { 0.0 })
+}
+
+/// The innovation `z − predicted`, its angles wrapped to `(−π, π]`.
+pub fn innovation(z: &RangeBearing, predicted: &RangeBearing) -> [f64; 3] {
+    [z.range - predicted.range, wrap_angle(z.azimuth - predicted.azimuth), wrap_angle(z.elevation - predicted.elevation)]
+}
+
+/// The Joseph form `(I − K H) P (I − K H)ᵀ + K R Kᵀ`, symmetrised.
+pub(crate) fn joseph<const D: usize>(
+    p: &SMatrix<f64, D, D>,
+    k: &SMatrix<f64, D, D>,
+    h: &SMatrix<f64, D, D>,
+    r: &SMatrix<f64, D, D>,
+) -> SMatrix<f64, D, D> {
+    let i_kh = SMatrix::<f64, D, D>::identity() - k * h;
+    let p_new = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+    (p_new + p_new.transpose()) * 0.5
+}
+
+/// The inverse of the symmetric positive definite `s` (by Cholesky), or `Numerical` naming `what`.
+pub(crate) fn spd_inverse<const D: usize>(s: &SMatrix<f64, D, D>, what: &str) -> Result<SMatrix<f64, D, D>> {
+    if !s.iter().all(|v| v.is_finite()) {
+        return Err(numerical(format!("{what} {s} is not finite")));
+    }
+    s.cholesky()
+        .map(|c| c.inverse())
+        .filter(|inv| inv.iter().all(|v| v.is_finite()))
+        .ok_or_else(|| numerical(format!("{what} {s} is singular or not positive definite")))
+}
+
+/// An update's result as the `Ekf`'s `Vec3` and `Matrix3`, once checked: the mean finite and the
+/// covariance symmetric positive definite (`Numerical` otherwise).
+pub(crate) fn checked_result<const D: usize>(x: &SVector<f64, D>, p: &SMatrix<f64, D, D>) -> Result<(Vec3, Matrix3<f64>)> {
+    let mut mean = Vec3::zeros();
+    for i in 0..D {
+        mean[i] = x[i];
+    }
+    let covariance = unblock::<D>(p);
+    if !mean.iter().all(|v| v.is_finite()) {
+        return Err(numerical(format!("the updated mean {mean} is not finite")));
+    }
+    if !is_spd(&covariance, D) {
+        return Err(numerical(format!("the updated covariance {covariance} is not symmetric positive definite")));
+    }
+    Ok((mean, covariance))
 }
 
 /// Whether the top-left `dims × dims` block is finite, symmetric (to 1e-9 relative) and positive
@@ -185,10 +230,9 @@ impl Ekf {
         measure(view, &self.mean, self.dims)
     }
 
-    /// Fuses the measurement `z` taken from `view` with `R_Ψ = R·psi`. On any numerical failure
-    /// (the target at the sensor, a singular `S`, a non-finite input or result) it returns
-    /// `Numerical` and leaves the state untouched; `psi` must be finite and `> 0`.
-    pub fn update(&mut self, view: &Viewpoint, z: &RangeBearing, sensor: &SensorConfig, psi: f64) -> Result<()> {
+    /// The sensor's noise variances, once `psi`, `z` and the variances are checked finite (and
+    /// `psi` and the variances `> 0`): the checks every update makes before it starts.
+    pub(crate) fn checked_inputs(&self, z: &RangeBearing, sensor: &SensorConfig, psi: f64) -> Result<[f64; 3]> {
         if !(psi.is_finite() && psi > 0.0) {
             return Err(numerical(format!("the factor psi = {psi} is not finite and > 0")));
         }
@@ -200,11 +244,17 @@ impl Ekf {
         if !variances.iter().all(|v| v.is_finite() && *v > 0.0) {
             return Err(numerical(format!("the sensor noise variances {variances:?} are not finite and > 0")));
         }
+        Ok(variances)
+    }
+
+    /// Fuses the measurement `z` taken from `view` with `R_Ψ = R·psi`. On any numerical failure
+    /// (the target at the sensor, a singular `S`, a non-finite input or result) it returns
+    /// `Numerical` and leaves the state untouched; `psi` must be finite and `> 0`.
+    pub fn update(&mut self, view: &Viewpoint, z: &RangeBearing, sensor: &SensorConfig, psi: f64) -> Result<()> {
+        let variances = self.checked_inputs(z, sensor, psi)?;
         let h = jacobian(view, &self.mean, self.dims)
             .ok_or_else(|| numerical("the target estimate is at the sensor: the bearing is undefined"))?;
-        let predicted = self.predict_measurement(view);
-        let innovation =
-            [z.range - predicted.range, wrap_angle(z.azimuth - predicted.azimuth), wrap_angle(z.elevation - predicted.elevation)];
+        let innovation = innovation(z, &self.predict_measurement(view));
         let (mean, covariance) = match self.dims {
             2 => update_fixed::<2>(&self.mean, &self.covariance, &h, &innovation, &variances, psi)?,
             _ => update_fixed::<3>(&self.mean, &self.covariance, &h, &innovation, &variances, psi)?,

@@ -3,7 +3,12 @@
 
 pub mod categorical;
 pub mod ekf;
+pub mod estimator;
 pub mod factors;
 pub mod gain;
+pub mod iekf;
 pub mod sensor;
+pub mod ukf;
 pub mod visibility;
+
+pub use estimator::{EstimatorKind, EstimatorSettings};

@@ -5,6 +5,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::error::{PermapError, Result};
+use crate::model::EstimatorKind;
 use crate::scene::{FactorConfig, SensorConfig};
 use crate::sim::floorplan::FloorPlanConfig;
 use crate::sim::truth::TruthModel;
@@ -294,6 +295,12 @@ pub struct ExperimentConfig {
     pub backend: BackendChoice,
     /// The `Calibrated` method's factors (used only when it runs).
     pub calibration: Calibration,
+    /// The metric task's measurement update (every method's; MODEL.md "Estimators").
+    pub estimator: EstimatorKind,
+    /// A diagnostic: the metric task fuses each measurement with the simulator's exact noise
+    /// (`R = diag(σ_d², σ_b²)·γ²` of [`TruthModel`]) instead of the method's `R·Ψ`, so that only
+    /// the estimator's own approximation is left to make it inconsistent. Planning still uses Ψ.
+    pub exact_noise: bool,
 }
 
 impl Default for ExperimentConfig {
@@ -316,6 +323,8 @@ impl Default for ExperimentConfig {
             plots: true,
             backend: BackendChoice::default(),
             calibration: Calibration::default(),
+            estimator: EstimatorKind::default(),
+            exact_noise: false,
         }
     }
 }
@@ -402,6 +411,10 @@ impl ExperimentConfig {
             "planner": self.planner_description(),
         });
         json["world_kind"] = self.world_kind.name().into();
+        json["estimator"] = self.estimator.name().into();
+        if self.exact_noise {
+            json["fusion_noise"] = "exact: the simulator's diag(sigma_range^2, sigma_bearing^2)*gamma^2 (a diagnostic)".into();
+        }
         if self.methods.contains(&Method::Calibrated) {
             let mut c = serde_json::json!({
                 "train_envs": self.calibration.train_envs,

@@ -285,7 +285,9 @@ fn run_one(
                     }
                     let fused = match (est, z) {
                         (Estimator::Metric(ekf), Measurement::Metric(range, bearing)) => {
-                            ekf.update(&view, &RangeBearing { range, azimuth: bearing, elevation: 0.0 }, &sensor, psi)
+                            let z = RangeBearing { range, azimuth: bearing, elevation: 0.0 };
+                            let (noise, scale) = fusion_noise(config, &sensor, psi, c.gamma);
+                            ekf.update_with(config.estimator, &view, &z, &noise, scale)
                         }
                         (Estimator::Semantic(belief), Measurement::Semantic(z)) => {
                             categorical::fuse(belief, &z, 1.0 / psi).map(|posterior| *belief = posterior)
@@ -321,6 +323,17 @@ fn run_one(
     }
     let beliefs = beliefs_of(world, &estimators);
     Ok((records, RunTrace { task, method, env, path, beliefs }, logged))
+}
+
+/// The sensor noise and the factor a metric measurement is fused with: the method's `R·Ψ`, or
+/// under [`ExperimentConfig::exact_noise`] the truth's own variances times `γ²`.
+fn fusion_noise(config: &ExperimentConfig, sensor: &SensorConfig, psi: f64, gamma: f64) -> (SensorConfig, f64) {
+    if config.exact_noise {
+        let t = &config.truth;
+        (SensorConfig { sigma_range: t.sigma_range, sigma_bearing: t.sigma_bearing, ..*sensor }, gamma * gamma)
+    } else {
+        (*sensor, psi)
+    }
 }
 
 /// The log line of target `k`'s measurement `z` at `step` (its estimate before the fusion).
