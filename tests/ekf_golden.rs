@@ -21,7 +21,11 @@ fn outputs(update: &dyn Fn(&mut Ekf, &Viewpoint, &RangeBearing, &SensorConfig, f
     let mut lines = Vec::new();
     for case in 0..200 {
         let dims = if case % 2 == 0 { 2 } else { 3 };
-        let truth = Vec3::new(rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), if dims == 3 { rng.random_range(-1.0..1.0) } else { 0.0 });
+        let truth = Vec3::new(
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-3.0..3.0),
+            if dims == 3 { rng.random_range(-1.0..1.0) } else { 0.0 },
+        );
         let a = Matrix3::from_fn(|i, j| if i < dims && j < dims { rng.random_range(-0.7..0.7) } else { 0.0 });
         let mut p = a * a.transpose();
         for i in 0..dims {
@@ -30,7 +34,11 @@ fn outputs(update: &dyn Fn(&mut Ekf, &Viewpoint, &RangeBearing, &SensorConfig, f
         let mut ekf = Ekf::new(dims, truth + Vec3::new(0.2, -0.1, if dims == 3 { 0.1 } else { 0.0 }), p).unwrap();
         for _ in 0..10 {
             let view = Viewpoint {
-                position: Vec3::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), if dims == 3 { rng.random_range(-1.0..1.0) } else { 0.0 }),
+                position: Vec3::new(
+                    rng.random_range(-6.0..6.0),
+                    rng.random_range(-6.0..6.0),
+                    if dims == 3 { rng.random_range(-1.0..1.0) } else { 0.0 },
+                ),
                 yaw: rng.random_range(-4.0..4.0),
                 pitch: if dims == 3 { rng.random_range(-1.0..1.0) } else { 0.0 },
             };
@@ -42,7 +50,8 @@ fn outputs(update: &dyn Fn(&mut Ekf, &Viewpoint, &RangeBearing, &SensorConfig, f
             };
             let psi = 10f64.powf(rng.random_range(0.0..2.0));
             if update(&mut ekf, &view, &z, &sensor, psi) {
-                let bits: Vec<String> = ekf.mean.iter().chain(ekf.covariance.iter()).map(|v| format!("{:016x}", v.to_bits())).collect();
+                let bits: Vec<String> =
+                    ekf.mean.iter().chain(ekf.covariance.iter()).map(|v| format!("{:016x}", v.to_bits())).collect();
                 lines.push(bits.join(" "));
             } else {
                 lines.push("err".into());

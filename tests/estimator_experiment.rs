@@ -63,3 +63,25 @@ fn every_estimator_runs_the_experiment_without_nan() {
         }
     }
 }
+
+/// Writes `docs/experiment/estimators_nees.png`: seed 0 at the paper's size, Basic, Complete and
+/// Calibrated, the default estimator solid and `ekf` dashed (run with `--ignored`).
+#[cfg(feature = "plots")]
+#[test]
+#[ignore]
+fn write_the_estimators_figure() {
+    let methods = vec![Method::Basic, Method::Complete, Method::Calibrated];
+    let run = |estimator| {
+        let config = ExperimentConfig {
+            task: TaskSelection::Metric,
+            methods: methods.clone(),
+            plots: false,
+            estimator,
+            ..ExperimentConfig::default()
+        };
+        simulate(&config, None).unwrap()
+    };
+    let (ours, ekf) = (run(EstimatorKind::default()), run(EstimatorKind::Ekf));
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/experiment/estimators_nees.png");
+    permap::sim::estimator_plot::estimators_nees_plot(&path, &ours, &ekf, &methods).unwrap();
+}

@@ -4,8 +4,8 @@
 use nalgebra::Matrix3;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
-use permap::model::{EstimatorKind, categorical};
 use permap::model::ekf::{Ekf, RangeBearing};
+use permap::model::{EstimatorKind, categorical};
 use permap::scene::{SensorConfig, Vec3};
 use pyo3::prelude::*;
 

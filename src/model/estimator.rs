@@ -51,9 +51,10 @@ impl FromStr for EstimatorKind {
     /// Case-insensitive.
     fn from_str(s: &str) -> Result<EstimatorKind> {
         let key = s.trim().to_ascii_lowercase();
-        EstimatorKind::ALL.into_iter().find(|k| k.name() == key).ok_or_else(|| {
-            PermapError::InvalidRequest(format!("unknown estimator {s:?}; expected ekf, iekf or ukf"))
-        })
+        EstimatorKind::ALL
+            .into_iter()
+            .find(|k| k.name() == key)
+            .ok_or_else(|| PermapError::InvalidRequest(format!("unknown estimator {s:?}; expected ekf, iekf or ukf")))
     }
 }
 
@@ -153,13 +154,24 @@ impl Ekf {
             return self.update(view, z, sensor, psi).map(|_| None);
         }
         let variances = self.checked_inputs(z, sensor, psi)?;
+        if z.range <= 0.0 {
+            // No position explains it: the iteration would walk onto the sensor, where the
+            // bearing's information grows without bound (seen in the simulator, whose range noise
+            // is Gaussian, when a target is closer than the noise).
+            return Err(crate::model::ekf::numerical(format!(
+                "the measured range {} is not positive: no target position explains it",
+                z.range
+            )));
+        }
         let (mean, covariance, report) = match (settings.kind, self.dims) {
             (EstimatorKind::Iekf, 2) => {
-                let (m, c, r) = iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
+                let (m, c, r) =
+                    iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
                 (m, c, Some(r))
             }
             (EstimatorKind::Iekf, _) => {
-                let (m, c, r) = iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
+                let (m, c, r) =
+                    iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
                 (m, c, Some(r))
             }
             (_, 2) => {

@@ -8,6 +8,8 @@
 //! [`simulate_envs`] and [`merge`] in [`sweep`] split one experiment by environment).
 
 pub mod config;
+#[cfg(feature = "plots")]
+pub mod estimator_plot;
 pub mod experiment;
 pub mod floorplan;
 pub mod output;
