@@ -1,6 +1,6 @@
 //! The estimators inside the simulator: `ekf` reproduces the paper's filter, and the diagnostic
-//! that fuses the simulator's exact noise tells the estimators apart: the default is consistent
-//! with the true noise where the EKF is not (docs/experiments.md, "Estimators").
+//! that fuses the simulator's exact noise tells the estimators apart: the iterated EKF is
+//! consistent with the true noise where the EKF is not (docs/experiments.md, "Estimators").
 
 use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, Method, TaskSelection, simulate};
@@ -24,14 +24,13 @@ fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) ->
     (complete.final_nees.unwrap(), task.nees_interval.unwrap(), rejected)
 }
 
-/// Fused with the simulator's exact variance, the default estimator's final NEES is inside the
+/// Fused with the simulator's exact variance, the iterated EKF's final NEES is inside the
 /// 95% interval on seeds 0 and 1, and the EKF's is above it (the once-linearised filter is
 /// overconfident by itself). At 25 environments × 50 steps (250 estimates) this separates them;
 /// the full-size numbers over seeds 0-3 are in docs/experiments.md.
 #[test]
 fn the_default_estimator_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
-    let default = EstimatorKind::default();
-    assert_ne!(default, EstimatorKind::Ekf);
+    let default = EstimatorKind::Iekf;
     for seed in [0, 1] {
         let (ekf, (lo, hi), _) = diagnostic(EstimatorKind::Ekf, seed, 25, 50);
         let (ours, _, rejected) = diagnostic(default, seed, 25, 50);
@@ -65,7 +64,7 @@ fn every_estimator_runs_the_experiment_without_nan() {
 }
 
 /// Writes `docs/experiment/estimators_nees.png`: seed 0 at the paper's size, Basic, Complete and
-/// Calibrated, the default estimator solid and `ekf` dashed (run with `--ignored`).
+/// Calibrated, the iterated EKF solid and `ekf` dashed (run with `--ignored`).
 #[cfg(feature = "plots")]
 #[test]
 #[ignore]
@@ -81,7 +80,7 @@ fn write_the_estimators_figure() {
         };
         simulate(&config, None).unwrap()
     };
-    let (ours, ekf) = (run(EstimatorKind::default()), run(EstimatorKind::Ekf));
+    let (ours, ekf) = (run(EstimatorKind::Iekf), run(EstimatorKind::Ekf));
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/experiment/estimators_nees.png");
     permap::sim::estimator_plot::estimators_nees_plot(&path, &ours, &ekf, &methods).unwrap();
 }
