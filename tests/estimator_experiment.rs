@@ -29,7 +29,7 @@ fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) ->
 /// overconfident by itself). At 25 environments × 50 steps (250 estimates) this separates them;
 /// the full-size numbers over seeds 0-3 are in docs/experiments.md.
 #[test]
-fn the_default_estimator_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
+fn the_iterated_ekf_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
     let default = EstimatorKind::Iekf;
     for seed in [0, 1] {
         let (ekf, (lo, hi), _) = diagnostic(EstimatorKind::Ekf, seed, 25, 50);
