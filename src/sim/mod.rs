@@ -13,6 +13,8 @@ mod building;
 mod config;
 mod config_check;
 mod environments;
+#[cfg(feature = "plots")]
+mod estimator_plot;
 mod experiment;
 mod floorplan;
 mod output;
@@ -43,5 +45,7 @@ pub(crate) mod internals {
     pub use crate::sim::experiment::nees_2d;
     pub use crate::sim::floorplan::{generate, generate_many};
     pub use crate::sim::output::steps_csv;
+    #[cfg(feature = "plots")]
+    pub use crate::sim::estimator_plot::estimators_nees_plot;
     pub use crate::sim::truth::{Detection, conditions, occlusion_fractions};
 }
