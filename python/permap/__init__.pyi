@@ -272,6 +272,7 @@ class _ExperimentConfig(TypedDict):
     factors: ExperimentFactors
     planner: str
     world_kind: WorldName
+    estimator: Literal["ekf", "iekf", "ukf"]
 
 class ExperimentConfig(_ExperimentConfig, total=False):
     """``calibration``: when the Calibrated method runs; ``floorplan``: the floor-plan worlds."""

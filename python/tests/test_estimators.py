@@ -193,5 +193,5 @@ def test_iterated_and_unscented_updates_follow_the_model(update, step):
 
 
 def test_unknown_update_is_a_value_error_listing_the_names():
-    with pytest.raises(ValueError, match=r"update: unknown estimator \"kalman\"; expected ekf, iekf or ukf"):
+    with pytest.raises(ValueError, match=r"update: invalid request: unknown estimator \"kalman\"; expected ekf, iekf or ukf"):
         permap.Ekf([0.0, 1.0], np.eye(2), update="kalman")
