@@ -131,7 +131,12 @@ impl Rect {
 
     pub fn corners(&self) -> [Vector3<f64>; 4] {
         let (a, b) = (self.min, self.max);
-        [Vector3::new(a[0], a[1], 0.0), Vector3::new(b[0], a[1], 0.0), Vector3::new(b[0], b[1], 0.0), Vector3::new(a[0], b[1], 0.0)]
+        [
+            Vector3::new(a[0], a[1], 0.0),
+            Vector3::new(b[0], a[1], 0.0),
+            Vector3::new(b[0], b[1], 0.0),
+            Vector3::new(a[0], b[1], 0.0),
+        ]
     }
 
     /// The smallest `s` in `[0, s_max]` at which `q + s·d` lies in the closed rectangle (slab method),

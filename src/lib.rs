@@ -47,8 +47,8 @@ pub mod testkit;
 
 pub use error::{PermapError, Result};
 pub use eval::gpu::{AdapterSummary, GpuOptions, list_adapters};
-pub use memory::{process_memory_limit, set_process_memory_limit};
 pub use eval::{AUTO_GPU_MIN_CANDIDATES, Evaluator};
+pub use memory::{process_memory_limit, set_process_memory_limit};
 pub use planner::{Plan, PlanOptions};
 pub use scene::{Bounds, Grid, Scene, Vec3, Viewpoint};
 pub use vocab::{BackendChoice, Best, Reduction, TargetSelection, Task};

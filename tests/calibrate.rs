@@ -9,9 +9,9 @@ use std::path::Path;
 
 use common::s;
 use permap::calibrate::{BOUNDS, FitOptions, MeasurementLog, Observation, Truth, fit_log, parse_factors};
-use permap::testkit::calibrate::{evaluator_log_psi, factors_with, paper_theta, reduce, theta_of};
 use permap::model::ekf;
 use permap::sim::{ExperimentConfig, Method, TaskSelection};
+use permap::testkit::calibrate::{evaluator_log_psi, factors_with, paper_theta, reduce, theta_of};
 use permap::{BackendChoice, Evaluator, PermapError, Scene, Task, Viewpoint};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -208,8 +208,7 @@ fn the_fit_recovers_known_parameters() {
 #[test]
 fn the_fit_prefers_the_power_the_data_were_drawn_with() {
     let theta = [4.0, 3.0, 2.0, 2.0, 0.3];
-    let f2 =
-        fit_log(&model_log(21, &theta, 2), Task::Metric, &FitOptions { intervals: false, ..Default::default() }).unwrap();
+    let f2 = fit_log(&model_log(21, &theta, 2), Task::Metric, &FitOptions { intervals: false, ..Default::default() }).unwrap();
     assert!(f2.log_likelihood_by_power[1] >= f2.log_likelihood_by_power[0] - 1.0, "{:?}", f2.log_likelihood_by_power);
 }
 

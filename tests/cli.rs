@@ -3,7 +3,6 @@
 
 mod common;
 
-
 use common::cli::*;
 use common::s;
 use permap::Scene;

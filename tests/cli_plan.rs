@@ -2,7 +2,6 @@
 
 mod common;
 
-
 use common::cli::*;
 use common::s;
 use permap::Scene;

@@ -5,11 +5,11 @@ mod common;
 
 use common::random_scene_json;
 use nalgebra::Matrix3;
+use permap::Task;
 use permap::model::ekf::{Ekf, measure};
 use permap::model::gain;
 use permap::planner;
 use permap::scene::{Scene, Vec3, Viewpoint};
-use permap::Task;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed, TestRunner};
 use serde_json::{Value, json};

@@ -35,7 +35,18 @@ fn shared_structs_match_naga_reflection() {
         rust_layout!(ClassBelief { x, x_ln_x }),
         rust_layout!(Candidate { position, yaw, position_lo, index }),
         rust_layout!(ArgmaxPartial { value, index }),
-        rust_layout!(MapParams { origin, inv_res, origin_lo, delta, size, rays, outside_blocks, range_cells, reach_extra, blocks }),
+        rust_layout!(MapParams {
+            origin,
+            inv_res,
+            origin_lo,
+            delta,
+            size,
+            rays,
+            outside_blocks,
+            range_cells,
+            reach_extra,
+            blocks
+        }),
         rust_layout!(MapTarget { position, radius }),
         rust_layout!(Params {
             n_targets,

@@ -485,10 +485,8 @@ fn every_import_points_down_the_layers() {
 fn no_files_import_each_other() {
     let g = graph();
     let edges = g.edges();
-    let found: Vec<String> = cycles(&edges)
-        .iter()
-        .map(|c| c.iter().map(|m| g.name(m)).collect::<Vec<_>>().join(" <-> "))
-        .collect();
+    let found: Vec<String> =
+        cycles(&edges).iter().map(|c| c.iter().map(|m| g.name(m)).collect::<Vec<_>>().join(" <-> ")).collect();
     assert!(found.is_empty(), "files that import each other (directly or round a cycle):\n{}", found.join("\n"));
 }
 

@@ -273,9 +273,7 @@ fn random_bytes_after_a_header_never_panic() {
 }
 
 fn write_scene(dir: &Path, map_block: &str) -> std::path::PathBuf {
-    let text = format!(
-        r#"{{"dims": 3, "targets": [{{"position": [0.6, 0.6, 0.6], "radius": 0.1}}], "map": {map_block}}}"#
-    );
+    let text = format!(r#"{{"dims": 3, "targets": [{{"position": [0.6, 0.6, 0.6], "radius": 0.1}}], "map": {map_block}}}"#);
     let path = dir.join("scene.json");
     std::fs::write(&path, text).unwrap();
     path
@@ -379,7 +377,11 @@ fn check_octree_paths(ev: &mut Evaluator) {
             }
         }
     }
-    println!("{}: {}; blocked = dense at {same} pairs, differing (at traversal boundaries) at {differ}", ev.backend().name(), all.summary());
+    println!(
+        "{}: {}; blocked = dense at {same} pairs, differing (at traversal boundaries) at {differ}",
+        ev.backend().name(),
+        all.summary()
+    );
     assert!(all.passed(), "{}", all.summary());
     assert!(differ * 100 <= same, "{differ} of {same}");
 }
@@ -403,7 +405,8 @@ fn boxes_fill_blocks_and_compact_back_to_uniform() {
     let size = [20, 9, 17];
     let mut b = BlockCells::uniform(size, [3, 0, 5], Cell::Unknown);
     let mut dense = vec![Cell::Unknown; 20 * 9 * 17];
-    let boxes = [([0, 0, 0], [20, 9, 17], Cell::Free), ([3, 1, 2], [11, 9, 16], Cell::Occupied), ([5, 0, 3], [13, 8, 11], Cell::Free)];
+    let boxes =
+        [([0, 0, 0], [20, 9, 17], Cell::Free), ([3, 1, 2], [11, 9, 16], Cell::Occupied), ([5, 0, 3], [13, 8, 11], Cell::Free)];
     for (lo, hi, s) in boxes {
         b.fill_box(lo, hi, s);
         for k in lo[2]..hi[2] {
@@ -438,7 +441,8 @@ fn the_3d_office_example_loads_and_the_fast_cpu_path_matches_the_reference_over_
     for t in &scene.targets {
         assert!(map.is_free_at(&t.position), "target at {:?} is not in free space", t.position);
     }
-    let cands: Vec<_> = workloads::random_candidates(&scene, 600, 3).into_iter().filter(|c| map.is_free_at(&c.position)).collect();
+    let cands: Vec<_> =
+        workloads::random_candidates(&scene, 600, 3).into_iter().filter(|c| map.is_free_at(&c.position)).collect();
     assert!(cands.len() > 50, "{} candidates in free space", cands.len());
     let c = verify::check_candidates(&mut common::gpu::cpu_evaluator(), &scene, &cands).unwrap();
     println!("office3d, {} candidates: {}", cands.len(), c.summary());

@@ -15,9 +15,6 @@ fn scene(value: Value) -> Scene {
     Scene::from_json_str(&value.to_string(), "<test>").unwrap()
 }
 
-
-
-
 // ------------------------------------------------------------------------------------------------
 // Sampling.
 

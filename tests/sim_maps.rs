@@ -7,12 +7,12 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 use permap::scene::{Bounds, Cell, SensorConfig, Vec3, Viewpoint};
+use permap::sim::TrueTarget;
+use permap::sim::TruthModel;
+use permap::sim::{ExperimentConfig, Method, TaskSelection, World, WorldConfig, WorldKind, run_experiment, simulate};
 use permap::sim::{FloorPlan, FloorPlanConfig, Rect};
 use permap::testkit::sim as floorplan;
-use permap::sim::TruthModel;
 use permap::testkit::sim::{Detection, conditions, occlusion_fractions};
-use permap::sim::TrueTarget;
-use permap::sim::{ExperimentConfig, Method, TaskSelection, World, WorldConfig, WorldKind, run_experiment, simulate};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -117,12 +117,7 @@ pub fn calibrate<'py>(
         }
         None => {
             let world_kind: WorldKind = parse(world.unwrap_or("circles"), "world")?;
-            let config = ExperimentConfig {
-                steps: steps.unwrap_or(50),
-                world_kind,
-                plots: false,
-                ..ExperimentConfig::default()
-            };
+            let config = ExperimentConfig { steps: steps.unwrap_or(50), world_kind, plots: false, ..ExperimentConfig::default() };
             config.check().map_err(|e| match e {
                 permap::PermapError::InvalidRequest(m) => value_error(m),
                 other => to_py(other),

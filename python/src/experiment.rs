@@ -57,7 +57,17 @@ impl ExperimentArgs {
     }
 
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        (&self.task, &self.world, self.envs, self.steps, self.seed, self.methods.clone(), self.candidates, &self.backend, self.plots)
+        (
+            &self.task,
+            &self.world,
+            self.envs,
+            self.steps,
+            self.seed,
+            self.methods.clone(),
+            self.candidates,
+            &self.backend,
+            self.plots,
+        )
             .into_pyobject(py)
     }
 }
@@ -208,7 +218,17 @@ pub fn experiment<'py>(
     env_range: Option<&Bound<'py, PyAny>>,
     world: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = ExperimentArgs { task: task.into(), world: world.into(), envs, steps, seed, methods, candidates, backend: backend.into(), plots };
+    let args = ExperimentArgs {
+        task: task.into(),
+        world: world.into(),
+        envs,
+        steps,
+        seed,
+        methods,
+        candidates,
+        backend: backend.into(),
+        plots,
+    };
     let config = args.config()?;
     match env_range.map(self::env_range).transpose()? {
         Some(range) => {

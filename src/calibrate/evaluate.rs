@@ -11,8 +11,8 @@ use std::time::Instant;
 
 use super::fit::{Agreement, EvaluatorCheck, Fit};
 use super::likelihood::{Reduced, log_likelihood_given, reduce};
-use super::parameters::{factors_with, paper_theta, theta_of};
 use super::log::MeasurementLog;
+use super::parameters::{factors_with, paper_theta, theta_of};
 use crate::error::Result;
 use crate::eval::Evaluator;
 use crate::scene::{Scene, Viewpoint};

@@ -89,4 +89,3 @@ pub fn parse_factors(text: &str, source_name: &str) -> Result<(Option<Task>, Fac
     let scene = crate::scene::Scene::from_json_str(&scene.to_string(), source_name)?;
     Ok((task, scene.factors))
 }
-

@@ -267,4 +267,3 @@ fn profile_interval(data: &[Reduced], p: u32, theta: &[f64; 5], l_max: f64, i: u
     }
     Ok(Fitted { name: PARAMETERS[i], value: theta[i], interval: (ends[0].0, ends[1].0), at_bound: (ends[0].1, ends[1].1) })
 }
-

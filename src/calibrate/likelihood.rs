@@ -359,4 +359,3 @@ fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> 
     }
     (ll, if n > 0 { nees / n as f64 } else { f64::NAN })
 }
-

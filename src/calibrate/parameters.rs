@@ -13,7 +13,6 @@ pub const BOUNDS: [(f64, f64); 5] = [(0.0, 50.0), (0.0, 50.0), (0.05, 20.0), (0.
 /// The index of light.width in θ.
 pub const LIGHT_WIDTH: usize = 2;
 
-
 pub(crate) fn to_unit(x: f64, (lo, hi): (f64, f64)) -> f64 {
     let t = ((x - lo) / (hi - lo)).clamp(1e-9, 1.0 - 1e-9);
     (t / (1.0 - t)).ln()
@@ -45,4 +44,3 @@ pub fn factors_with(like: &FactorConfig, theta: &[f64; 5], p: u32) -> FactorConf
     f.psi_power = p;
     f
 }
-

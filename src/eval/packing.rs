@@ -62,7 +62,8 @@ fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, [us
     }
     let (clearance, size, offset) = match &map.cells {
         crate::scene::CellStore::Dense(cells) => {
-            let field = super::clearance::clearance_field(map.size, |i| map.blocks(cells[i]), map.blocks(crate::scene::Cell::Unknown));
+            let field =
+                super::clearance::clearance_field(map.size, |i| map.blocks(cells[i]), map.blocks(crate::scene::Cell::Unknown));
             let words = field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i)));
             (words.collect(), map.size, [0; 3])
         }

@@ -458,7 +458,9 @@ fn load_map(ck: &Checker, m: &RawMap, bounds: Option<&Bounds>, base_dir: &Path) 
         _ if m.octomap.is_some() => {
             let file = m.octomap.as_deref().unwrap_or_default();
             if m.occupancy.is_some() || m.voxels.is_some() || m.points.is_some() {
-                return Err(ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\", \"points\" or \"octomap\" (3D)"));
+                return Err(
+                    ck.err("map", "expected exactly one of \"occupancy\" (2D), \"voxels\", \"points\" or \"octomap\" (3D)")
+                );
             }
             if ck.dims != 3 {
                 return Err(ck.err("map.octomap", "is a 3D map; a 2D scene takes \"occupancy\""));

@@ -10,15 +10,15 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PermapError, Result};
 
 pub mod candidates;
+pub mod cells;
 mod checks;
 pub mod grid;
-pub mod cells;
 mod json;
 pub mod map;
 pub mod map_files;
 
-pub use grid::Grid;
 pub use cells::{BlockCells, CellStore};
+pub use grid::Grid;
 pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
 
 /// A position or direction; `z = 0` in 2D.

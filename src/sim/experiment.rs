@@ -27,12 +27,12 @@ use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
+use crate::seeds::mix_seed;
 use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, planner_backend};
 use crate::sim::environments::environment;
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, Summary};
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
 use crate::sim::truth::Detection;
-use crate::seeds::mix_seed;
 use crate::sim::world::{TargetBelief, World};
 use crate::vocab::Task;
 

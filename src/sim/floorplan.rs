@@ -31,8 +31,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{PermapError, Result};
-use crate::scene::{Bounds, Vec3, Viewpoint};
 use crate::geometry::Rect;
+use crate::scene::{Bounds, Vec3, Viewpoint};
 use crate::seeds::mix_seed;
 use crate::sim::building::{FloorPlan, FloorPlanConfig};
 use crate::sim::world::{World, WorldConfig, border_lights, true_target};
@@ -107,7 +107,6 @@ impl FloorPlanConfig {
         Ok(())
     }
 }
-
 
 /// A rectangle in whole cells, half-open: `[x0, x1) × [y0, y1)`.
 #[derive(Clone, Copy, Debug, PartialEq)]

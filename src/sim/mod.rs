@@ -42,10 +42,10 @@ pub use world::{TargetBelief, TrueTarget, World, WorldConfig};
 /// What tests need beyond the public face (re-exported by the test kit).
 #[cfg(any(test, feature = "testkit"))]
 pub(crate) mod internals {
+    #[cfg(feature = "plots")]
+    pub use crate::sim::estimator_plot::estimators_nees_plot;
     pub use crate::sim::experiment::nees_2d;
     pub use crate::sim::floorplan::{generate, generate_many};
     pub use crate::sim::output::steps_csv;
-    #[cfg(feature = "plots")]
-    pub use crate::sim::estimator_plot::estimators_nees_plot;
     pub use crate::sim::truth::{Detection, conditions, occlusion_fractions};
 }

@@ -10,8 +10,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::error::{PermapError, Result};
-use crate::sim::config::Method;
 use crate::geometry::Rect;
+use crate::sim::config::Method;
 use crate::sim::plot_style::{FONT_FAMILY, register_fonts};
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, step_means};
 use crate::sim::world::World;

@@ -35,8 +35,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::scene::{SensorConfig, Vec3, Viewpoint};
 use crate::geometry::Rect;
+use crate::scene::{SensorConfig, Vec3, Viewpoint};
 use crate::sim::world::World;
 
 /// The parameters of the ground truth (see the module docs for the formulas).

@@ -33,11 +33,13 @@ pub fn random_scene_json(dims: usize, seed: u64) -> serde_json::Value {
                    "class_probs": w.iter().map(|v| v / s).collect::<Vec<_>>()})
         })
         .collect();
-    let occluders: Vec<serde_json::Value> =
-        (0..rng.random_range(0..5)).map(|_| serde_json::json!({"position": point(&mut rng), "radius": rng.random_range(0.0..1.0)})).collect();
-    let lights: Vec<serde_json::Value> = (0..rng.random_range(0..3)).map(|_| serde_json::json!({"position": point(&mut rng)})).collect();
-    let poses: Vec<serde_json::Value> = (0..rng.random_range(0..4)).map(|_| serde_json::json!({"position": point(&mut rng)})).collect();
+    let occluders: Vec<serde_json::Value> = (0..rng.random_range(0..5))
+        .map(|_| serde_json::json!({"position": point(&mut rng), "radius": rng.random_range(0.0..1.0)}))
+        .collect();
+    let lights: Vec<serde_json::Value> =
+        (0..rng.random_range(0..3)).map(|_| serde_json::json!({"position": point(&mut rng)})).collect();
+    let poses: Vec<serde_json::Value> =
+        (0..rng.random_range(0..4)).map(|_| serde_json::json!({"position": point(&mut rng)})).collect();
     serde_json::json!({"dims": dims, "bounds": {"min": vec![-6.0; dims], "max": vec![6.0; dims]}, "targets": targets,
            "occluders": occluders, "lights": lights, "previous_poses": poses})
 }
-

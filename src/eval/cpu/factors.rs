@@ -3,9 +3,9 @@
 
 #![allow(clippy::needless_range_loop)]
 
+use super::lanes::{F, LANES, Lanes};
 use super::maths::{exp_f32, exp_lanes, expm1_f32, ln_f32};
 use super::visibility::hidden_lanes;
-use super::lanes::{F, LANES, Lanes};
 use crate::eval::culling::Reach;
 use crate::eval::layout::{
     FOLD_THRESHOLD, Parabola, Params, REDUCE_MAX, REDUCE_MEAN, REDUCE_MIN, SELECT_REDUCE, SMALL_REDUNDANCY,

@@ -6,7 +6,6 @@
 //! compiled three times, for the baseline x86-64, AVX2 + FMA and AVX-512 (chosen at run time:
 //! [`isa`]), and once per dimension (the 2D kernels carry no z terms).
 
-
 /// Runs `body` compiled for [`isa`]: AVX-512, AVX2 + FMA, or the baseline.
 macro_rules! with_best_isa {
     ($body:expr) => {{

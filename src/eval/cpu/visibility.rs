@@ -3,10 +3,10 @@
 
 #![allow(clippy::needless_range_loop)]
 
-use super::maths::sin_cos_f32;
 use super::lanes::{F, LANES, Lanes};
-use crate::eval::layout::{MapParams, MapTarget};
+use super::maths::sin_cos_f32;
 use crate::eval::block_packing::UNIFORM_CLEARANCE;
+use crate::eval::layout::{MapParams, MapTarget};
 use crate::eval::packing::PackedMap;
 
 /// Twin of `cell_clearance`: the clearance of cell `c` (0 where it blocks; outside the map 0 where

@@ -121,10 +121,7 @@ fn read_header(bytes: &[u8], file: &Path) -> Result<Header> {
         Format::Full
     } else {
         let shown: String = String::from_utf8_lossy(&first[..first.len().min(40)]).into_owned();
-        return Err(err(
-            "(header)",
-            format!("the first line is {shown:?}; expected {BT_MAGIC:?} (.bt) or {OT_MAGIC:?} (.ot)"),
-        ));
+        return Err(err("(header)", format!("the first line is {shown:?}; expected {BT_MAGIC:?} (.bt) or {OT_MAGIC:?} (.ot)")));
     };
     let (mut id, mut size, mut res) = (None, None, None);
     loop {
@@ -213,11 +210,7 @@ impl Stream<'_> {
             Format::Full => self.ot_node(&mut cur, [0; 3], 0, &mut leaf)?,
         }
         if cur.nodes != size {
-            return Err(PermapError::map(
-                self.file,
-                "size",
-                format!("says {size} nodes; the node stream holds {}", cur.nodes),
-            ));
+            return Err(PermapError::map(self.file, "size", format!("says {size} nodes; the node stream holds {}", cur.nodes)));
         }
         let left = self.bytes.len() - cur.at;
         if left > 0 {
@@ -227,11 +220,7 @@ impl Stream<'_> {
     }
 
     fn truncated(&self, cur: &Cursor) -> PermapError {
-        PermapError::map(
-            self.file,
-            "data",
-            format!("node stream ends after {} of {} nodes", cur.nodes, self.header.size),
-        )
+        PermapError::map(self.file, "data", format!("node stream ends after {} of {} nodes", cur.nodes, self.header.size))
     }
 
     fn too_deep(&self) -> PermapError {

@@ -58,7 +58,13 @@ fn single_key_mixed() -> PermapError {
     PermapError::InvalidRequest("octree encoder: a single key was called mixed; it must be uniform".into())
 }
 
-fn bt_node(body: &mut Vec<u8>, nodes: &mut u64, key: [u32; 3], depth: u32, classify: &mut impl FnMut([u32; 3], u32) -> Region) -> Result<()> {
+fn bt_node(
+    body: &mut Vec<u8>,
+    nodes: &mut u64,
+    key: [u32; 3],
+    depth: u32,
+    classify: &mut impl FnMut([u32; 3], u32) -> Region,
+) -> Result<()> {
     let half = 1u32 << (TREE_DEPTH - depth - 1);
     let regions: Vec<Region> = (0..8).map(|i| classify(child_key(key, i, half), half)).collect();
     let mut bytes = [0u8; 2];
