@@ -4,7 +4,9 @@
 //! UCT search).
 
 pub mod belief;
+mod horizon_options;
 pub mod mcts;
+mod search_tree;
 pub mod tree;
 
 pub use tree::{HorizonOptions, HorizonPlan, Reachable, Rollout, Search, ViewSource, plan_horizon};
@@ -140,7 +142,14 @@ pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize,
 
 /// [`sample_candidates`] with every map cell within `clearance` of a candidate free, as
 /// [`plan_streamed`] draws them: all chunks at once.
-pub(crate) fn sample_with_clearance(scene: &Scene, pose: &Viewpoint, budget: f64, clearance: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
+pub(crate) fn sample_with_clearance(
+    scene: &Scene,
+    pose: &Viewpoint,
+    budget: f64,
+    clearance: f64,
+    n: usize,
+    seed: u64,
+) -> Vec<Viewpoint> {
     sample_chunks(scene, pose, budget, clearance, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
 }
 

@@ -115,7 +115,10 @@ fn mcts_is_seeded_and_independent_of_the_thread_count() {
         let one = run(1, 7);
         let two = run(2, 7);
         assert_eq!(one.steps, two.steps, "{rollout:?}");
-        assert_eq!((one.value, one.views_evaluated, one.requests, one.nodes), (two.value, two.views_evaluated, two.requests, two.nodes));
+        assert_eq!(
+            (one.value, one.views_evaluated, one.requests, one.nodes),
+            (two.value, two.views_evaluated, two.requests, two.nodes)
+        );
         assert_eq!(one.steps.len(), 3);
         assert!(one.requests > 3 && one.requests <= 1 + 60 * 2, "{} requests", one.requests);
         assert_eq!(one.views_evaluated, 64 * one.requests);
@@ -137,7 +140,11 @@ fn mcts_looks_past_the_greedy_choice() {
             let o = options(Search::Greedy, 3, 1);
             greedy.steps.iter().enumerate().map(|(d, s)| o.discount.powi(d as i32) * s.reward).sum()
         };
-        assert!(mcts.value >= greedy_return - 1e-3 * greedy_return.abs().max(1.0), "pose {i}: mcts {} greedy {greedy_return}", mcts.value);
+        assert!(
+            mcts.value >= greedy_return - 1e-3 * greedy_return.abs().max(1.0),
+            "pose {i}: mcts {} greedy {greedy_return}",
+            mcts.value
+        );
     }
 }
 
@@ -189,7 +196,13 @@ fn the_fast_paths_agree_with_the_reference_on_the_trees_utilities() {
             // reward ties within the tolerance.
             let p = plan_horizon(ev, &scene, &pose(0), &source, &o, task).unwrap();
             let (a, b) = (&p.steps[0], &planned.steps[0]);
-            assert!(a.index == b.index || (a.reward - b.reward).abs() <= 1e-3 * b.reward.abs().max(1.0), "{}: {} vs {}", ev.describe(), a.reward, b.reward);
+            assert!(
+                a.index == b.index || (a.reward - b.reward).abs() <= 1e-3 * b.reward.abs().max(1.0),
+                "{}: {} vs {}",
+                ev.describe(),
+                a.reward,
+                b.reward
+            );
         }
     }
 }
@@ -272,7 +285,8 @@ fn plan_horizon_on_the_command_line() {
         assert!(!o.status.success() && lines.len() == 1 && lines[0].contains(name), "{extra:?}: {err:?}");
         assert!(!bad.exists(), "nothing written");
     }
-    let o = run(&[&base[..], &["--horizon", "3", "--planner", "mcts", "--iterations", "100000000", "--max-memory", "10MB"]].concat());
+    let o =
+        run(&[&base[..], &["--horizon", "3", "--planner", "mcts", "--iterations", "100000000", "--max-memory", "10MB"]].concat());
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(!o.status.success() && err.contains("memory") && err.contains("iterations"), "{err}");
 }

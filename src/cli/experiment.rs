@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use permap::BackendChoice;
+use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, Method, MethodSummary, Summary, TaskSelection, WorldKind};
 
 use crate::cli::output;
@@ -65,6 +66,14 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
+    /// The metric task's measurement update: ekf (the paper's filter), iekf (the iterated EKF) or
+    /// ukf (the unscented update).
+    #[arg(long, default_value_t = EstimatorKind::default())]
+    pub estimator: EstimatorKind,
+    /// A diagnostic: fuse metric measurements with the simulator's exact noise (its variances
+    /// times gamma squared) instead of R·Psi, leaving only the estimator's own error.
+    #[arg(long)]
+    pub exact_noise: bool,
     /// The planner's horizon and search (the rollouts' seeds come from --seed).
     #[command(flatten)]
     pub horizon: crate::cli::plan_horizon::HorizonArgs,
@@ -98,7 +107,7 @@ impl ExperimentArgs {
         let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, metric_objective, ..Default::default() };
         for path in &self.factors {
             let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
-            let (task, f) = permap::calibrate::fit::parse_factors(&text, &path.display().to_string())?;
+            let (task, f) = permap::calibrate::parse_factors(&text, &path.display().to_string())?;
             if matches!(task, None | Some(permap::Task::Metric)) {
                 calibration.metric = Some(f);
             }
@@ -117,6 +126,8 @@ impl ExperimentArgs {
             candidates: self.candidates,
             plots: !self.no_plots,
             backend: self.backend,
+            estimator: self.estimator,
+            exact_noise: self.exact_noise,
             planner: self.horizon.options(0)?,
             ..ExperimentConfig::default()
         };
@@ -167,7 +178,7 @@ pub fn run_config_logged(config: &ExperimentConfig, out: &Path, show_progress: b
     };
     let (results, log_bytes) = results;
     let staging = output::staging_dir(out)?;
-    let written = permap::sim::output::write_all(&results, &staging);
+    let written = permap::sim::write_all(&results, &staging);
     let moved = written.map_err(anyhow::Error::from).and_then(|()| output::move_contents(&staging, out));
     let _ = std::fs::remove_dir_all(&staging);
     moved?;

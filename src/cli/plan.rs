@@ -58,16 +58,6 @@ pub fn plan_json(plan: &Plan, dims: usize, task: Task) -> serde_json::Value {
     plan.to_json(dims, task)
 }
 
-/// A viewpoint as short text: `(x, y) heading h` or `(x, y, z) yaw a pitch b`.
-pub fn describe_view(v: &Viewpoint, dims: usize) -> String {
-    let p = v.position;
-    if dims == 2 {
-        format!("({:.3}, {:.3}) heading {:.3} rad", p.x, p.y, v.yaw)
-    } else {
-        format!("({:.3}, {:.3}, {:.3}) yaw {:.3} pitch {:.3} rad", p.x, p.y, p.z, v.yaw, v.pitch)
-    }
-}
-
 /// `permap plan`.
 pub fn run(args: &PlanArgs) -> Result<()> {
     let scene = load_scene(&args.scene)?;
@@ -135,7 +125,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         plan.candidates,
         args.task.name(),
         plan.index,
-        describe_view(&plan.view, scene.dims),
+        crate::cli::common::describe_view(&plan.view, scene.dims),
         plan.utility
     );
     let gains: Vec<String> = plan.gains.iter().map(|g| format!("{g:.4}")).collect();
@@ -160,9 +150,17 @@ pub fn run(args: &PlanArgs) -> Result<()> {
 }
 
 /// `permap plan --horizon H` with `H > 1`: the horizon planner among sampled views.
-fn run_horizon(args: &PlanArgs, scene: &permap::Scene, pose: &Viewpoint, horizon: &permap::planner::HorizonOptions) -> Result<()> {
+fn run_horizon(
+    args: &PlanArgs,
+    scene: &permap::Scene,
+    pose: &Viewpoint,
+    horizon: &permap::planner::HorizonOptions,
+) -> Result<()> {
     if args.candidates.is_some() {
-        bail!("--horizon {}: the horizon planner draws the views around every pose of a sequence; give --samples, not --candidates", horizon.horizon);
+        bail!(
+            "--horizon {}: the horizon planner draws the views around every pose of a sequence; give --samples, not --candidates",
+            horizon.horizon
+        );
     }
     if args.utilities.is_some() {
         bail!("--utilities: written by a horizon-1 plan only (--horizon {})", horizon.horizon);

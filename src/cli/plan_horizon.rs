@@ -57,7 +57,14 @@ impl HorizonArgs {
 }
 
 /// Plans `args.horizon` views ahead from `pose` among sampled views and prints the sequence.
-pub fn run(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, plan: &PlanOptions, options: &HorizonOptions, task: Task) -> Result<HorizonPlan> {
+pub fn run(
+    ev: &mut Evaluator,
+    scene: &Scene,
+    pose: &Viewpoint,
+    plan: &PlanOptions,
+    options: &HorizonOptions,
+    task: Task,
+) -> Result<HorizonPlan> {
     let source = DiscViews { options: *plan };
     let start = std::time::Instant::now();
     let p = tree::plan_horizon(ev, scene, pose, &source, options, task)?;
@@ -78,7 +85,7 @@ pub fn run(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, plan: &PlanOptio
             "  view {}: #{} at {}, gain {:.4}, path {:.3} m, reward {:.4}",
             i + 1,
             s.index,
-            crate::cli::plan::describe_view(&s.reach.view, scene.dims),
+            crate::cli::common::describe_view(&s.reach.view, scene.dims),
             s.gains.iter().sum::<f64>(),
             s.reach.length,
             s.reward

@@ -40,7 +40,9 @@ pub fn after_view(scene: &Scene, view: &Viewpoint, task: Task) -> Scene {
             }
             Task::Semantic => {
                 let position = target.position;
-                if let Some(posterior) = target.class_probs.as_ref().and_then(|x| expected_posterior(scene, view, x, &position, psi)) {
+                if let Some(posterior) =
+                    target.class_probs.as_ref().and_then(|x| expected_posterior(scene, view, x, &position, psi))
+                {
                     target.class_probs = Some(posterior);
                 }
             }

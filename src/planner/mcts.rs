@@ -18,7 +18,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
-use crate::planner::tree::{Rollout, Tree};
+use crate::planner::horizon_options::Rollout;
+use crate::planner::search_tree::{Child, Tree};
 
 /// Runs `tree.options.iterations` iterations from the expanded root and returns the chosen
 /// `(node, child)` pairs, root first (empty when the root has no child with a finite reward).
@@ -65,7 +66,7 @@ pub(crate) fn search(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
 /// The child UCT picks at node `id` (see the module doc), if any has a finite reward.
 fn select(tree: &Tree<'_>, id: usize, exploration: f64) -> Option<usize> {
     let children = tree.children(id);
-    let finite = |c: &&crate::planner::tree::Child| c.reward.is_finite();
+    let finite = |c: &&Child| c.reward.is_finite();
     let mut best: Option<(bool, f64, usize)> = None;
     let ln_n = (tree.nodes[id].visits.max(1) as f64).ln();
     for (i, c) in children.iter().enumerate() {

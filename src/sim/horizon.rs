@@ -6,22 +6,23 @@ use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::planner::tree::{self, Reachable, ViewSource};
 use crate::scene::{Scene, Viewpoint};
+use crate::seeds::mix_seed;
 use crate::sim::config::ExperimentConfig;
-use crate::sim::experiment::candidates;
-use crate::sim::world::{World, mix_seed};
 use crate::vocab::Task;
 
-/// The candidates of step `step` in environment `env`, at every node of the tree.
+/// The candidates of one step at a node of the tree: `(scene, pose, node)` to views (the runs'
+/// candidate draw, given by the caller so that this file does not reach back into the runs).
+pub(crate) type StepCandidates<'a> = dyn Fn(&Scene, &Viewpoint, u64) -> Vec<Viewpoint> + 'a;
+
+/// The candidates of one step, at every node of the tree.
 struct StepViews<'a> {
     config: &'a ExperimentConfig,
-    world: &'a World,
-    env: usize,
-    step: usize,
+    candidates: &'a StepCandidates<'a>,
 }
 
 impl ViewSource for StepViews<'_> {
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
-        let views = candidates(self.config, self.world, scene, pose, self.env, self.step, node);
+        let views = (self.candidates)(scene, pose, node);
         Ok(views.into_iter().map(|v| Reachable::straight(pose, v, scene.dims)).collect())
     }
 
@@ -30,12 +31,13 @@ impl ViewSource for StepViews<'_> {
     }
 }
 
-/// The first view of the horizon plan from `pose` and its utility, or `None` when no candidate
-/// can be taken (the robot then stays and looks again, as at horizon 1).
+/// The first view of the horizon plan from `pose` at step `step` of environment `env`, and its
+/// utility, or `None` when no candidate can be taken (the robot then stays and looks again, as at
+/// horizon 1).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn next_view(
     config: &ExperimentConfig,
-    world: &World,
+    candidates: &StepCandidates<'_>,
     scene: &Scene,
     pose: &Viewpoint,
     env: usize,
@@ -43,7 +45,7 @@ pub(crate) fn next_view(
     evaluator: &mut Evaluator,
     task: Task,
 ) -> Result<Option<(Viewpoint, f64)>> {
-    let source = StepViews { config, world, env, step };
+    let source = StepViews { config, candidates };
     let options = tree::HorizonOptions { seed: mix_seed(config.seed, &[ROLLOUTS, env as u64, step as u64]), ..config.planner };
     match tree::plan_horizon(evaluator, scene, pose, &source, &options, task) {
         Ok(plan) => Ok(Some((plan.steps[0].reach.view, plan.steps[0].utility))),

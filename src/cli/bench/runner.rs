@@ -7,11 +7,11 @@
 //! result. Every path writes ln Ψ (of candidate sets and of grids) into one output vector kept
 //! across the timed calls, as a planning loop would.
 
-use std::time::Instant;
-
 use serde::Serialize;
 
 use permap::testkit::Phases;
+
+use super::timing::median_seconds;
 use permap::testkit::workloads::{
     MAPS_SEED, STANDARD_SEED, factors_per_pair, maps_candidates, maps_scene, standard_candidates, standard_scene, visibility_work,
 };
@@ -128,19 +128,6 @@ pub fn machine_description() -> String {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     format!("{model}, {cores} cores")
-}
-
-/// The median of `repeats` runs of `f` after one warm-up run.
-pub(super) fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    f()?;
-    let mut times = Vec::with_capacity(repeats);
-    for _ in 0..repeats.max(1) {
-        let start = Instant::now();
-        f()?;
-        times.push(start.elapsed().as_secs_f64());
-    }
-    times.sort_by(|a, b| a.total_cmp(b));
-    Ok(times[times.len() / 2])
 }
 
 /// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
@@ -282,7 +269,13 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     }
     if config.workloads.contains(&Workload::Tree) || config.workloads.contains(&Workload::TreeFlat) {
         let scene = std::path::Path::new(super::tree::TREE_SCENE);
-        super::tree::tree_rows(scene, repeats, &mut evaluators, &mut rows, &mut log, &push)?;
+        for (path, ev) in evaluators.iter_mut().filter(|(p, _)| *p != BackendChoice::Reference) {
+            let t = super::tree::time_tree(scene, repeats, ev)?;
+            push(&mut rows, &mut log, *path, Workload::Tree, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
+            let flat_evals = t.flat_views as f64 * t.targets as f64;
+            push(&mut rows, &mut log, *path, Workload::TreeFlat, t.flat_views, t.flat_seconds, flat_evals, None);
+            log(&t.describe(path.name()));
+        }
     }
 
     let grids: Vec<(Workload, &Scene, Grid)> = config
@@ -319,7 +312,8 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 }
 
 /// The row pusher of [`run`].
-pub(super) type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
+pub(super) type Push<'a> =
+    dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
 
 /// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
 /// and cell steps each call takes.
