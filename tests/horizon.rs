@@ -120,8 +120,10 @@ fn mcts_is_seeded_and_independent_of_the_thread_count() {
             (two.value, two.views_evaluated, two.requests, two.nodes)
         );
         assert_eq!(one.steps.len(), 3);
-        assert!(one.requests > 3 && one.requests <= 1 + 60 * 2, "{} requests", one.requests);
-        assert_eq!(one.views_evaluated, 64 * one.requests);
+        // The 60 first visits' rollouts in one request a level, after the root's.
+        assert!(one.requests >= 3 && one.requests <= 1 + 60 * 2, "{} requests", one.requests);
+        assert_eq!(one.views_evaluated % 64, 0);
+        assert!(one.views_evaluated >= 64 * (1 + 60 * 2) / 2, "{} views", one.views_evaluated);
         let other = run(2, 8);
         assert_ne!(other.steps, one.steps, "another seed draws other views");
     }
@@ -177,8 +179,9 @@ fn the_fast_paths_agree_with_the_reference_on_the_trees_utilities() {
         let o = options(Search::Mcts, 3, 25);
         let planned = plan_horizon(&mut reference, &scene, &pose(0), &recording, &o, task).unwrap();
         let requests = recording.seen.into_inner();
-        assert_eq!(requests.len(), planned.requests);
-        assert!(requests.len() > 10);
+        // Every node's views were evaluated, some nodes side by side in one request.
+        assert_eq!(requests.iter().map(|(_, v)| v.len()).sum::<usize>(), planned.views_evaluated);
+        assert!(requests.len() > 10 && planned.requests <= requests.len());
         // Deeper nodes carry the branch's views as previous poses and updated beliefs.
         assert!(requests.iter().any(|(s, _)| s.previous_poses.len() == scene.previous_poses.len() + 2));
         let mut evs: Vec<&mut Evaluator> = vec![&mut cpu];

@@ -256,6 +256,26 @@ impl Evaluator {
         }
     }
 
+    /// [`Evaluator::utilities`] of several requests, each `(scene, candidates)`, with the same
+    /// values: on the fast CPU path the requests are packed and evaluated in one parallel loop
+    /// (many small requests share the cores); on the reference and GPU paths one request after
+    /// another.
+    pub fn utilities_many(&mut self, requests: &[(&Scene, &[Viewpoint])], task: Task) -> Result<Vec<Vec<f32>>> {
+        use rayon::prelude::*;
+        let total: usize = requests.iter().map(|(_, c)| c.len()).sum();
+        if self.choice == BackendChoice::Reference || self.gpu_for(total).is_some() {
+            return requests.iter().map(|(scene, cands)| self.utilities(scene, cands, task)).collect();
+        }
+        for (scene, cands) in requests {
+            check_planar(scene, cands)?;
+            scene.check_task(task)?;
+        }
+        self.check_memory(total, 12 + PACKED_CANDIDATE_BYTES, &format!("the utilities of {total} candidates"))?;
+        let packed: Vec<PackedScene> = requests.par_iter().map(|(scene, _)| PackedScene::new(scene)).collect::<Result<_>>()?;
+        let batch: Vec<(&PackedScene, &[Viewpoint])> = packed.iter().zip(requests).map(|(p, (_, c))| (p, *c)).collect();
+        Ok(cpu::utility_many(&batch, task))
+    }
+
     /// The candidate with the largest utility (ties: the lowest index). Only the best comes back
     /// from the GPU.
     pub fn best(&mut self, scene: &Scene, cands: &[Viewpoint], task: Task) -> Result<Best> {

@@ -7,8 +7,10 @@
 //! the gains' scale). At an unvisited child it rolls out to the horizon ([`Rollout`]: the child
 //! with the largest reward or a seeded uniform one, each rollout node expanded and kept in the
 //! tree) and backs the return `r + γ·G` up the path. Every expansion is one evaluator request for
-//! all of a node's children. The loop is sequential, so the tree, and the plan, do not depend on
-//! the thread count.
+//! all of a node's children. The first iterations, one per root child, are batched
+//! ([`first_visits`]: their choices do not depend on each other), a level of their rollouts in one
+//! evaluator request; the rest of the loop is sequential, so the tree, and the plan, do not depend
+//! on the thread count.
 //!
 //! The plan: from the root, the visited child with the largest mean return (ties: the lowest
 //! index), then the same below it; where a node's children were evaluated by a rollout but none
@@ -29,7 +31,8 @@ pub(crate) fn search(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
     let scale = if scale > 0.0 { scale } else { 1.0 };
     let exploration = tree.options.exploration * scale;
     let mut rng = ChaCha8Rng::seed_from_u64(tree.options.seed);
-    for _ in 0..tree.options.iterations {
+    let first = first_visits(tree, &mut rng)?;
+    for _ in first..tree.options.iterations {
         let mut path: Vec<(usize, usize)> = Vec::new();
         let mut id = 0;
         let mut tail = 0.0;
@@ -63,6 +66,60 @@ pub(crate) fn search(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
     Ok(chosen(tree))
 }
 
+/// The first iterations, batched: until every root child with a finite reward is visited once,
+/// UCT takes the unvisited one with the largest reward (ties: the lowest index), which does not
+/// depend on the other iterations' returns, so those iterations' rollouts run side by side, one
+/// level at a time, each level's nodes expanded in one evaluator request
+/// ([`Tree::expand_many`]). A random rollout draws level by level in the order of the
+/// iterations. Returns how many iterations it ran.
+fn first_visits(tree: &mut Tree<'_>, rng: &mut ChaCha8Rng) -> Result<usize> {
+    let horizon = tree.options.horizon;
+    let discount = tree.options.discount;
+    let children = tree.children(0);
+    let mut order: Vec<usize> = (0..children.len()).filter(|&c| children[c].reward.is_finite()).collect();
+    order.sort_by(|&a, &b| children[b].reward.total_cmp(&children[a].reward).then(a.cmp(&b)));
+    order.truncate(tree.options.iterations);
+    // Each rollout's current (node, child) and its rewards after the root child.
+    let mut at: Vec<Option<(usize, usize)>> = order.iter().map(|&c| Some((0, c))).collect();
+    let mut rewards: Vec<Vec<f64>> = vec![Vec::new(); order.len()];
+    for _depth in 1..horizon {
+        let live: Vec<usize> = (0..at.len()).filter(|&r| at[r].is_some()).collect();
+        if live.is_empty() {
+            break;
+        }
+        let pairs: Vec<(usize, usize)> = live.iter().map(|&r| at[r].expect("live")).collect();
+        let next = tree.child_nodes(&pairs);
+        tree.expand_many(&next)?;
+        for (&r, &n) in live.iter().zip(&next) {
+            at[r] = pick(tree, n, rng).map(|p| {
+                rewards[r].push(tree.children(n)[p].reward);
+                (n, p)
+            });
+        }
+    }
+    for (r, &c) in order.iter().enumerate() {
+        let tail = rewards[r].iter().rev().fold(0.0, |g, x| x + discount * g);
+        let node = &mut tree.nodes[0];
+        node.visits += 1;
+        let child = &mut node.children.as_mut().expect("expanded")[c];
+        child.visits += 1;
+        child.total += child.reward + discount * tail;
+    }
+    Ok(order.len())
+}
+
+/// The child a rollout takes at the expanded node `n` ([`Rollout`]), if any has a finite reward.
+fn pick(tree: &Tree<'_>, n: usize, rng: &mut ChaCha8Rng) -> Option<usize> {
+    match tree.options.rollout {
+        Rollout::Greedy => tree.best_by_reward(n),
+        Rollout::Random => {
+            let finite: Vec<usize> =
+                tree.children(n).iter().enumerate().filter(|(_, ch)| ch.reward.is_finite()).map(|(i, _)| i).collect();
+            (!finite.is_empty()).then(|| finite[rng.random_range(0..finite.len())])
+        }
+    }
+}
+
 /// The child UCT picks at node `id` (see the module doc), if any has a finite reward.
 fn select(tree: &Tree<'_>, id: usize, exploration: f64) -> Option<usize> {
     let children = tree.children(id);
@@ -94,15 +151,7 @@ fn rollout(tree: &mut Tree<'_>, id: usize, c: usize, rng: &mut ChaCha8Rng) -> Re
     while tree.nodes[id].depth + 1 < horizon {
         let next = tree.child_node(id, c);
         tree.expand(next)?;
-        let pick = match tree.options.rollout {
-            Rollout::Greedy => tree.best_by_reward(next),
-            Rollout::Random => {
-                let finite: Vec<usize> =
-                    tree.children(next).iter().enumerate().filter(|(_, ch)| ch.reward.is_finite()).map(|(i, _)| i).collect();
-                (!finite.is_empty()).then(|| finite[rng.random_range(0..finite.len())])
-            }
-        };
-        let Some(p) = pick else { break };
+        let Some(p) = pick(tree, next, rng) else { break };
         rewards.push(tree.children(next)[p].reward);
         (id, c) = (next, p);
     }

@@ -31,8 +31,9 @@ impl Reachable {
 }
 
 /// Where the children of a node come from: the views reachable from `pose` in `scene`. `node` is
-/// the node's number in the tree (0: the root; the others in the order the search creates them,
-/// which does not depend on the thread count), for the source to seed its draw with.
+/// the node's label (0: the root; the others from the child indices of the branch that leads to
+/// it, so the same branch draws the same views in every search and whatever the thread count),
+/// for the source to seed its draw with.
 pub trait ViewSource {
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>>;
     /// The most views one call returns (for the search's memory estimate).
@@ -55,6 +56,13 @@ pub(crate) struct Child {
 }
 
 impl Child {
+    /// An unvisited child with `utility`: its reward is `utility − λ·length` (`−∞` when the
+    /// utility is not finite).
+    fn new(reach: Reachable, utility: f64, lambda: f64) -> Child {
+        let reward = if utility.is_finite() { utility - lambda * reach.length } else { f64::NEG_INFINITY };
+        Child { reach, utility, reward, node: None, visits: 0, total: 0.0 }
+    }
+
     pub fn mean(&self) -> f64 {
         self.total / self.visits as f64
     }
@@ -62,6 +70,9 @@ impl Child {
 
 /// A belief state at a pose, `depth` views into the sequence.
 pub(crate) struct Node {
+    /// The node's label for its [`ViewSource`]: 0 for the root, else [`child_label`] of its
+    /// parent's and its child index, so that a branch gets the same views in every search.
+    pub label: u64,
     pub scene: Scene,
     pub pose: Viewpoint,
     pub depth: usize,
@@ -90,7 +101,7 @@ impl<'a> Tree<'a> {
         task: Task,
         options: HorizonOptions,
     ) -> Tree<'a> {
-        let root = Node { scene: scene.clone(), pose: *pose, depth: 0, children: None, visits: 0 };
+        let root = Node { label: 0, scene: scene.clone(), pose: *pose, depth: 0, children: None, visits: 0 };
         Tree { ev, source, task, options, nodes: vec![root], views_evaluated: 0, requests: 0 }
     }
 
@@ -100,7 +111,7 @@ impl<'a> Tree<'a> {
             return Ok(());
         }
         let node = &self.nodes[id];
-        let reach = self.source.views(&node.scene, &node.pose, id as u64)?;
+        let reach = self.source.views(&node.scene, &node.pose, node.label)?;
         let children = if reach.is_empty() {
             Vec::new()
         } else {
@@ -109,18 +120,73 @@ impl<'a> Tree<'a> {
             self.views_evaluated += views.len();
             self.requests += 1;
             let lambda = self.options.travel_cost;
-            reach
-                .into_iter()
-                .zip(utilities)
-                .map(|(reach, u)| {
-                    let utility = u as f64;
-                    let reward = if utility.is_finite() { utility - lambda * reach.length } else { f64::NEG_INFINITY };
-                    Child { reach, utility, reward, node: None, visits: 0, total: 0.0 }
-                })
-                .collect()
+            reach.into_iter().zip(utilities).map(|(reach, u)| Child::new(reach, u as f64, lambda)).collect()
         };
         self.nodes[id].children = Some(children);
         Ok(())
+    }
+
+    /// Evaluates the children of every node of `ids` not yet expanded, all of them in one
+    /// [`Evaluator::utilities_many`] request (a level of the search at once), with the same
+    /// children and utilities as [`Tree::expand`] of each in turn.
+    pub fn expand_many(&mut self, ids: &[usize]) -> Result<()> {
+        let mut todo: Vec<usize> = Vec::new();
+        for &id in ids {
+            if self.nodes[id].children.is_none() && !todo.contains(&id) {
+                todo.push(id);
+            }
+        }
+        let mut reaches = Vec::with_capacity(todo.len());
+        for &id in &todo {
+            let node = &self.nodes[id];
+            reaches.push(self.source.views(&node.scene, &node.pose, node.label)?);
+        }
+        let views: Vec<Vec<Viewpoint>> = reaches.iter().map(|r| r.iter().map(|r| r.view).collect()).collect();
+        let requests: Vec<(&Scene, &[Viewpoint])> = todo
+            .iter()
+            .zip(&views)
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(&id, v)| (&self.nodes[id].scene, v.as_slice()))
+            .collect();
+        let mut utilities =
+            (if requests.is_empty() { Vec::new() } else { self.ev.utilities_many(&requests, self.task)? }).into_iter();
+        if !requests.is_empty() {
+            self.requests += 1;
+            self.views_evaluated += requests.iter().map(|(_, v)| v.len()).sum::<usize>();
+        }
+        let lambda = self.options.travel_cost;
+        for (id, reach) in todo.into_iter().zip(reaches) {
+            let children = if reach.is_empty() {
+                Vec::new()
+            } else {
+                let u = utilities.next().expect("one result per non-empty request");
+                reach.into_iter().zip(u).map(|(reach, u)| Child::new(reach, u as f64, lambda)).collect()
+            };
+            self.nodes[id].children = Some(children);
+        }
+        Ok(())
+    }
+
+    /// [`Tree::child_node`] of every `(node, child)` pair, in order, the new nodes' beliefs
+    /// computed in parallel.
+    pub fn child_nodes(&mut self, pairs: &[(usize, usize)]) -> Vec<usize> {
+        use rayon::prelude::*;
+        let task = self.task;
+        let fresh: Vec<(usize, usize)> = pairs.iter().copied().filter(|&(id, c)| self.children(id)[c].node.is_none()).collect();
+        let nodes = &self.nodes;
+        let view = |id: usize, c: usize| nodes[id].children.as_deref().expect("expanded")[c].reach.view;
+        let scenes: Vec<Scene> = fresh.par_iter().map(|&(id, c)| after_view(&nodes[id].scene, &view(id, c), task)).collect();
+        for ((id, c), scene) in fresh.into_iter().zip(scenes) {
+            if self.children(id)[c].node.is_some() {
+                continue; // the same pair twice in `pairs`
+            }
+            let node =
+                Node { scene, pose: self.children(id)[c].reach.view, depth: self.nodes[id].depth + 1, children: None, visits: 0 };
+            self.nodes.push(node);
+            let n = self.nodes.len() - 1;
+            self.nodes[id].children.as_mut().expect("expanded")[c].node = Some(n);
+        }
+        pairs.iter().map(|&(id, c)| self.children(id)[c].node.expect("made above")).collect()
     }
 
     /// The node child `c` of node `id` leads to (made on first use: the beliefs after its view).
@@ -131,6 +197,7 @@ impl<'a> Tree<'a> {
         let parent = &self.nodes[id];
         let view = self.children(id)[c].reach.view;
         let node = Node {
+            label: child_label(parent.label, c),
             scene: after_view(&parent.scene, &view, self.task),
             pose: view,
             depth: parent.depth + 1,
@@ -159,4 +226,12 @@ impl<'a> Tree<'a> {
         let r: Vec<f64> = self.children(id).iter().map(|c| c.reward).collect();
         crate::vocab::argmax(&r).filter(|b| b.utility.is_finite()).map(|b| b.index)
     }
+}
+
+/// The label of child `c` of the node labelled `parent` (splitmix64 of both; never 0, the root's).
+pub(crate) fn child_label(parent: u64, c: usize) -> u64 {
+    let mut z = (parent ^ 0x4C41_4245_4C00).wrapping_add((c as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)).max(1)
 }

@@ -334,8 +334,14 @@ impl Default for ExperimentConfig {
 
 impl ExperimentConfig {
     /// How the planner is named in `summary.json` and the run's summary line.
-    pub fn planner_description(&self) -> &'static str {
-        planner_description(self.backend)
+    pub fn planner_description(&self) -> String {
+        let flat = planner_description(self.backend);
+        match self.planner.horizon {
+            1 => flat.to_string(),
+            h => {
+                flat.replace("horizon 1", &format!("horizon {h} ({} tree search, its first view executed)", self.planner.search))
+            }
+        }
     }
 
     /// The factors `method` runs `task` with: Calibrated's given ones, or the method's own.

@@ -69,4 +69,4 @@ mod visibility;
 pub use isa::isa;
 pub use psi_candidates::psi_candidates_into;
 pub use psi_grid::psi_grid_into;
-pub use utility::{best, utility};
+pub use utility::{best, utility, utility_many};

@@ -184,6 +184,25 @@ pub fn utility(scene: &PackedScene, cands: &[Viewpoint], task: Task) -> Vec<f32>
     out
 }
 
+/// [`utility`] of several requests, each in its own scene, in one parallel loop over the requests
+/// (a request of up to [`UTILITY_TASK`] candidates is one task of [`utility`], so many small
+/// requests, the horizon planner's nodes, would otherwise each run on one core). Each request's
+/// values are [`utility`]'s, bit for bit (the same chunks).
+pub fn utility_many(requests: &[(&PackedScene, &[Viewpoint])], task: Task) -> Vec<Vec<f32>> {
+    requests
+        .par_iter()
+        .map(|&(scene, cands)| {
+            let params = Params { task: task_code(task), ..scene.params };
+            let reach = Reach::all(scene);
+            let mut out = vec![0.0f32; cands.len()];
+            for (out, cands) in out.chunks_mut(UTILITY_TASK).zip(cands.chunks(UTILITY_TASK)) {
+                with_dims!(scene, D3, with_best_isa!(utility_chunk::<D3>(scene, &reach, &params, cands, out)));
+            }
+            out
+        })
+        .collect()
+}
+
 /// Twin of `candidate_utilities` for up to [`UTILITY_TASK`] candidates. Where the shader skips an
 /// invisible target per invocation, this gathers the visible (candidate, target) pairs of the
 /// chunk by target first, so that every lane of a block evaluates a visible pair.
