@@ -1,5 +1,6 @@
-//! The next-best-view selector: seeded candidate sampling around the current pose, and the choice
-//! of the candidate with the largest utility (MODEL.md, horizon 1).
+//! The next-best-view selector: seeded candidate sampling around the current pose (with a map,
+//! among the places reachable within the budget: [`reach`]), and the choice of the candidate with
+//! the largest utility (MODEL.md, horizon 1).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -8,8 +9,12 @@ use rayon::prelude::*;
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::gain;
+use crate::scene::geodesic::{ReachField, path_length};
 use crate::scene::{Scene, Vec3, Viewpoint};
 use crate::vocab::Task;
+
+pub mod reach;
+pub use reach::sample_reachable_candidates;
 
 /// The paper's number of candidates per step.
 pub const DEFAULT_SAMPLES: usize = 100;
@@ -27,7 +32,8 @@ pub const MAX_REJECTIONS: usize = 10_000;
 pub struct PlanOptions {
     /// `N`, the number of candidates.
     pub samples: usize,
-    /// `B`, the radius of the disc (2D) or ball (3D) around the pose, in metres.
+    /// `B`, the travel budget in metres: without a map the radius of the disc (2D) or ball (3D)
+    /// around the pose; with a map the length of the collision-free path to a candidate.
     pub budget: f64,
     pub seed: u64,
     /// With a map: the free space every candidate keeps around it, in metres (0: its own cell
@@ -55,11 +61,28 @@ pub struct Plan {
     pub candidates: usize,
     /// The evaluator that chose it ([`Evaluator::describe`]).
     pub backend: String,
+    /// The collision-free path from the pose to the view (the pose first), when the plan knows the
+    /// pose: a straight segment in open space, the map's geodesic path otherwise ([`ReachField`]).
+    pub path: Option<Vec<Vec3>>,
+}
+
+impl Plan {
+    /// The length of [`Plan::path`] (m).
+    pub fn path_length(&self) -> Option<f64> {
+        self.path.as_deref().map(path_length)
+    }
+
+    /// The plan with its path from `field`'s start (none where the view is out of its reach).
+    pub fn with_path_from(mut self, field: &ReachField) -> Plan {
+        self.path = field.path_to(&self.view.position);
+        self
+    }
 }
 
 impl Plan {
     /// The plan as the JSON `permap plan --out` writes: `{"best": {"index", "position", "heading"
-    /// (2D) or "yaw" and "pitch" (3D), "utility", "gains"}, "candidates", "task", "backend"}`.
+    /// (2D) or "yaw" and "pitch" (3D), "utility", "gains", "path" and "path_length" (when the path
+    /// is known)}, "candidates", "task", "backend"}`.
     pub fn to_json(&self, dims: usize, task: Task) -> serde_json::Value {
         let v = &self.view;
         let mut best = serde_json::json!({
@@ -68,6 +91,11 @@ impl Plan {
             "utility": self.utility,
             "gains": self.gains,
         });
+        if let Some(path) = &self.path {
+            let points: Vec<Vec<f64>> = path.iter().map(|p| p.iter().take(dims).copied().collect()).collect();
+            best["path"] = serde_json::json!(points);
+            best["path_length"] = serde_json::json!(path_length(path));
+        }
         if dims == 2 {
             best["heading"] = serde_json::json!(v.yaw);
         } else {
@@ -99,9 +127,8 @@ fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> V
     if scene.dims == 2 {
         let r = budget * rng.random::<f64>().sqrt();
         let phi = TAU * rng.random::<f64>();
-        let heading = TAU * rng.random::<f64>();
         let p = pose.position + Vec3::new(r * phi.cos(), r * phi.sin(), 0.0);
-        Viewpoint { position: Vec3::new(p.x, p.y, 0.0), yaw: heading, pitch: 0.0 }
+        directed(2, Vec3::new(p.x, p.y, 0.0), rng)
     } else {
         let unit = |rng: &mut ChaCha8Rng| {
             let z: f64 = 2.0 * rng.random::<f64>() - 1.0;
@@ -111,11 +138,20 @@ fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> V
         };
         let r = budget * rng.random::<f64>().cbrt();
         let p = pose.position + unit(rng) * r;
-        // A direction uniform on the sphere: yaw uniform, sin(pitch) uniform in [−1, 1].
-        let yaw = TAU * rng.random::<f64>();
-        let pitch = (2.0 * rng.random::<f64>() - 1.0).clamp(-1.0, 1.0).asin();
-        Viewpoint { position: p, yaw, pitch }
+        directed(3, p, rng)
     }
+}
+
+/// A view at `p` in a direction drawn uniformly: 2D a heading in `[0, 2π)`; 3D uniform on the
+/// sphere (yaw uniform, sin(pitch) uniform in [−1, 1]).
+fn directed(dims: usize, p: Vec3, rng: &mut ChaCha8Rng) -> Viewpoint {
+    use std::f64::consts::TAU;
+    let yaw = TAU * rng.random::<f64>();
+    if dims == 2 {
+        return Viewpoint { position: p, yaw, pitch: 0.0 };
+    }
+    let pitch = (2.0 * rng.random::<f64>() - 1.0).clamp(-1.0, 1.0).asin();
+    Viewpoint { position: p, yaw, pitch }
 }
 
 /// `n` candidates drawn uniformly in the disc (2D) or ball (3D) of radius `budget` around `pose`,
@@ -142,6 +178,20 @@ fn sample_chunks(
     chunks: std::ops::Range<usize>,
 ) -> Vec<Viewpoint> {
     let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
+    draw_chunks(n, seed, chunks, |rng| {
+        let v = draw(scene, pose, budget, rng);
+        is_feasible_with(scene, &v.position, clearance).then_some(v)
+    })
+}
+
+/// The chunks `chunks` of `n` candidates drawn by `attempt` (`None`: a rejected draw, redrawn up
+/// to [`MAX_REJECTIONS`] times in a row), chunk `i` from ChaCha8 stream `i` of `seed`.
+fn draw_chunks(
+    n: usize,
+    seed: u64,
+    chunks: std::ops::Range<usize>,
+    attempt: impl Fn(&mut ChaCha8Rng) -> Option<Viewpoint> + Sync,
+) -> Vec<Viewpoint> {
     let parts: Vec<Vec<Viewpoint>> = chunks
         .into_par_iter()
         .map(|chunk| {
@@ -151,8 +201,7 @@ fn sample_chunks(
             let mut out = Vec::with_capacity(len);
             'draws: while out.len() < len {
                 for _ in 0..MAX_REJECTIONS {
-                    let v = draw(scene, pose, budget, &mut rng);
-                    if is_feasible_with(scene, &v.position, clearance) {
+                    if let Some(v) = attempt(&mut rng) {
                         out.push(v);
                         continue 'draws;
                     }
@@ -230,7 +279,7 @@ fn plan_at(ev: &Evaluator, scene: &Scene, cands: &[Viewpoint], task: Task, index
 fn plan_of(ev: &Evaluator, scene: &Scene, task: Task, index: usize, view: Viewpoint, candidates: usize) -> Plan {
     let gains = gain::target_gains(scene, &view, task);
     let utility = gains.iter().sum();
-    Plan { index, view, utility, gains, candidates, backend: ev.describe() }
+    Plan { index, view, utility, gains, candidates, backend: ev.describe(), path: None }
 }
 
 /// Samples candidates around `pose` with `options` and plans, in constant memory
@@ -257,10 +306,12 @@ pub struct PlanBatch<'a> {
 /// The observer of a streamed plan: called after every batch; an error stops the plan.
 pub type PlanObserver<'a> = &'a mut dyn FnMut(&PlanBatch<'_>) -> Result<()>;
 
-/// [`sample_candidates_checked`] and [`plan`] (or, with `observer` wanting utilities,
-/// [`plan_with_utilities`]) in batches of [`PLAN_BATCH_CHUNKS`] sampling chunks: the same
+/// [`sample_reachable_candidates`] (without a map: [`sample_candidates_checked`]) and [`plan`]
+/// (or, with `observer` wanting utilities, [`plan_with_utilities`]) in batches of [`PLAN_BATCH_CHUNKS`] sampling chunks: the same
 /// candidates and the same choice, but only one batch in memory, so any `options.samples` runs in
-/// constant memory. `observer` sees each batch (and its utilities when `want_utilities`).
+/// constant memory. `observer` sees each batch (and its utilities when `want_utilities`). The plan
+/// carries its path from the pose ([`reach::plan_field`] computes the field once, with the errors
+/// of a pose or budget the map refuses).
 pub fn plan_streamed(
     ev: &mut Evaluator,
     scene: &Scene,
@@ -275,12 +326,13 @@ pub fn plan_streamed(
     if n == 0 {
         return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
     }
+    let field = reach::plan_field(scene, pose, options.budget, options.clearance)?;
     let chunks = n.div_ceil(SAMPLING_CHUNK);
     let mut best: Option<(crate::vocab::Best, Viewpoint)> = None;
     let mut drawn = 0;
     for first_chunk in (0..chunks).step_by(PLAN_BATCH_CHUNKS) {
         let range = first_chunk..(first_chunk + PLAN_BATCH_CHUNKS).min(chunks);
-        let cands = sample_chunks(scene, pose, options.budget, options.clearance, n, options.seed, range);
+        let cands = reach::reachable_chunks(scene, pose, options.budget, n, options.seed, &field, range);
         if cands.is_empty() {
             continue;
         }
@@ -316,7 +368,7 @@ pub fn plan_streamed(
     }
     check_drawn(scene, pose, options.budget, drawn, n)?;
     let (best, view) = best.ok_or_else(crate::vocab::best::no_finite_utility)?;
-    Ok(plan_of(ev, scene, task, best.index, view, drawn))
+    Ok(plan_of(ev, scene, task, best.index, view, drawn).with_path_from(&field))
 }
 
 #[cfg(test)]

@@ -128,7 +128,8 @@ fn a_target_behind_a_wall_is_hidden_and_one_in_the_open_is_not() {
 fn the_planner_never_proposes_a_view_inside_a_wall() {
     let scene = wall_scene();
     let map = scene.map.clone().unwrap();
-    let pose = Viewpoint::planar(4.1, 3.0, 0.0);
+    // Beside the wall (x ∈ [4, 4.2)), in a free cell: a pose inside it is refused.
+    let pose = Viewpoint::planar(3.7, 3.0, 0.0);
     let mut ev = common::gpu::cpu_evaluator();
     for clearance in [0.0, 0.25] {
         let options = PlanOptions { samples: 20_000, budget: 1.5, seed: 3, clearance };

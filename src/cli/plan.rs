@@ -7,6 +7,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use permap::planner::{self, Plan, PlanBatch, PlanOptions};
 use permap::scene::Viewpoint;
+use permap::scene::geodesic::{ReachField, ReachInput};
 
 use crate::cli::common::{check_task, evaluator, load_candidates, load_scene, parse_pose};
 use crate::cli::output;
@@ -27,11 +28,13 @@ pub struct PlanArgs {
     /// How many candidates to draw within --budget of the pose.
     #[arg(long, default_value_t = planner::DEFAULT_SAMPLES)]
     pub samples: usize,
-    /// The travel budget: candidates lie within this distance of the pose (metres).
+    /// The travel budget (metres): candidates lie within this distance of the pose, and with a
+    /// map at most this far along a collision-free path through its free cells.
     #[arg(long, default_value_t = planner::DEFAULT_BUDGET)]
     pub budget: f64,
 
-    /// With a map: the free space every sampled candidate keeps around it (metres).
+    /// With a map: the free space every sampled candidate, and the path to it, keeps around it
+    /// (metres).
     #[arg(long, default_value_t = 0.0, value_parser = non_negative_metres)]
     pub clearance: f64,
     /// The seed of the candidate sampling.
@@ -80,6 +83,20 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     if let Some(p) = &args.utilities {
         output::check_output_file(p, "--utilities", &[])?;
     }
+    // The reach of the pose (with a map: its errors name the option to blame); given candidates
+    // get the path to the chosen one when the pose can reach it at all.
+    let field = match args.candidates {
+        Some(_) => ReachField::compute(&scene, &pose.position, args.clearance, f64::INFINITY),
+        None => planner::reach::plan_field(&scene, &pose, args.budget, args.clearance),
+    };
+    let field = field.map_err(|e| {
+        let (option, value) = match e.input {
+            ReachInput::Pose => ("--pose", args.pose.clone()),
+            ReachInput::Budget => ("--budget", args.budget.to_string()),
+            ReachInput::Clearance => ("--clearance", args.clearance.to_string()),
+        };
+        anyhow::anyhow!("{option} {value}: {e}")
+    })?;
     let mut ev = evaluator(args.backend)?;
     let mut staged = Vec::new();
     let mut utilities = match &args.utilities {
@@ -93,14 +110,15 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let plan = match &args.candidates {
         Some(path) => {
             let cands = load_candidates(path, scene.dims)?;
-            match utilities.as_mut() {
+            let plan = match utilities.as_mut() {
                 Some(file) => {
                     let (plan, u) = planner::plan_with_utilities(&mut ev, &scene, &cands, args.task)?;
                     file.write(utility_rows(0, &u).as_bytes())?;
                     plan
                 }
                 None => planner::plan(&mut ev, &scene, &cands, args.task)?,
-            }
+            };
+            plan.with_path_from(&field)
         }
         None => {
             if args.samples == 0 {
@@ -134,6 +152,10 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     );
     let gains: Vec<String> = plan.gains.iter().map(|g| format!("{g:.4}")).collect();
     println!("per-target gains: [{}]", gains.join(", "));
+    match plan.path_length() {
+        Some(length) => println!("path from the pose: {length:.3} m ({} points)", plan.path.as_ref().map_or(0, Vec::len)),
+        None => println!("path from the pose: none (the map's free space does not connect the pose to the view)"),
+    }
     if let Some(file) = utilities {
         staged.push(file);
     }

@@ -11,6 +11,7 @@ use crate::error::{PermapError, Result};
 
 pub mod candidates;
 mod checks;
+pub mod geodesic;
 pub mod grid;
 mod json;
 pub mod map;
