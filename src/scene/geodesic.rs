@@ -245,7 +245,7 @@ impl ReachField {
     /// robot cannot leave its cell: the budget is too short, or the clearance walls it in).
     pub fn check_room(&self) -> Result<()> {
         let Some(g) = &self.grid else { return Ok(()) };
-        if g.distance.iter().enumerate().any(|(c, d)| c != g.start_cell && *d <= self.budget) {
+        if g.distance.iter().enumerate().any(|(c, d)| c != g.start_cell && d.is_finite() && *d <= self.budget) {
             return Ok(());
         }
         Err(reach_error(
@@ -294,7 +294,7 @@ impl ReachField {
         let half = Vec3::new(0.5 * r, 0.5 * r, if self.dims == 3 { 0.5 * r } else { 0.0 });
         Some(
             (0..g.distance.len())
-                .filter(|&c| c == g.start_cell || g.distance[c] <= self.budget)
+                .filter(|&c| c == g.start_cell || (g.distance[c].is_finite() && g.distance[c] <= self.budget))
                 .map(|c| (g.centre(c) - half, r))
                 .collect(),
         )
@@ -366,15 +366,27 @@ impl GridField {
         self.map.cell_center(i as usize, j as usize, k as usize)
     }
 
-    fn allowed(&self, from: [i64; 3], m: &Move) -> Option<usize> {
-        let to = self.index_of([from[0] + m.offset[0], from[1] + m.offset[1], from[2] + m.offset[2]])?;
+    /// The flat index offset of a cell offset.
+    fn flat(&self, o: [i64; 3]) -> i64 {
+        let [nx, ny, _] = self.map.size;
+        (o[2] * ny as i64 + o[1]) * nx as i64 + o[0]
+    }
+
+    /// The cell move `m` reaches from cell `from` (flat index `c`), if it is allowed. The cells a
+    /// move touches lie in the box between its ends, so they are inside the map when its end is.
+    fn allowed(&self, from: [i64; 3], c: usize, m: &Move, flat: &(i64, Vec<i64>)) -> Option<usize> {
+        let s = self.map.size;
+        if !(0..3).all(|a| {
+            let x = from[a] + m.offset[a];
+            x >= 0 && (x as usize) < s[a]
+        }) {
+            return None;
+        }
+        let to = (c as i64 + flat.0) as usize;
         if !self.passable[to] {
             return None;
         }
-        let ok = m.touches.iter().all(|t| {
-            self.index_of([from[0] + t[0], from[1] + t[1], from[2] + t[2]]).is_some_and(|c| self.passable[c])
-        });
-        ok.then_some(to)
+        flat.1.iter().all(|&t| self.passable[(c as i64 + t) as usize]).then_some(to)
     }
 
     /// Dijkstra with a circular queue of cell-wide buckets: every edge is at least one cell long,
@@ -392,6 +404,8 @@ impl GridField {
         buckets[current as usize % n_buckets].push(self.start_cell as u32);
         let mut pending = 1usize;
         let lengths: Vec<f64> = self.moves.iter().map(|m| m.length * res).collect();
+        let flats: Vec<(i64, Vec<i64>)> =
+            self.moves.iter().map(|m| (self.flat(m.offset), m.touches.iter().map(|&t| self.flat(t)).collect())).collect();
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -413,7 +427,7 @@ impl GridField {
                 settled[c] = true;
                 let from = self.coords(c);
                 for (m, mv) in self.moves.iter().enumerate() {
-                    let Some(to) = self.allowed(from, mv) else { continue };
+                    let Some(to) = self.allowed(from, c, mv, &flats[m]) else { continue };
                     let nd = d + lengths[m];
                     if settled[to] || nd >= self.distance[to] || nd > budget {
                         continue;
