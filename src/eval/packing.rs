@@ -30,7 +30,8 @@ pub struct PackedScene {
     pub map: Option<PackedMap>,
 }
 
-/// The scene's map as the kernels read it: its clearance field, x fastest.
+/// The scene's map as the kernels read it: its clearance field, x fastest, dense or (for a map
+/// kept in blocks, `params.blocks` 1) in blocks as `block_packing` lays it out.
 #[derive(Clone, Debug)]
 pub struct PackedMap {
     pub params: MapParams,
@@ -45,10 +46,12 @@ pub struct PackedMap {
 
 /// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
 /// planner packs the same map at every step, and the field costs milliseconds.
-fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
+/// Also gives the size of the box the field covers, in cells, and its min corner relative to the
+/// map's, in cells (a blocked field starts at its block grid, before the map's first cell).
+fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, [usize; 3], [usize; 3]) {
     use std::hash::{Hash, Hasher};
     use std::sync::{Arc, Mutex};
-    type Entry = (u64, Arc<[u32]>);
+    type Entry = (u64, (Arc<[u32]>, [usize; 3], [usize; 3]));
     static RECENT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
     const KEEP: usize = 8;
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -57,68 +60,25 @@ fn packed_cells(map: &crate::scene::OccupancyMap) -> std::sync::Arc<[u32]> {
     if let Some((_, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
         return c.clone();
     }
-    let field = clearance_field(map.size, |i| map.blocks(map.cells[i]), map.blocks(crate::scene::Cell::Unknown));
-    let clearance: Vec<u32> =
-        field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i))).collect();
-    let entry: Entry = (key, clearance.into());
+    let (clearance, size, offset) = match &map.cells {
+        crate::scene::CellStore::Dense(cells) => {
+            let field =
+                super::clearance::clearance_field(map.size, |i| map.blocks(cells[i]), map.blocks(crate::scene::Cell::Unknown));
+            let words = field.chunks(4).map(|b| b.iter().enumerate().fold(0u32, |w, (i, &v)| w | (v as u32) << (8 * i)));
+            (words.collect(), map.size, [0; 3])
+        }
+        crate::scene::CellStore::Blocks(cells) => {
+            let (words, size) = super::block_packing::blocked_clearance(map, cells);
+            (words, size, cells.offset())
+        }
+    };
+    let entry: Entry = (key, (clearance.into(), size, offset));
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
     if recent.len() >= KEEP {
         recent.remove(0);
     }
     recent.push(entry.clone());
     entry.1
-}
-
-/// The Chebyshev distance of every cell to the nearest blocking cell (two chamfer passes over the
-/// 8- or 26-neighbourhood, exact for that metric), capped at 255; the outside counts as blocking
-/// when `outside_blocks`.
-fn clearance_field(size: [usize; 3], blocks: impl Fn(usize) -> bool, outside_blocks: bool) -> Vec<u8> {
-    let [nx, ny, nz] = size;
-    let n = nx * ny * nz;
-    let mut d = vec![255u8; n];
-    let idx = |i: usize, j: usize, k: usize| (k * ny + j) * nx + i;
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                let c = idx(i, j, k);
-                if blocks(c) {
-                    d[c] = 0;
-                } else if outside_blocks {
-                    let mut edge = (i + 1).min(nx - i).min(j + 1).min(ny - j);
-                    if nz > 1 {
-                        edge = edge.min(k + 1).min(nz - k);
-                    }
-                    d[c] = edge.min(255) as u8;
-                }
-            }
-        }
-    }
-    let offsets: Vec<[i64; 3]> = (-1..=1i64)
-        .flat_map(|dk| (-1..=1i64).flat_map(move |dj| (-1..=1i64).map(move |di| [di, dj, dk])))
-        .filter(|o| *o != [0, 0, 0] && (nz > 1 || o[2] == 0))
-        .collect();
-    // Forward: neighbours earlier in memory order; backward: later ones.
-    let earlier = |o: &[i64; 3]| (o[2], o[1], o[0]) < (0, 0, 0);
-    for pass in 0..2 {
-        let forward = pass == 0;
-        let order: Box<dyn Iterator<Item = usize>> = if forward { Box::new(0..n) } else { Box::new((0..n).rev()) };
-        for c in order {
-            if d[c] == 0 {
-                continue;
-            }
-            let (i, j, k) = ((c % nx) as i64, ((c / nx) % ny) as i64, (c / (nx * ny)) as i64);
-            let mut best = d[c];
-            for o in offsets.iter().filter(|o| earlier(o) == forward) {
-                let (a, b, e) = (i + o[0], j + o[1], k + o[2]);
-                if a < 0 || b < 0 || e < 0 || a >= nx as i64 || b >= ny as i64 || e >= nz as i64 {
-                    continue;
-                }
-                best = best.min(d[idx(a as usize, b as usize, e as usize)].saturating_add(1));
-            }
-            d[c] = best;
-        }
-    }
-    d
 }
 
 impl PackedMap {
@@ -145,14 +105,21 @@ impl PackedMap {
             )));
         }
         let outside_blocks = map.blocks(crate::scene::Cell::Unknown);
-        let clearance = packed_cells(map);
+        let (clearance, size, offset) = packed_cells(map);
+        if clearance.len() >= 1 << 30 {
+            return Err(PermapError::DoesNotFit(format!(
+                "the map's clearance field takes {} words; the f32 paths index fewer than 2^30",
+                clearance.len()
+            )));
+        }
         let res = map.resolution;
-        let (o, o_lo) = rel_split(&map.origin, origin);
+        let corner = map.origin - Vec3::new(offset[0] as f64, offset[1] as f64, offset[2] as f64) * res;
+        let (o, o_lo) = rel_split(&corner, origin);
         let targets = scene
             .targets
             .iter()
             .map(|t| {
-                let p = (t.position - map.origin) / res;
+                let p = (t.position - corner) / res;
                 MapTarget { position: [p.x as f32, p.y as f32, p.z as f32], radius: (t.radius / res) as f32 }
             })
             .collect();
@@ -161,12 +128,12 @@ impl PackedMap {
             inv_res: (1.0 / res) as f32,
             origin_lo: o_lo,
             delta: scene.factors.visibility.delta as f32,
-            size: [map.size[0] as u32, map.size[1] as u32, map.size[2] as u32],
+            size: [size[0] as u32, size[1] as u32, size[2] as u32],
             rays: scene.visibility_rays() as u32,
             outside_blocks: outside_blocks as u32,
             range_cells: (scene.sensor.range / res) as f32,
             reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
-            _pad: 0,
+            blocks: matches!(map.cells, crate::scene::CellStore::Blocks(_)) as u32,
         };
         Ok(PackedMap { params, targets, clearance: clearance.to_vec() })
     }

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PermapError, Result};
 
 pub mod candidates;
+pub mod cells;
 mod checks;
 pub mod geodesic;
 pub mod grid;
@@ -17,6 +18,7 @@ mod json;
 pub mod map;
 pub mod map_files;
 
+pub use cells::{BlockCells, CellStore};
 pub use grid::Grid;
 pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
 
