@@ -2,10 +2,6 @@
 //! among the places reachable within the budget: [`reach`]), and the choice of the candidate with
 //! the largest utility (MODEL.md, horizon 1).
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
-
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::gain;
@@ -14,19 +10,14 @@ use crate::scene::{Scene, Vec3, Viewpoint};
 use crate::vocab::Task;
 
 pub mod reach;
+pub mod sampling;
 pub use reach::sample_reachable_candidates;
+pub use sampling::{MAX_REJECTIONS, SAMPLING_CHUNK, is_feasible, is_feasible_with, sample_candidates};
 
 /// The paper's number of candidates per step.
 pub const DEFAULT_SAMPLES: usize = 100;
 /// The paper's travel budget (m).
 pub const DEFAULT_BUDGET: f64 = 2.0;
-/// Candidates drawn per parallel chunk; chunk `i` draws from ChaCha8 stream `i` of the seed, so the
-/// output depends on the seed and `n` only, not on the number of threads.
-pub const SAMPLING_CHUNK: usize = 4096;
-/// A draw that is rejected this many times in a row ends its chunk (the feasible region is empty
-/// or nearly so).
-pub const MAX_REJECTIONS: usize = 10_000;
-
 /// How the planner samples candidates around the current pose.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanOptions {
@@ -106,120 +97,28 @@ impl Plan {
     }
 }
 
-/// Whether a candidate position is allowed: inside the bounds, not strictly inside an occluder
-/// or a target (at its estimated position), and with a map in a free cell: a camera cannot stand
-/// inside an object.
-pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {
-    is_feasible_with(scene, p, 0.0)
-}
-
-/// [`is_feasible`], with every map cell within `clearance` of `p` free too.
-pub fn is_feasible_with(scene: &Scene, p: &Vec3, clearance: f64) -> bool {
-    let outside = |centre: &Vec3, radius: f64| (p - centre).norm_squared() >= radius * radius;
-    scene.bounds.contains(p, scene.dims)
-        && scene.occluders.iter().all(|o| outside(&o.position, o.radius))
-        && scene.targets.iter().all(|t| outside(&t.position, t.radius))
-        && scene.map.as_ref().is_none_or(|m| m.is_free_within(p, clearance))
-}
-
-fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> Viewpoint {
-    use std::f64::consts::TAU;
-    if scene.dims == 2 {
-        let r = budget * rng.random::<f64>().sqrt();
-        let phi = TAU * rng.random::<f64>();
-        let p = pose.position + Vec3::new(r * phi.cos(), r * phi.sin(), 0.0);
-        directed(2, Vec3::new(p.x, p.y, 0.0), rng)
-    } else {
-        let unit = |rng: &mut ChaCha8Rng| {
-            let z: f64 = 2.0 * rng.random::<f64>() - 1.0;
-            let phi = TAU * rng.random::<f64>();
-            let s = (1.0 - z * z).max(0.0).sqrt();
-            Vec3::new(s * phi.cos(), s * phi.sin(), z)
-        };
-        let r = budget * rng.random::<f64>().cbrt();
-        let p = pose.position + unit(rng) * r;
-        directed(3, p, rng)
-    }
-}
-
-/// A view at `p` in a direction drawn uniformly: 2D a heading in `[0, 2π)`; 3D uniform on the
-/// sphere (yaw uniform, sin(pitch) uniform in [−1, 1]).
-fn directed(dims: usize, p: Vec3, rng: &mut ChaCha8Rng) -> Viewpoint {
-    use std::f64::consts::TAU;
-    let yaw = TAU * rng.random::<f64>();
-    if dims == 2 {
-        return Viewpoint { position: p, yaw, pitch: 0.0 };
-    }
-    let pitch = (2.0 * rng.random::<f64>() - 1.0).clamp(-1.0, 1.0).asin();
-    Viewpoint { position: p, yaw, pitch }
-}
-
-/// `n` candidates drawn uniformly in the disc (2D) or ball (3D) of radius `budget` around `pose`,
-/// inside `scene.bounds` and not inside an occluder or a target ([`is_feasible`]; rejected draws are redrawn), with view
-/// directions uniform (2D: heading in `[0, 2π)`; 3D: uniform on the sphere). Deterministic for a
-/// seed (and independent of the thread count); parallel, so `n` in the millions is fine.
-///
-/// If the feasible region is empty or almost so, a draw that is rejected [`MAX_REJECTIONS`] times
-/// in a row ends its chunk, and fewer than `n` candidates come back (none if the region is empty);
-/// [`sample_candidates_checked`] makes that an error.
-pub fn sample_candidates(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Vec<Viewpoint> {
-    sample_chunks(scene, pose, budget, 0.0, n, seed, 0..n.div_ceil(SAMPLING_CHUNK))
-}
-
-/// The sampling chunks `chunks` of [`sample_candidates`]`(scene, pose, budget, n, seed)`, in order:
-/// the candidates of a request drawn part by part are those of the whole request.
-fn sample_chunks(
-    scene: &Scene,
-    pose: &Viewpoint,
-    budget: f64,
-    clearance: f64,
-    n: usize,
-    seed: u64,
-    chunks: std::ops::Range<usize>,
-) -> Vec<Viewpoint> {
-    let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
-    draw_chunks(n, seed, chunks, |rng| {
-        let v = draw(scene, pose, budget, rng);
-        is_feasible_with(scene, &v.position, clearance).then_some(v)
-    })
-}
-
-/// The chunks `chunks` of `n` candidates drawn by `attempt` (`None`: a rejected draw, redrawn up
-/// to [`MAX_REJECTIONS`] times in a row), chunk `i` from ChaCha8 stream `i` of `seed`.
-fn draw_chunks(
-    n: usize,
-    seed: u64,
-    chunks: std::ops::Range<usize>,
-    attempt: impl Fn(&mut ChaCha8Rng) -> Option<Viewpoint> + Sync,
-) -> Vec<Viewpoint> {
-    let parts: Vec<Vec<Viewpoint>> = chunks
-        .into_par_iter()
-        .map(|chunk| {
-            let len = SAMPLING_CHUNK.min(n - chunk * SAMPLING_CHUNK);
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(chunk as u64);
-            let mut out = Vec::with_capacity(len);
-            'draws: while out.len() < len {
-                for _ in 0..MAX_REJECTIONS {
-                    if let Some(v) = attempt(&mut rng) {
-                        out.push(v);
-                        continue 'draws;
-                    }
-                }
-                break;
-            }
-            out
-        })
-        .collect();
-    parts.concat()
-}
-
 /// [`sample_candidates`], but an `InvalidRequest` error when fewer than `n` candidates could be
 /// drawn (the disc or ball around the pose has no, or almost no, room inside the bounds and
 /// outside the occluders).
 pub fn sample_candidates_checked(scene: &Scene, pose: &Viewpoint, budget: f64, n: usize, seed: u64) -> Result<Vec<Viewpoint>> {
     check_budget(budget)?;
     let cands = sample_candidates(scene, pose, budget, n, seed);
+    check_drawn(scene, pose, budget, cands.len(), n)?;
+    Ok(cands)
+}
+
+/// [`sample_reachable_candidates`], but an `InvalidRequest` error for a budget that is not a
+/// finite distance or when fewer than `n` candidates could be drawn.
+pub fn sample_reachable_candidates_checked(
+    scene: &Scene,
+    pose: &Viewpoint,
+    budget: f64,
+    n: usize,
+    seed: u64,
+    field: &ReachField,
+) -> Result<Vec<Viewpoint>> {
+    check_budget(budget)?;
+    let cands = sample_reachable_candidates(scene, pose, budget, n, seed, field);
     check_drawn(scene, pose, budget, cands.len(), n)?;
     Ok(cands)
 }
@@ -283,9 +182,17 @@ fn plan_of(ev: &Evaluator, scene: &Scene, task: Task, index: usize, view: Viewpo
 }
 
 /// Samples candidates around `pose` with `options` and plans, in constant memory
-/// ([`plan_streamed`] without utilities).
+/// ([`plan_streamed`] without utilities): the plan of the sampled set, without a path.
 pub fn plan_from_pose(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, options: &PlanOptions, task: Task) -> Result<Plan> {
     plan_streamed(ev, scene, pose, options, task, None)
+}
+
+/// [`plan_from_pose`], the plan carrying its path from the pose ([`plan_reachable`]): what
+/// `permap plan` writes and `permap.plan` returns.
+pub fn plan_with_path(ev: &mut Evaluator, scene: &Scene, pose: &Viewpoint, options: &PlanOptions, task: Task) -> Result<Plan> {
+    check_stream_request(scene, options, task)?;
+    let field = reach::plan_field(scene, pose, options.budget, options.clearance)?;
+    plan_reachable(ev, scene, pose, options, task, &field, None)
 }
 
 /// Candidates sampled and evaluated at a time by [`plan_streamed`]: 64 sampling chunks.
@@ -307,32 +214,80 @@ pub struct PlanBatch<'a> {
 pub type PlanObserver<'a> = &'a mut dyn FnMut(&PlanBatch<'_>) -> Result<()>;
 
 /// [`sample_reachable_candidates`] (without a map: [`sample_candidates_checked`]) and [`plan`]
-/// (or, with `observer` wanting utilities, [`plan_with_utilities`]) in batches of [`PLAN_BATCH_CHUNKS`] sampling chunks: the same
-/// candidates and the same choice, but only one batch in memory, so any `options.samples` runs in
-/// constant memory. `observer` sees each batch (and its utilities when `want_utilities`). The plan
-/// carries its path from the pose ([`reach::plan_field`] computes the field once, with the errors
-/// of a pose or budget the map refuses).
+/// (or, with `observer` wanting utilities, [`plan_with_utilities`]) in batches of
+/// [`PLAN_BATCH_CHUNKS`] sampling chunks: the same candidates and the same plan (no path, as the
+/// plan of a candidate set), but only one batch in memory, so any `options.samples` runs in
+/// constant memory. `observer` sees each batch (and its utilities when `want_utilities`). With a
+/// map the errors of a pose or budget it refuses ([`reach::plan_field`]).
 pub fn plan_streamed(
     ev: &mut Evaluator,
     scene: &Scene,
     pose: &Viewpoint,
     options: &PlanOptions,
     task: Task,
-    mut observer: Option<(PlanObserver<'_>, bool)>,
+    observer: Option<(PlanObserver<'_>, bool)>,
 ) -> Result<Plan> {
+    check_stream_request(scene, options, task)?;
+    let field = reach::plan_field(scene, pose, options.budget, options.clearance)?;
+    choose_streamed(ev, scene, pose, options, task, &field, observer)
+}
+
+/// [`plan_streamed`] with the field of the pose already at hand (`field`, [`reach::plan_field`]
+/// of `pose`, `options.budget` and `options.clearance`; an error otherwise), the plan carrying its
+/// collision-free path from the pose ([`Plan::path`]: with a map along the field, otherwise the
+/// straight segment).
+pub fn plan_reachable(
+    ev: &mut Evaluator,
+    scene: &Scene,
+    pose: &Viewpoint,
+    options: &PlanOptions,
+    task: Task,
+    field: &ReachField,
+    observer: Option<(PlanObserver<'_>, bool)>,
+) -> Result<Plan> {
+    let start = if scene.dims == 2 { Vec3::new(pose.position.x, pose.position.y, 0.0) } else { pose.position };
+    if field.start() != start || field.budget() != options.budget || field.clearance() != options.clearance {
+        return Err(PermapError::InvalidRequest(format!(
+            "the reach field (from {:?}, budget {} m, clearance {} m) is not the pose's and options' (from {:?}, budget {} m, clearance {} m)",
+            field.start().iter().take(scene.dims).collect::<Vec<_>>(),
+            field.budget(),
+            field.clearance(),
+            start.iter().take(scene.dims).collect::<Vec<_>>(),
+            options.budget,
+            options.clearance
+        )));
+    }
+    Ok(choose_streamed(ev, scene, pose, options, task, field, observer)?.with_path_from(field))
+}
+
+/// The task, budget and sample count of a streamed plan, checked before the field is computed.
+fn check_stream_request(scene: &Scene, options: &PlanOptions, task: Task) -> Result<()> {
     scene.check_task(task)?;
     check_budget(options.budget)?;
-    let n = options.samples;
-    if n == 0 {
+    if options.samples == 0 {
         return Err(PermapError::InvalidRequest("no candidates to choose from".into()));
     }
-    let field = reach::plan_field(scene, pose, options.budget, options.clearance)?;
+    Ok(())
+}
+
+/// The streamed choice among the candidates of `field` ([`plan_streamed`]).
+fn choose_streamed(
+    ev: &mut Evaluator,
+    scene: &Scene,
+    pose: &Viewpoint,
+    options: &PlanOptions,
+    task: Task,
+    field: &ReachField,
+    mut observer: Option<(PlanObserver<'_>, bool)>,
+) -> Result<Plan> {
+    check_stream_request(scene, options, task)?;
+    let n = options.samples;
     let chunks = n.div_ceil(SAMPLING_CHUNK);
     let mut best: Option<(crate::vocab::Best, Viewpoint)> = None;
     let mut drawn = 0;
     for first_chunk in (0..chunks).step_by(PLAN_BATCH_CHUNKS) {
         let range = first_chunk..(first_chunk + PLAN_BATCH_CHUNKS).min(chunks);
-        let cands = reach::reachable_chunks(scene, pose, options.budget, n, options.seed, &field, range);
+        let cands = reach::reachable_chunks(scene, pose, options.budget, n, options.seed, field, range);
         if cands.is_empty() {
             continue;
         }
@@ -368,7 +323,7 @@ pub fn plan_streamed(
     }
     check_drawn(scene, pose, options.budget, drawn, n)?;
     let (best, view) = best.ok_or_else(crate::vocab::best::no_finite_utility)?;
-    Ok(plan_of(ev, scene, task, best.index, view, drawn).with_path_from(&field))
+    Ok(plan_of(ev, scene, task, best.index, view, drawn))
 }
 
 #[cfg(test)]

@@ -140,11 +140,12 @@ fn without_a_map_nothing_changes_bit_for_bit() {
         assert_eq!(old, new);
         let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
         let options = PlanOptions { samples: 700, budget: 2.0, seed: 9, clearance: 0.0 };
-        let plan = planner::plan_from_pose(&mut ev, &dims_scene, &pose, &options, Task::Metric).unwrap();
+        let plan = planner::plan_with_path(&mut ev, &dims_scene, &pose, &options, Task::Metric).unwrap();
         let cands = planner::sample_candidates_checked(&dims_scene, &pose, 2.0, 700, 9).unwrap();
         let direct = planner::plan(&mut ev, &dims_scene, &cands, Task::Metric).unwrap();
-        assert_eq!((plan.index, plan.view, plan.utility), (direct.index, direct.view, direct.utility));
+        assert_eq!(planner::plan_from_pose(&mut ev, &dims_scene, &pose, &options, Task::Metric).unwrap(), direct);
         assert_eq!(plan.path, Some(vec![pose.position, plan.view.position]));
+        assert_eq!(planner::Plan { path: None, ..plan }, direct);
     }
 }
 
@@ -199,7 +200,7 @@ fn from_every_office_pose_the_chosen_view_is_reachable() {
                     continue;
                 }
                 let options = PlanOptions { samples: 300, budget, seed: 3, clearance: 0.0 };
-                let plan = match planner::plan_from_pose(&mut ev, &scene, &pose, &options, Task::Metric) {
+                let plan = match planner::plan_with_path(&mut ev, &scene, &pose, &options, Task::Metric) {
                     Ok(p) => p,
                     Err(err) => {
                         // A pose walled in by furniture so that no 300 feasible views exist is refused

@@ -122,6 +122,8 @@ class _BestView(TypedDict):
     position: List[float]
     utility: float
     gains: List[float]
+    path: List[List[float]]
+    path_length: float
 
 class BestView(_BestView, total=False):
     """2D: ``heading``; 3D: ``yaw`` and ``pitch``."""
@@ -590,10 +592,14 @@ def plan(
 ) -> PlanResult:
     """The next best view from pose, as permap plan chooses it: the content of best.json.
 
-    With a map, candidates lie in free cells with `clearance` metres of free space around them."""
+    best["path"] is the path from the pose to the view (the pose first, metres) and
+    best["path_length"] its length. With a map, candidates are the views reachable along a
+    collision-free path of at most `radius` metres through free cells with `clearance` metres of
+    free space around them."""
 
 def sample_candidates(scene: Scene, pose: ArrayLike, n: int, radius: float = 2.0, seed: int = 0) -> Float64Array:
-    """The n candidates permap.plan draws around pose: (n, 3) in 2D, (n, 5) in 3D."""
+    """The n candidates permap.plan draws around pose (with a map: reachable within radius along
+    free cells): (n, 3) in 2D, (n, 5) in 3D."""
 
 def standard_workload(n: int, dims: int = 2, seed: int = 2024) -> Tuple[Scene, Float64Array]:
     """The seeded workload of permap bench: its scene and n candidates."""

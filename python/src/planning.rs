@@ -7,6 +7,7 @@ use std::sync::Arc;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2};
 use permap::planner::{self, PlanOptions};
+use permap::scene::geodesic::{ReachField, ReachInput};
 use permap::{Scene, Task};
 use pyo3::prelude::*;
 
@@ -25,6 +26,19 @@ fn pose_in(scene: &Scene, obj: &Bound<'_, PyAny>) -> PyResult<permap::Viewpoint>
     Ok(p)
 }
 
+/// The reach of `pose` within `radius` ([`planner::reach::plan_field`]), its errors naming the
+/// argument to blame.
+fn reach_field(scene: &Scene, pose: &permap::Viewpoint, radius: f64, clearance: f64) -> PyResult<ReachField> {
+    planner::reach::plan_field(scene, pose, radius, clearance).map_err(|e| {
+        let argument = match e.input {
+            ReachInput::Pose => "pose",
+            ReachInput::Budget => "radius",
+            ReachInput::Clearance => "clearance",
+        };
+        value_error(format!("{argument}: {e}"))
+    })
+}
+
 /// Candidates as a `(N, 3)` / `(N, 5)` float64 array.
 fn rows<'py>(py: Python<'py>, cands: &[permap::Viewpoint], dims: usize) -> Bound<'py, PyArray2<f64>> {
     let columns = if dims == 2 { 3 } else { 5 };
@@ -34,8 +48,12 @@ fn rows<'py>(py: Python<'py>, cands: &[permap::Viewpoint], dims: usize) -> Bound
 /// The next best view from ``pose`` (2D: x, y, heading; 3D: x, y, z, yaw, pitch) among
 /// ``samples`` candidates drawn within ``radius`` metres with ``seed``, as ``permap plan``
 /// chooses it: a dict with the content of its ``best.json`` (``best``: ``index``, ``position``,
-/// ``heading`` or ``yaw`` and ``pitch``, ``utility``, ``gains``; ``candidates``, ``task``,
-/// ``backend``). Any ``samples`` runs in constant memory. ``evaluator`` reuses an open
+/// ``heading`` or ``yaw`` and ``pitch``, ``utility``, ``gains``, ``path`` (``[[x, y], ...]`` or
+/// ``[[x, y, z], ...]`` in metres, the pose first and the view last: with a map the
+/// collision-free path through its free cells, otherwise the straight segment) and
+/// ``path_length`` (its length in metres); ``candidates``, ``task``, ``backend``). With a map the
+/// candidates are the views reachable along a path of at most ``radius`` metres. Any ``samples``
+/// runs in constant memory. ``evaluator`` reuses an open
 /// ``Evaluator`` (and its device) instead of opening one for ``backend``.
 #[pyfunction]
 #[pyo3(signature = (scene, pose, samples = 100, radius = 2.0, seed = 0, task = "metric", backend = "auto", evaluator = None, clearance = 0.0))]
@@ -76,15 +94,17 @@ pub fn plan<'py>(
         }
     };
     let options = PlanOptions { samples, budget: radius, seed, clearance };
+    let field = reach_field(&inner, &view, radius, clearance)?;
     let json = library(py, || {
-        let plan = planner::plan_from_pose(&mut ev.lock(), &inner, &view, &options, task)?;
+        let plan = planner::plan_reachable(&mut ev.lock(), &inner, &view, &options, task, &field, None)?;
         Ok(plan.to_json(inner.dims, task).to_string())
     })?;
     py.import("json")?.call_method1("loads", (json,))
 }
 
 /// The ``n`` candidates ``permap.plan`` draws around ``pose`` within ``radius`` metres with
-/// ``seed``: inside the bounds and outside every occluder and target, as a float64 array of
+/// ``seed`` (and no clearance): inside the bounds and outside every occluder and target, with a
+/// map in free cells reachable along a path of at most ``radius`` metres, as a float64 array of
 /// shape ``(n, 3)`` (2D) or ``(n, 5)`` (3D).
 #[pyfunction]
 #[pyo3(signature = (scene, pose, n, radius = 2.0, seed = 0))]
@@ -98,7 +118,8 @@ pub fn sample_candidates<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let inner = scene.inner.clone();
     let view = pose_in(&inner, pose)?;
-    let cands = library(py, || planner::sample_candidates_checked(&inner, &view, radius, n, seed))?;
+    let field = reach_field(&inner, &view, radius, 0.0)?;
+    let cands = library(py, || planner::sample_reachable_candidates_checked(&inner, &view, radius, n, seed, &field))?;
     Ok(rows(py, &cands, inner.dims))
 }
 

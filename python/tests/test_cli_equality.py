@@ -95,6 +95,7 @@ def test_default_grid_resolution_is_the_cli_default(tmp_path, cli):
         ("teaser.json", (3.8, 3.7, 0.8), "metric", 100, 0),
         ("multi.json", (5.0, 5.0, 0.0), "semantic", 3000, 7),
         ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0), "metric", 500, 2),
+        ("office.json", (10.0, 6.0, 0.0), "metric", 300, 3),
     ],
 )
 @pytest.mark.parametrize("backend", ["cpu", "reference"])

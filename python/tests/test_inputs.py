@@ -128,6 +128,12 @@ def test_bad_names_and_requests(ev, scene, cands):
         permap.plan(scene, (5.0, 5.0, 0.0), samples=0)
     with pytest.raises(ValueError, match="give one of them, not both"):
         permap.plan(scene, (5.0, 5.0, 0.0), backend="cpu", evaluator=ev)
+    # With a map: a pose in a wall, and a radius too short to leave the pose's cell.
+    office = permap.Scene.load(scene_path("office.json"))
+    with pytest.raises(ValueError, match=r"^pose: the pose \[10.0, 5.0\] is in a cell of the map that is occupied"):
+        permap.plan(office, (10.0, 5.0, 0.0), evaluator=ev)
+    with pytest.raises(ValueError, match=r"^radius: no free cell of the map is reachable"):
+        permap.plan(office, (10.02, 6.02, 0.0), radius=0.01, evaluator=ev)
     ev2 = permap.Evaluator("cpu")
     ev2.set_memory_limit(1000)
     with pytest.raises(MemoryError, match="not enough memory"):

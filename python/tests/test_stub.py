@@ -153,7 +153,7 @@ def permap_stub_method(stub, cls, name):
 def test_plan_results(stub):
     check = Checker(stub)
     hint = check.returns(stub["plan"])
-    for name, pose in [("multi.json", (5.0, 5.0, 0.0)), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0))]:
+    for name, pose in [("multi.json", (5.0, 5.0, 0.0)), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0)), ("office.json", (10.0, 6.0, 0.0))]:
         check.check(permap.plan(permap.Scene.load(scene_path(name)), pose, samples=50, backend="cpu"), hint, name)
     check.assert_all_met(hint)
 

@@ -1,10 +1,10 @@
 //! Candidates a robot can reach: with a map, drawn uniformly over the places whose collision-free
 //! path from the pose is within the travel budget ([`ReachField`]); without one, in the disc or ball
-//! of [`super::sample_candidates`] (the same draws, bit for bit).
+//! of [`super::sampling::sample_candidates`] (the same draws, bit for bit).
 
 use rand::Rng;
 
-use super::{SAMPLING_CHUNK, directed, draw_chunks, is_feasible_with, sample_chunks};
+use super::sampling::{SAMPLING_CHUNK, directed, draw_chunks, is_feasible_with, sample_chunks};
 use crate::scene::geodesic::{ReachError, ReachField};
 use crate::scene::{Scene, Vec3, Viewpoint};
 
@@ -20,8 +20,8 @@ pub fn plan_field(scene: &Scene, pose: &Viewpoint, budget: f64, clearance: f64) 
 /// `n` candidates reachable from `field`'s start within `budget` (at most the field's): with a map
 /// uniform over the reached free space (a reached cell uniformly, then a point uniform in it, kept
 /// when its path is within the budget and it is feasible with the field's clearance,
-/// [`is_feasible_with`]), the view directions as [`super::sample_candidates`] draws them. Without a
-/// map exactly [`super::sample_candidates`]'s candidates (with the field's clearance). Deterministic
+/// [`is_feasible_with`]), the view directions as [`super::sampling::sample_candidates`] draws them. Without a
+/// map exactly [`super::sampling::sample_candidates`]'s candidates (with the field's clearance). Deterministic
 /// for a seed, whatever the thread count; fewer than `n` when the reachable region is (almost) empty.
 pub fn sample_reachable_candidates(
     scene: &Scene,

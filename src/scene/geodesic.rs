@@ -275,14 +275,17 @@ impl ReachField {
         (d <= self.budget).then_some(d)
     }
 
-    /// A collision-free polyline from the start to `p` (both included), no longer than
-    /// [`ReachField::distance`], or `None` where `p` cannot be reached within the budget.
+    /// A collision-free polyline from the start to `p` (both included): with a map no longer than
+    /// [`ReachField::distance`], or `None` where `p` cannot be reached within the budget; in open
+    /// space the straight segment, whatever its length (nothing blocks it).
     pub fn path_to(&self, p: &Vec3) -> Option<Vec<Vec3>> {
-        self.distance(p)?;
         let p = self.planar(p);
         match &self.grid {
             None => Some(vec![self.start, p]),
-            Some(g) => Some(g.path(&self.start, &p)),
+            Some(g) => {
+                self.distance(&p)?;
+                Some(g.path(&self.start, &p))
+            }
         }
     }
 
