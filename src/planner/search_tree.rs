@@ -22,6 +22,14 @@ pub struct Reachable {
 }
 
 impl Reachable {
+    /// The move from `from` to `view` along `field` (computed from `from`): its collision-free
+    /// path and that path's length (the straight move where the field has no path to it).
+    pub fn along(field: &crate::scene::geodesic::ReachField, from: &Viewpoint, view: Viewpoint) -> Reachable {
+        let path = field.path_to(&view.position).unwrap_or_else(|| vec![from.position, view.position]);
+        let length = crate::scene::geodesic::path_length(&path);
+        Reachable { view, length, path }
+    }
+
     /// The straight move from `from` to `view`.
     pub fn straight(from: &Viewpoint, view: Viewpoint, dims: usize) -> Reachable {
         let d = view.position - from.position;
@@ -180,8 +188,14 @@ impl<'a> Tree<'a> {
             if self.children(id)[c].node.is_some() {
                 continue; // the same pair twice in `pairs`
             }
-            let node =
-                Node { scene, pose: self.children(id)[c].reach.view, depth: self.nodes[id].depth + 1, children: None, visits: 0 };
+            let node = Node {
+                label: child_label(self.nodes[id].label, c),
+                scene,
+                pose: self.children(id)[c].reach.view,
+                depth: self.nodes[id].depth + 1,
+                children: None,
+                visits: 0,
+            };
             self.nodes.push(node);
             let n = self.nodes.len() - 1;
             self.nodes[id].children.as_mut().expect("expanded")[c].node = Some(n);

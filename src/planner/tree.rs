@@ -31,14 +31,22 @@ pub struct DiscViews {
 }
 
 impl ViewSource for DiscViews {
+    /// The views reachable from `pose` within the budget ([`crate::planner::reach`]: with a map
+    /// along the geodesic field of the node's pose, each with its collision-free path), a node
+    /// that cannot leave its cell having none; the root's are checked as the horizon-1 plan's.
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
         let o = &self.options;
-        let seed = if node == 0 { o.seed } else { node_seed(o.seed, node) };
-        let views = crate::planner::sample_with_clearance(scene, pose, o.budget, o.clearance, o.samples, seed);
-        if node == 0 {
-            crate::planner::check_drawn(scene, pose, o.budget, views.len(), o.samples)?;
-        }
-        Ok(views.into_iter().map(|v| Reachable::straight(pose, v, scene.dims)).collect())
+        let field = match crate::planner::reach::plan_field(scene, pose, o.budget, o.clearance) {
+            Ok(f) => f,
+            Err(e) if node == 0 => return Err(e.into()),
+            Err(_) => return Ok(Vec::new()),
+        };
+        let views = if node == 0 {
+            crate::planner::sample_reachable_candidates_checked(scene, pose, o.budget, o.samples, o.seed, &field)?
+        } else {
+            crate::planner::sample_reachable_candidates(scene, pose, o.budget, o.samples, node_seed(o.seed, node), &field)
+        };
+        Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect())
     }
 
     fn most_views(&self) -> usize {
