@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::likelihood::{Reduced, log_likelihood, reduce, replay};
 use super::log::MeasurementLog;
 use super::objective::Objective;
-use super::optimiser::maximise;
+use super::optimiser::{Training, maximise};
 use super::parameters::{BOUNDS, PARAMETERS, factors_with, paper_theta};
 use crate::error::{PermapError, Result};
 use crate::scene::FactorConfig;
@@ -163,15 +163,17 @@ pub fn fit_reduced(
         return Err(PermapError::InvalidRequest(format!("the interval level {} is not in (0, 1)", options.level)));
     }
     let (train, held) = split(data, options.held_out, options.seed);
+    let training = Training::new(&train);
     let start = paper_theta();
     let all: Vec<usize> = (0..5).collect();
     let mut by_power = [f64::NEG_INFINITY; 2];
     let mut best: Option<([f64; 5], f64, u32)> = None;
-    for p in 1..=2u32 {
-        if !options.powers[p as usize - 1] {
-            continue;
-        }
-        let (theta, l) = maximise(&train, p, start, &all, 3000)?;
+    // Both powers at once (each fit is independent of the other: the result does not depend on
+    // the thread count), then the more likely, p = 1 on a tie.
+    let powers: Vec<u32> = (1..=2u32).filter(|p| options.powers[*p as usize - 1]).collect();
+    let fits: Vec<([f64; 5], f64)> =
+        powers.par_iter().map(|&p| maximise(&training, p, start, &all, 3000)).collect::<Result<Vec<_>>>()?;
+    for (&p, &(theta, l)) in powers.iter().zip(&fits) {
         by_power[p as usize - 1] = l;
         if best.as_ref().is_none_or(|b| l > b.1) {
             best = Some((theta, l, p));
@@ -180,7 +182,18 @@ pub fn fit_reduced(
     let (theta, l_max, p) = best.ok_or_else(|| PermapError::InvalidRequest("no power of Ψ to try".into()))?;
     let threshold = 0.5 * chi2_quantile(1.0, options.level);
     let parameters: Vec<Fitted> = if options.intervals {
-        (0..5).into_par_iter().map(|i| profile_interval(&train, p, &theta, l_max, i, threshold)).collect::<Result<Vec<_>>>()?
+        // The ten ends (five parameters, two sides) in parallel, each searched on its own.
+        let sides: Vec<(usize, usize)> = (0..5).flat_map(|i| [(i, 0), (i, 1)]).collect();
+        let ends = sides
+            .par_iter()
+            .map(|&(i, side)| profile_end(&training, p, &theta, l_max, i, side, threshold))
+            .collect::<Result<Vec<_>>>()?;
+        (0..5)
+            .map(|i| {
+                let ((lo, lo_bound), (hi, hi_bound)) = (ends[2 * i], ends[2 * i + 1]);
+                Fitted { name: PARAMETERS[i], value: theta[i], interval: (lo, hi), at_bound: (lo_bound, hi_bound) }
+            })
+            .collect()
     } else {
         (0..5)
             .map(|i| Fitted { name: PARAMETERS[i], value: theta[i], interval: (theta[i], theta[i]), at_bound: (false, false) })
@@ -215,56 +228,60 @@ pub fn fit_reduced(
     })
 }
 
-/// The profile-likelihood interval of parameter `i`: the outermost values on each side whose
-/// profile is within `threshold` of the maximum. The profile of a discontinuous factor (the paper's
-/// parabola edge) need not fall monotonically, so each side is scanned on a grid out to the bound
-/// (denser near the estimate) before bisecting past the outermost point inside; each point's
-/// others are re-maximised from the neighbour's optimum and from the estimate, keeping the better.
-fn profile_interval(data: &[Reduced], p: u32, theta: &[f64; 5], l_max: f64, i: usize, threshold: f64) -> Result<Fitted> {
+/// One end of the profile-likelihood interval of parameter `i` (`side` 0 the lower, 1 the upper)
+/// and whether it is the bound: the outermost value on that side whose profile is within
+/// `threshold` of the maximum. The profile of a discontinuous factor (the paper's parabola edge)
+/// need not fall monotonically, so the side is scanned on a grid out to the bound (denser near the
+/// estimate) before bisecting past the outermost point inside; each point's others are
+/// re-maximised from the neighbour's optimum and from the estimate, keeping the better.
+fn profile_end(
+    training: &Training,
+    p: u32,
+    theta: &[f64; 5],
+    l_max: f64,
+    i: usize,
+    side: usize,
+    threshold: f64,
+) -> Result<(f64, bool)> {
     const GRID: usize = 12;
     let others: Vec<usize> = (0..5).filter(|&j| j != i).collect();
     let profile = |x: f64, warm: &[f64; 5]| -> Result<([f64; 5], f64)> {
         let (mut a, mut b) = (*warm, *theta);
         a[i] = x;
         b[i] = x;
-        let ra = maximise(data, p, a, &others, 400)?;
-        let rb = maximise(data, p, b, &others, 400)?;
+        let ra = maximise(training, p, a, &others, 400)?;
+        let rb = maximise(training, p, b, &others, 400)?;
         Ok(if ra.1 >= rb.1 { ra } else { rb })
     };
-    let mut ends = [(0.0, false); 2];
-    for (side, end) in ends.iter_mut().enumerate() {
-        let bound = if side == 0 { BOUNDS[i].0 } else { BOUNDS[i].1 };
-        let mut inside = (theta[i], *theta);
-        let mut outside: Option<f64> = None;
-        let mut warm = *theta;
-        for k in 1..=GRID {
-            let f = (k as f64 / GRID as f64).powi(2);
-            let x = theta[i] + (bound - theta[i]) * f;
-            let (t, l) = profile(x, &warm)?;
-            warm = t;
-            if l_max - l <= threshold {
-                inside = (x, t);
-                outside = None;
-            } else if outside.is_none() {
-                outside = Some(x);
-            }
+    let bound = if side == 0 { BOUNDS[i].0 } else { BOUNDS[i].1 };
+    let mut inside = (theta[i], *theta);
+    let mut outside: Option<f64> = None;
+    let mut warm = *theta;
+    for k in 1..=GRID {
+        let f = (k as f64 / GRID as f64).powi(2);
+        let x = theta[i] + (bound - theta[i]) * f;
+        let (t, l) = profile(x, &warm)?;
+        warm = t;
+        if l_max - l <= threshold {
+            inside = (x, t);
+            outside = None;
+        } else if outside.is_none() {
+            outside = Some(x);
         }
-        *end = match outside {
-            None => (bound, true),
-            Some(mut out) => {
-                for _ in 0..8 {
-                    let mid = 0.5 * (inside.0 + out);
-                    let (t, l) = profile(mid, &inside.1)?;
-                    if l_max - l > threshold {
-                        out = mid;
-                    } else {
-                        inside = (mid, t);
-                    }
-                }
-                (0.5 * (inside.0 + out), false)
-            }
-        };
     }
-    Ok(Fitted { name: PARAMETERS[i], value: theta[i], interval: (ends[0].0, ends[1].0), at_bound: (ends[0].1, ends[1].1) })
+    Ok(match outside {
+        None => (bound, true),
+        Some(mut out) => {
+            for _ in 0..8 {
+                let mid = 0.5 * (inside.0 + out);
+                let (t, l) = profile(mid, &inside.1)?;
+                if l_max - l > threshold {
+                    out = mid;
+                } else {
+                    inside = (mid, t);
+                }
+            }
+            (0.5 * (inside.0 + out), false)
+        }
+    })
 }
-

@@ -10,6 +10,7 @@ use nalgebra::Matrix3;
 
 use super::log::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
 use super::objective::Objective;
+use super::terms::{Score, Terms, TermsOf};
 use crate::error::{PermapError, Result};
 use crate::geometry::wrap_angle;
 use crate::model::ekf;
@@ -360,3 +361,33 @@ fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> 
     (ll, if n > 0 { nees / n as f64 } else { f64::NAN })
 }
 
+
+/// The measurements laid out for the optimiser, or `None` where a replayed filter scores them by
+/// sequence.
+pub(crate) fn terms(data: &[Reduced]) -> Option<Terms> {
+    const LN_2PI: f64 = 1.837_877_066_409_345_3;
+    let scores = data
+        .iter()
+        .map(|r| match &r.data {
+            Data::Errors { u, log_det_r, dims } => {
+                let d = *dims as f64;
+                Some(Score::Errors { u: *u, dims: d, constant: -0.5 * (d * LN_2PI + log_det_r) })
+            }
+            Data::Innovation { nu, hph, var, dims } => {
+                Some(Score::Innovation { nu: nalgebra::Vector3::new(nu[0], nu[1], nu[2]), hph: *hph, var: *var, dims: *dims })
+            }
+            Data::Classes { log_x, log_z, label } => {
+                Some(Score::Classes { log_x: log_x.clone().into(), log_z: log_z.clone().into(), label: *label })
+            }
+            Data::Replay { .. } => None,
+        })
+        .collect::<Option<Vec<Score>>>()?;
+    Some(Terms::new(data.iter().zip(scores).map(|(r, score)| TermsOf {
+        occlusion: &r.occlusion,
+        light: &r.light,
+        redundancy: &r.redundancy,
+        fixed_log: r.fixed_log,
+        smooth: r.profile == Profile::Smooth,
+        score,
+    })))
+}

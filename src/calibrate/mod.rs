@@ -12,9 +12,11 @@ mod factors_json;
 mod fit;
 mod likelihood;
 mod log;
+mod newton;
 mod objective;
 mod optimiser;
 mod parameters;
+mod terms;
 
 pub use evaluate::check_with_evaluator;
 pub use factors_json::{factors_block, parse_factors};
@@ -28,6 +30,6 @@ pub use parameters::{BOUNDS, PARAMETERS};
 pub(crate) mod internals {
     pub use crate::calibrate::evaluate::evaluator_log_psi;
     pub use crate::calibrate::likelihood::{Reduced, log_likelihood, reduce};
-    pub use crate::calibrate::optimiser::{best_light_width, exact_width};
+    pub use crate::calibrate::optimiser::{best_light_width, exact_width, flat_log_likelihood};
     pub use crate::calibrate::parameters::{LIGHT_WIDTH, factors_with, paper_theta, theta_of};
 }

@@ -1,17 +1,110 @@
-//! The maximisation of the likelihood over some of θ's parameters: Nelder–Mead in the unbounded
-//! space, restarted while it improves, and an exact scan of light.width where the likelihood is a
-//! step function of it.
+//! The maximisation of the likelihood over some of θ's parameters: Newton's method on the
+//! measurements' flat layout ([`Terms`], exact gradient and Hessian) where the objective scores
+//! each measurement by its own `ln Ψ`, Nelder–Mead in the unbounded space for the replayed filter;
+//! and an exact scan of light.width where the likelihood is a step function of it.
 
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 
-use super::likelihood::{Data, Reduced, log_likelihood};
+use super::likelihood::{Reduced, log_likelihood, terms};
+use super::newton;
 use super::parameters::{BOUNDS, LIGHT_WIDTH, from_unit, to_unit};
+use super::terms::Terms;
 use crate::error::{PermapError, Result};
-use crate::scene::Profile;
+
+/// A fit's training measurements, with their flat layout where the objective has one.
+pub(crate) struct Training<'a> {
+    pub data: &'a [Reduced],
+    /// `None` for the replayed filter (scored by sequence, not per measurement).
+    pub terms: Option<Terms>,
+}
+
+impl<'a> Training<'a> {
+    pub(crate) fn new(data: &'a [Reduced]) -> Training<'a> {
+        Training { data, terms: terms(data) }
+    }
+
+    /// The log-likelihood at θ and power `p`.
+    pub(crate) fn log_likelihood(&self, theta: &[f64; 5], p: u32) -> f64 {
+        match &self.terms {
+            Some(t) => t.evaluate(theta, p, false).l,
+            None => log_likelihood(self.data, theta, p),
+        }
+    }
+
+    /// Whether light.width is searched exactly ([`Terms::best_light_width`]): with the paper's
+    /// profile the factor inside a parabola does not depend on `w`, which only moves measurements
+    /// in and out, so the likelihood is a step function of `w` (flat between steps, which neither
+    /// Nelder–Mead nor a gradient can climb). Each measurement's term must be its own.
+    fn exact_width(&self) -> Option<&Terms> {
+        self.terms.as_ref().filter(|t| t.len() > 0 && t.all_paper())
+    }
+}
+
+/// The log-likelihood of `data` through its flat layout ([`Training::log_likelihood`]).
+#[cfg(any(test, feature = "testkit"))]
+pub fn flat_log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
+    Training::new(data).log_likelihood(theta, p)
+}
+
+/// Whether `data`'s light.width is searched exactly (see [`Training`]).
+pub fn exact_width(data: &[Reduced]) -> bool {
+    Training::new(data).exact_width().is_some()
+}
+
+/// The best light.width for the rest of `theta` and its likelihood ([`Terms::best_light_width`]);
+/// `data` must be searched exactly ([`exact_width`]).
+pub fn best_light_width(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
+    Training::new(data).exact_width().expect("the paper's profile, each measurement scored alone").best_light_width(theta, p)
+}
+
+/// Maximises the likelihood over the `free` parameters from `start`; returns θ and the maximum.
+/// Where light.width is searched exactly, by coordinate ascent: the other free parameters, then
+/// the best width for them, until a round gains less than 1e-6. `iters` caps Nelder–Mead's
+/// iterations (Newton's method has its own cap).
+pub(crate) fn maximise(training: &Training, p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
+    let Some(terms) = training.exact_width().filter(|_| free.contains(&LIGHT_WIDTH)) else {
+        return climb(training, p, start, free, iters);
+    };
+    let others: Vec<usize> = free.iter().copied().filter(|&i| i != LIGHT_WIDTH).collect();
+    let mut theta = start;
+    theta[LIGHT_WIDTH] = terms.best_light_width(&theta, p).0;
+    let mut best = f64::NEG_INFINITY;
+    for _ in 0..8 {
+        let (mut t, l) = climb(training, p, theta, &others, iters)?;
+        let (w, lw) = terms.best_light_width(&t, p);
+        let l = if lw >= l {
+            t[LIGHT_WIDTH] = w;
+            lw
+        } else {
+            l
+        };
+        let improved = l > best + 1e-6;
+        if l > best {
+            (theta, best) = (t, l);
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok((theta, best))
+}
+
+/// The maximum over `free` from `start`: Newton's method where the measurements have their flat
+/// layout and the likelihood at `start` is finite, else Nelder–Mead.
+fn climb(training: &Training, p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
+    if free.is_empty() {
+        return Ok((start, training.log_likelihood(&start, p)));
+    }
+    if let Some(found) = training.terms.as_ref().and_then(|t| newton::maximise(t, p, start, free)) {
+        return Ok(found);
+    }
+    nelder_mead(training, p, start, free, iters)
+}
+
 /// The negative log-likelihood over the free parameters (in the unbounded space), the others fixed.
 struct Cost<'a> {
-    data: &'a [Reduced],
+    training: &'a Training<'a>,
     p: u32,
     base: [f64; 5],
     free: Vec<usize>,
@@ -31,116 +124,14 @@ impl CostFunction for Cost<'_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, y: &Self::Param) -> std::result::Result<f64, argmin::core::Error> {
-        let l = log_likelihood(self.data, &self.theta(y), self.p);
+        let l = self.training.log_likelihood(&self.theta(y), self.p);
         Ok(if l.is_finite() { -l } else { f64::MAX / 4.0 })
     }
 }
 
-/// Maximises the likelihood over the `free` parameters from `start`; returns θ and the maximum.
-/// Where light.width is searched exactly ([`exact_width`]), by coordinate ascent: Nelder–Mead over
-/// the other free parameters, then the best width for them, until a round no longer improves.
-pub(crate) fn maximise(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
-    if !(free.contains(&LIGHT_WIDTH) && exact_width(data)) {
-        return nelder_mead(data, p, start, free, iters);
-    }
-    let others: Vec<usize> = free.iter().copied().filter(|&i| i != LIGHT_WIDTH).collect();
-    let mut theta = start;
-    theta[LIGHT_WIDTH] = best_light_width(data, &theta, p).0;
-    let mut best = f64::NEG_INFINITY;
-    for _ in 0..8 {
-        let (mut t, l) = nelder_mead(data, p, theta, &others, iters)?;
-        let (w, lw) = best_light_width(data, &t, p);
-        let l = if lw >= l {
-            t[LIGHT_WIDTH] = w;
-            lw
-        } else {
-            l
-        };
-        let improved = l > best + 1e-6;
-        if l > best {
-            (theta, best) = (t, l);
-        }
-        if !improved {
-            break;
-        }
-    }
-    Ok((theta, best))
-}
-
-/// Whether light.width is searched exactly ([`best_light_width`]) rather than by Nelder–Mead: with
-/// the paper's profile the factor inside a parabola does not depend on `w`, which only moves
-/// measurements in and out, so the likelihood is a step function of `w` (flat between steps, which
-/// Nelder–Mead cannot climb). Each measurement's term must be its own (not a replayed filter's).
-pub fn exact_width(data: &[Reduced]) -> bool {
-    !data.is_empty() && data.iter().all(|r| r.profile == Profile::Paper && !matches!(r.data, Data::Replay { .. }))
-}
-
-/// The light.width that maximises the likelihood with the rest of `theta` fixed (paper profile), and
-/// that maximum: the likelihood steps where `w = √(c²/a)` of some light parabola, so a scan over
-/// those steps in order, adding one measurement's factor at a time, finds the best; its middle is
-/// returned (the lowest such step on ties).
-pub fn best_light_width(data: &[Reduced], theta: &[f64; 5], p: u32) -> (f64, f64) {
-    let (lo, hi) = BOUNDS[LIGHT_WIDTH];
-    let pw = p as f64;
-    // Each measurement's ln Ψ with only the parabolas inside at the lower bound, and the steps
-    // `(w, measurement, ln f)` where one more comes inside (c²/w² < a  <=>  w > √(c²/a)).
-    let mut no_light = *theta;
-    no_light[1] = 0.0;
-    let mut current = Vec::with_capacity(data.len());
-    let mut steps: Vec<(f64, usize, f64)> = Vec::new();
-    for (i, r) in data.iter().enumerate() {
-        let mut l = r.log_psi(&no_light);
-        for &(a, c2) in r.light.iter().filter(|(a, _)| *a > 0.0) {
-            let term = (theta[1] * (-c2 / a).exp()).ln_1p();
-            let at = (c2 / a).sqrt();
-            if at < lo {
-                l += term;
-            } else if at < hi {
-                steps.push((at, i, term));
-            }
-        }
-        current.push(l);
-    }
-    steps.sort_by(|x, y| x.0.total_cmp(&y.0));
-    // The total as (terms that are not finite, the sum of the finite ones): fewer non-finite first.
-    let mut terms: Vec<f64> = data.iter().zip(&current).map(|(r, &l)| r.log_likelihood(pw * l)).collect();
-    let mut bad = terms.iter().filter(|t| !t.is_finite()).count();
-    let mut sum: f64 = terms.iter().filter(|t| t.is_finite()).sum();
-    let mut best = (bad, sum, lo, steps.first().map_or(hi, |s| s.0));
-    let mut k = 0;
-    while k < steps.len() {
-        let w = steps[k].0;
-        while k < steps.len() && steps[k].0 == w {
-            let (_, i, term) = steps[k];
-            current[i] += term;
-            let new = data[i].log_likelihood(pw * current[i]);
-            for (t, sign) in [(terms[i], -1.0), (new, 1.0)] {
-                if t.is_finite() {
-                    sum += sign * t;
-                } else if sign < 0.0 {
-                    bad -= 1;
-                } else {
-                    bad += 1;
-                }
-            }
-            terms[i] = new;
-            k += 1;
-        }
-        if bad < best.0 || bad == best.0 && sum > best.1 {
-            best = (bad, sum, w, steps.get(k).map_or(hi, |s| s.0));
-        }
-    }
-    let mut t = *theta;
-    t[LIGHT_WIDTH] = 0.5 * (best.2 + best.3);
-    (t[LIGHT_WIDTH], log_likelihood(data, &t, p))
-}
-
 /// Nelder–Mead over the `free` parameters from `start`, restarted while it improves.
-fn nelder_mead(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
-    let cost = Cost { data, p, base: start, free: free.to_vec() };
-    if free.is_empty() {
-        return Ok((start, log_likelihood(data, &start, p)));
-    }
+fn nelder_mead(training: &Training, p: u32, start: [f64; 5], free: &[usize], iters: u64) -> Result<([f64; 5], f64)> {
+    let cost = Cost { training, p, base: start, free: free.to_vec() };
     let mut y: Vec<f64> = free.iter().map(|&i| to_unit(start[i], BOUNDS[i])).collect();
     let mut best = f64::INFINITY;
     // Restarted until a restart no longer improves: Nelder–Mead can stall on a ridge.
@@ -153,7 +144,7 @@ fn nelder_mead(data: &[Reduced], p: u32, start: [f64; 5], free: &[usize], iters:
         }
         let solver =
             NelderMead::new(simplex).with_sd_tolerance(1e-7).map_err(|e| PermapError::Numerical(format!("calibration: {e}")))?;
-        let res = Executor::new(Cost { data, p, base: start, free: free.to_vec() }, solver)
+        let res = Executor::new(Cost { training, p, base: start, free: free.to_vec() }, solver)
             .configure(|s| s.max_iters(iters))
             .run()
             .map_err(|e| PermapError::Numerical(format!("calibration: {e}")))?;

@@ -65,6 +65,22 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
+    /// The training runs the Calibrated method is fitted on: complete (Complete's), methods (the
+    /// paper's five methods') or refit (Complete's, then rounds of Calibrated with the current fit,
+    /// refitted on all; --refit-rounds).
+    #[arg(long, value_enum, default_value_t = CalibrationViews::Complete)]
+    pub calibration_views: CalibrationViews,
+    /// Rounds of plan-and-refit with --calibration-views refit.
+    #[arg(long, default_value_t = 2)]
+    pub refit_rounds: usize,
+}
+
+/// The training runs of `--calibration-views` (MODEL.md "Calibrated factors").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CalibrationViews {
+    Complete,
+    Methods,
+    Refit,
 }
 
 /// The metric objectives of `--calibrate-metric` (MODEL.md "Calibrated factors").
@@ -92,7 +108,13 @@ impl ExperimentArgs {
             MetricObjective::Errors => Objective::MetricErrors,
             MetricObjective::Filter => Objective::MetricFilter,
         };
-        let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, metric_objective, ..Default::default() };
+        let views = match self.calibration_views {
+            CalibrationViews::Complete => permap::sim::TrainingViews::Complete,
+            CalibrationViews::Methods => permap::sim::TrainingViews::Methods,
+            CalibrationViews::Refit => permap::sim::TrainingViews::Refit(self.refit_rounds),
+        };
+        let mut calibration =
+            permap::sim::Calibration { train_envs: self.train_envs, metric_objective, views, ..Default::default() };
         for path in &self.factors {
             let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
             let (task, f) = permap::calibrate::parse_factors(&text, &path.display().to_string())?;

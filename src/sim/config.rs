@@ -222,6 +222,8 @@ pub struct Calibration {
     pub metric: Option<FactorConfig>,
     /// The semantic task's factors, if given.
     pub semantic: Option<FactorConfig>,
+    /// The training runs a fit is made on.
+    pub views: crate::sim::training_views::TrainingViews,
 }
 
 impl Default for Calibration {
@@ -232,6 +234,7 @@ impl Default for Calibration {
             semantic_objective: crate::calibrate::Objective::SemanticTruth,
             metric: None,
             semantic: None,
+            views: crate::sim::training_views::TrainingViews::Complete,
         }
     }
 }
@@ -360,7 +363,7 @@ impl ExperimentConfig {
             let mut c = serde_json::json!({
                 "train_envs": self.calibration.train_envs,
                 "training_seed": Calibration::training_seed(self.seed),
-                "gathered_by": "Complete",
+                "gathered_by": self.calibration.views.describe(),
                 "metric_objective": self.calibration.metric_objective.describe(),
                 "semantic_objective": self.calibration.semantic_objective.describe(),
             });

@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
-use crate::calibrate::{Estimate, FitOptions, LogMeasurement, MeasurementLog, Observation, Truth, fit_log_with};
+use crate::calibrate::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::categorical;
@@ -27,7 +27,7 @@ use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
-use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, planner_backend};
+use crate::sim::config::{ExperimentConfig, Method, TaskSelection, planner_backend};
 use crate::sim::environments::environment;
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, Summary};
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
@@ -129,9 +129,10 @@ pub fn training_log(config: &ExperimentConfig, task: Task, envs: usize, seed: u6
 }
 
 /// `config` with the `Calibrated` method's factors fitted for every task that has none given: on
-/// the log of Complete's runs in `calibration.train_envs` environments from
-/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by `fit_log_with` and
-/// the calibration's objective, without intervals. Unchanged when Calibrated does not run.
+/// the log of the runs its `calibration.views` name in `calibration.train_envs` environments from
+/// [`crate::sim::Calibration::training_seed`] (disjoint from the evaluated ones), by the
+/// calibration's objective, without intervals (`training_views`). Unchanged when Calibrated does
+/// not run.
 pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
     let mut out = config.clone();
     if !config.methods.contains(&Method::Calibrated) {
@@ -141,14 +142,7 @@ pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
         if config.calibration.given(task).is_some() {
             continue;
         }
-        let seed = Calibration::training_seed(config.seed);
-        let log = training_log(config, task, config.calibration.train_envs, seed)?;
-        let options = FitOptions { intervals: false, seed, ..FitOptions::default() };
-        let objective = match task {
-            Task::Metric => config.calibration.metric_objective,
-            Task::Semantic => config.calibration.semantic_objective,
-        };
-        let f = fit_log_with(&log, task, objective, &options)?.factors;
+        let f = crate::sim::training_views::fitted_factors(config, task)?;
         match task {
             Task::Metric => out.calibration.metric = Some(f),
             Task::Semantic => out.calibration.semantic = Some(f),

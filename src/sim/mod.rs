@@ -5,7 +5,8 @@
 //! The order of the data, bottom up: the floor plans' geometry (`building`) and the worlds
 //! (`world`, drawn from circles or, by `floorplan`, from floor plans); the ground truth of a
 //! measurement (`truth`); the configuration (`config`); the records and their summary (`records`);
-//! the merge of runs split by environment (`sweep`); the runs (`experiment`); and the outputs
+//! the merge of runs split by environment (`sweep`); the runs (`experiment`) and the Calibrated
+//! method's training runs (`training_views`); and the outputs
 //! (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
 //! memory; [`simulate_envs`] and [`merge`] split one experiment by environment).
 
@@ -22,6 +23,7 @@ mod plot_style;
 mod plots;
 mod records;
 mod sweep;
+mod training_views;
 mod truth;
 mod world;
 
@@ -34,6 +36,7 @@ pub use output::write_all;
 pub use plot_style::{FONT_FAMILY, register_fonts};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use sweep::{ExperimentPart, merge};
+pub use training_views::TrainingViews;
 pub use truth::TruthModel;
 pub use world::{TargetBelief, TrueTarget, World, WorldConfig};
 
