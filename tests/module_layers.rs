@@ -485,10 +485,8 @@ fn every_import_points_down_the_layers() {
 fn no_files_import_each_other() {
     let g = graph();
     let edges = g.edges();
-    let found: Vec<String> = cycles(&edges)
-        .iter()
-        .map(|c| c.iter().map(|m| g.name(m)).collect::<Vec<_>>().join(" <-> "))
-        .collect();
+    let found: Vec<String> =
+        cycles(&edges).iter().map(|c| c.iter().map(|m| g.name(m)).collect::<Vec<_>>().join(" <-> ")).collect();
     assert!(found.is_empty(), "files that import each other (directly or round a cycle):\n{}", found.join("\n"));
 }
 
@@ -503,7 +501,7 @@ fn the_reader_sees_the_imports_it_must() {
     };
     assert!(has(&["eval", "cpu", "factors"], &["eval", "cpu", "lanes"]), "a `use super::…` import");
     assert!(has(&["sim", "experiment"], &["planner"]), "a `use crate::…` import");
-    assert!(has(&["sim", "experiment"], &["sim", "world"]), "a `use crate::sim::world::{…}` import");
+    assert!(has(&["sim", "experiment"], &["sim", "world"]), "a `use crate::sim::world::{{…}}` import");
     assert!(has(&["cli", "experiment"], &["sim", "config"]), "a `permap::sim::…` path through a re-export");
     assert!(has(&["eval"], &["eval", "bigvec"]), "a child module's path in code");
     assert!(g.files.len() > 80, "read {} files", g.files.len());

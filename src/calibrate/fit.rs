@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::likelihood::{Reduced, log_likelihood, reduce, replay};
 use super::log::MeasurementLog;
 use super::objective::Objective;
-use super::optimiser::{Training, maximise};
+use super::optimiser::{Training, maximise, maximise_all};
 use super::parameters::{BOUNDS, PARAMETERS, factors_with, paper_theta};
 use crate::error::{PermapError, Result};
 use crate::scene::FactorConfig;
@@ -165,14 +165,13 @@ pub fn fit_reduced(
     let (train, held) = split(data, options.held_out, options.seed);
     let training = Training::new(&train);
     let start = paper_theta();
-    let all: Vec<usize> = (0..5).collect();
     let mut by_power = [f64::NEG_INFINITY; 2];
     let mut best: Option<([f64; 5], f64, u32)> = None;
     // Both powers at once (each fit is independent of the other: the result does not depend on
     // the thread count), then the more likely, p = 1 on a tie.
     let powers: Vec<u32> = (1..=2u32).filter(|p| options.powers[*p as usize - 1]).collect();
     let fits: Vec<([f64; 5], f64)> =
-        powers.par_iter().map(|&p| maximise(&training, p, start, &all, 3000)).collect::<Result<Vec<_>>>()?;
+        powers.par_iter().map(|&p| maximise_all(&training, p, start, 3000)).collect::<Result<Vec<_>>>()?;
     for (&p, &(theta, l)) in powers.iter().zip(&fits) {
         by_power[p as usize - 1] = l;
         if best.as_ref().is_none_or(|b| l > b.1) {

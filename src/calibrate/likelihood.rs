@@ -361,7 +361,6 @@ fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> 
     (ll, if n > 0 { nees / n as f64 } else { f64::NAN })
 }
 
-
 /// The measurements laid out for the optimiser, or `None` where a replayed filter scores them by
 /// sequence.
 pub(crate) fn terms(data: &[Reduced]) -> Option<Terms> {

@@ -47,6 +47,13 @@ pub fn flat_log_likelihood(data: &[Reduced], theta: &[f64; 5], p: u32) -> f64 {
     Training::new(data).log_likelihood(theta, p)
 }
 
+/// Nelder–Mead over every parameter from `start` (restarted while it improves): an optimiser
+/// independent of Newton's method, to check that a fit's maximum is one.
+#[cfg(any(test, feature = "testkit"))]
+pub fn nelder_mead_maximum(data: &[Reduced], p: u32, start: [f64; 5]) -> ([f64; 5], f64) {
+    nelder_mead(&Training::new(data), p, start, &[0, 1, 2, 3, 4], 3000).expect("Nelder–Mead runs")
+}
+
 /// Whether `data`'s light.width is searched exactly (see [`Training`]).
 pub fn exact_width(data: &[Reduced]) -> bool {
     Training::new(data).exact_width().is_some()
@@ -88,6 +95,56 @@ pub(crate) fn maximise(training: &Training, p: u32, start: [f64; 5], free: &[usi
         }
     }
     Ok((theta, best))
+}
+
+/// The redundancy factor's starts beside the fit's own: `(δ_p, σ_p)` over the box. Its
+/// likelihood has a ridge (a larger `δ_p` with a narrower `σ_p` explains the same revisits), and
+/// where `δ_p` reaches its lower bound `σ_p` has no gradient, so a local search from one start can
+/// stop on that face below a maximum inside (seen on small logs). Each start is searched from the
+/// first search's optimum with these two values replaced.
+const REDUNDANCY_STARTS: [(f64, f64); 15] = [
+    (0.3, 0.015),
+    (0.3, 0.05),
+    (0.3, 0.15),
+    (0.3, 0.5),
+    (0.3, 1.5),
+    (3.0, 0.015),
+    (3.0, 0.05),
+    (3.0, 0.15),
+    (3.0, 0.5),
+    (3.0, 1.5),
+    (30.0, 0.015),
+    (30.0, 0.05),
+    (30.0, 0.15),
+    (30.0, 0.5),
+    (30.0, 1.5),
+];
+
+/// The maximum over every parameter: [`maximise`] from `start` and, where the measurements have
+/// their flat layout, again from each of [`REDUNDANCY_STARTS`] (in parallel); the most likely, the
+/// earliest on a tie, so the result does not depend on the thread count.
+pub(crate) fn maximise_all(training: &Training, p: u32, start: [f64; 5], iters: u64) -> Result<([f64; 5], f64)> {
+    use rayon::prelude::*;
+    let all: Vec<usize> = (0..5).collect();
+    let first = maximise(training, p, start, &all, iters)?;
+    if training.terms.is_none() {
+        return Ok(first);
+    }
+    let others = REDUNDANCY_STARTS
+        .par_iter()
+        .map(|&(delta, sigma)| {
+            let mut s = first.0;
+            (s[3], s[4]) = (delta, sigma);
+            maximise(training, p, s, &all, iters)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut best = first;
+    for found in others {
+        if found.1 > best.1 {
+            best = found;
+        }
+    }
+    Ok(best)
 }
 
 /// The maximum over `free` from `start`: Newton's method where the measurements have their flat

@@ -61,7 +61,8 @@ impl Score {
                 let r = Vector3::from_fn(|i, _| if i < *dims { var[i] } else { 0.0 });
                 let ra = r.component_mul(&a);
                 let tr = (0..3).map(|i| inv[(i, i)] * r[i]).sum::<f64>();
-                let tr2 = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| inv[(i, j)].powi(2) * r[i] * r[j]).sum::<f64>();
+                let tr2 =
+                    (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| inv[(i, j)].powi(2) * r[i] * r[j]).sum::<f64>();
                 let ls = -0.5 * (tr - a.dot(&ra));
                 let lss = -0.5 * (-tr2 + 2.0 * ra.dot(&(inv * ra)));
                 (g, s * ls, s * ls + s * s * lss)
@@ -351,7 +352,8 @@ impl Terms {
             if derivs { self.evaluate_range::<true>(range, theta, pw) } else { self.evaluate_range::<false>(range, theta, pw) }
         };
         let chunks = n.div_ceil(CHUNK);
-        let parts: Vec<Value> = if chunks > 1 { (0..chunks).into_par_iter().map(chunk).collect() } else { (0..chunks).map(chunk).collect() };
+        let parts: Vec<Value> =
+            if chunks > 1 { (0..chunks).into_par_iter().map(chunk).collect() } else { (0..chunks).map(chunk).collect() };
         let mut v = Value::ZERO;
         for part in &parts {
             v.add(part);
@@ -427,8 +429,19 @@ mod tests {
             Score::Errors { u: 3.1, dims: 2.0, constant: -1.0 },
             Score::Errors { u: 0.4, dims: 2.0, constant: -1.0 },
             Score::Innovation { nu: Vector3::new(0.05, -0.02, 0.0), hph, var: [0.01, 0.0004, 0.0], dims: 2 },
-            Score::Classes { log_x: vec![0.5f64.ln(), 0.3f64.ln(), 0.2f64.ln()].into(), log_z: vec![0.2f64.ln(), 0.7f64.ln(), 0.1f64.ln()].into(), label: 1 },
-            Score::Classes { log_x: vec![0.6f64.ln(), 0.4f64.ln(), 0.0]. into_iter().map(|x: f64| if x == 0.0 { f64::NEG_INFINITY } else { x }).collect(), log_z: vec![0.5f64.ln(), 0.2f64.ln(), 0.3f64.ln()].into(), label: 0 },
+            Score::Classes {
+                log_x: vec![0.5f64.ln(), 0.3f64.ln(), 0.2f64.ln()].into(),
+                log_z: vec![0.2f64.ln(), 0.7f64.ln(), 0.1f64.ln()].into(),
+                label: 1,
+            },
+            Score::Classes {
+                log_x: vec![0.6f64.ln(), 0.4f64.ln(), 0.0]
+                    .into_iter()
+                    .map(|x: f64| if x == 0.0 { f64::NEG_INFINITY } else { x })
+                    .collect(),
+                log_z: vec![0.5f64.ln(), 0.2f64.ln(), 0.3f64.ln()].into(),
+                label: 0,
+            },
         ];
         Terms::new(scores.into_iter().enumerate().map(|(k, score)| TermsOf {
             occlusion: &occlusion[..1 + k % 3],
@@ -468,7 +481,11 @@ mod tests {
                             continue;
                         }
                         let hd = (up.grad[b] - down.grad[b]) / (2.0 * h);
-                        assert!((hd - v.hess[a][b]).abs() < 1e-4 * hd.abs().max(1.0), "smooth {smooth}, H[{a}][{b}]: {hd} vs {}", v.hess[a][b]);
+                        assert!(
+                            (hd - v.hess[a][b]).abs() < 1e-4 * hd.abs().max(1.0),
+                            "smooth {smooth}, H[{a}][{b}]: {hd} vs {}",
+                            v.hess[a][b]
+                        );
                     }
                 }
             }

@@ -7,7 +7,9 @@
 //! file per shader twin), [`gpu`], and the `f64` [`reference`].
 
 pub mod bigvec;
+pub mod block_packing;
 pub mod blocks;
+mod clearance;
 pub mod cpu;
 pub mod culling;
 pub mod env;

@@ -10,12 +10,14 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PermapError, Result};
 
 pub mod candidates;
+pub mod cells;
 mod checks;
 pub mod grid;
 mod json;
 pub mod map;
 pub mod map_files;
 
+pub use cells::{BlockCells, CellStore};
 pub use grid::Grid;
 pub use map::{Cell, MapSource, OccupancyMap, UnknownAs};
 

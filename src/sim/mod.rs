@@ -14,6 +14,8 @@ mod building;
 mod config;
 mod config_check;
 mod environments;
+#[cfg(feature = "plots")]
+mod estimator_plot;
 mod experiment;
 mod floorplan;
 mod output;
@@ -43,6 +45,8 @@ pub use world::{TargetBelief, TrueTarget, World, WorldConfig};
 /// What tests need beyond the public face (re-exported by the test kit).
 #[cfg(any(test, feature = "testkit"))]
 pub(crate) mod internals {
+    #[cfg(feature = "plots")]
+    pub use crate::sim::estimator_plot::estimators_nees_plot;
     pub use crate::sim::experiment::nees_2d;
     pub use crate::sim::floorplan::{generate, generate_many};
     pub use crate::sim::output::steps_csv;

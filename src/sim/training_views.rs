@@ -40,7 +40,13 @@ const PAPER_METHODS: [Method; 5] = [Method::Basic, Method::Occlusions, Method::L
 /// The log of `methods`' runs of `task` in the training environments, `Calibrated` running with
 /// `factors`; the runs (and scene ids) of refit round `round` carry it in their names, so that the
 /// rounds' runs stay apart (the hold-out groups, a replayed filter's sequences).
-fn training_runs(config: &ExperimentConfig, task: Task, methods: &[Method], factors: Option<FactorConfig>, round: usize) -> Result<MeasurementLog> {
+fn training_runs(
+    config: &ExperimentConfig,
+    task: Task,
+    methods: &[Method],
+    factors: Option<FactorConfig>,
+    round: usize,
+) -> Result<MeasurementLog> {
     let mut calibration = config.calibration.clone();
     match task {
         Task::Metric => calibration.metric = factors,
