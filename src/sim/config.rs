@@ -223,6 +223,8 @@ pub struct Calibration {
     pub metric: Option<FactorConfig>,
     /// The semantic task's factors, if given.
     pub semantic: Option<FactorConfig>,
+    /// The training runs a fit is made on.
+    pub views: TrainingViews,
 }
 
 impl Default for Calibration {
@@ -233,6 +235,7 @@ impl Default for Calibration {
             semantic_objective: crate::calibrate::Objective::SemanticTruth,
             metric: None,
             semantic: None,
+            views: TrainingViews::Complete,
         }
     }
 }
@@ -373,7 +376,7 @@ impl ExperimentConfig {
             let mut c = serde_json::json!({
                 "train_envs": self.calibration.train_envs,
                 "training_seed": Calibration::training_seed(self.seed),
-                "gathered_by": "Complete",
+                "gathered_by": self.calibration.views.describe(),
                 "metric_objective": self.calibration.metric_objective.describe(),
                 "semantic_objective": self.calibration.semantic_objective.describe(),
             });
@@ -396,5 +399,29 @@ impl ExperimentConfig {
             json["factors"]["occluders"] = "discs covering each wall and furniture block (floorplan.disc_pitch)".into();
         }
         json
+    }
+}
+
+/// Which runs in the training environments the `Calibrated` method's factors are fitted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainingViews {
+    /// Complete's.
+    Complete,
+    /// The paper's five methods' (Basic, Occlusions, Light, PreviousPoses, Complete): views that
+    /// ignore each factor or weigh it, Basic's among them close to previous poses and inside the
+    /// parabolas.
+    Methods,
+    /// Complete's, then this many rounds of: plan with the current fit (the `Calibrated` method)
+    /// in the training environments, add its runs to the log, and fit again.
+    Refit(usize),
+}
+
+impl TrainingViews {
+    pub fn describe(self) -> String {
+        match self {
+            TrainingViews::Complete => "Complete".into(),
+            TrainingViews::Methods => "Basic, Occlusions, Light, PreviousPoses, Complete".into(),
+            TrainingViews::Refit(n) => format!("Complete, then {n} round(s) of Calibrated with the current fit, refitted on all"),
+        }
     }
 }
