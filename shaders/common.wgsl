@@ -98,6 +98,10 @@ struct Params {
     mask_offset: u32,
     block_counts: vec3<u32>,
     psi_power: f32,
+    min_range: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

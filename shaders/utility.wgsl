@@ -39,10 +39,11 @@ fn candidate_view(cand: Candidate, c: u32) -> View {
     return View(cand.position, cand.position_lo, forward, left, cross(forward, left), cand.index);
 }
 
-// The visibility rule of src/sensor.rs; `delta` = target - viewpoint, `r` = |delta|. Branch-free: lavapipe
-// runs every branch anyway, and early returns cost it extra masks.
+// The visibility rule of src/model/sensor.rs (between the minimum range and the range, in the field of
+// view); `delta` = target - viewpoint, `r` = |delta|. Branch-free: lavapipe runs every branch anyway,
+// and early returns cost it extra masks.
 fn target_visible(view: View, delta: vec3<f32>, r: f32) -> bool {
-    let in_range = r > 1e-9 && r <= params.range;
+    let in_range = r > 1e-9 && r >= params.min_range && r <= params.range;
     let xf = dot(delta, view.forward);
     // 2D: |wrap(atan2(dy, dx) - yaw)| <= fov/2  <=>  cos(angle) >= cos(fov/2)
     let in_fov_2d = xf >= r * params.cos_half_fov;

@@ -78,8 +78,9 @@ impl Plan {
     }
 }
 
-/// Whether a candidate position is allowed: inside the bounds, not strictly inside an occluder
-/// or a target (at its estimated position), and with a map in a free cell: a camera cannot stand
+/// Whether a candidate position is allowed: inside the bounds, not strictly inside an occluder,
+/// no closer to a target's estimated position than its radius or the sensor's `min_range` (a view
+/// that close could not measure the target), and with a map in a free cell: a camera cannot stand
 /// inside an object.
 pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {
     is_feasible_with(scene, p, 0.0)
@@ -88,9 +89,10 @@ pub fn is_feasible(scene: &Scene, p: &Vec3) -> bool {
 /// [`is_feasible`], with every map cell within `clearance` of `p` free too.
 pub fn is_feasible_with(scene: &Scene, p: &Vec3, clearance: f64) -> bool {
     let outside = |centre: &Vec3, radius: f64| (p - centre).norm_squared() >= radius * radius;
+    let stand_off = |t: &crate::scene::Target| t.radius.max(scene.sensor.min_range);
     scene.bounds.contains(p, scene.dims)
         && scene.occluders.iter().all(|o| outside(&o.position, o.radius))
-        && scene.targets.iter().all(|t| outside(&t.position, t.radius))
+        && scene.targets.iter().all(|t| outside(&t.position, stand_off(t)))
         && scene.map.as_ref().is_none_or(|m| m.is_free_within(p, clearance))
 }
 
@@ -119,7 +121,7 @@ fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> V
 }
 
 /// `n` candidates drawn uniformly in the disc (2D) or ball (3D) of radius `budget` around `pose`,
-/// inside `scene.bounds` and not inside an occluder or a target ([`is_feasible`]; rejected draws are redrawn), with view
+/// inside `scene.bounds`, not inside an occluder nor within the minimum range of a target ([`is_feasible`]; rejected draws are redrawn), with view
 /// directions uniform (2D: heading in `[0, 2π)`; 3D: uniform on the sphere). Deterministic for a
 /// seed (and independent of the thread count); parallel, so `n` in the millions is fine.
 ///
@@ -186,7 +188,7 @@ fn check_budget(budget: f64) -> Result<()> {
 fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
     if drawn < n {
         return Err(PermapError::InvalidRequest(format!(
-            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders and in the map's free cells (with the clearance) is empty or too small",
+            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders, beyond sensor.min_range of the targets and in the map's free cells (with the clearance) is empty or too small",
             pose.position.iter().take(scene.dims).collect::<Vec<_>>()
         )));
     }

@@ -158,6 +158,42 @@ fn map_of_the_utility_with_and_without_a_heading() {
     assert!(!bad.exists());
 }
 
+/// `map --utility` with the scene's `sensor.min_range`: the cells closer than it to the one target
+/// gain nothing, the cells between it and the range do (the best of 16 headings sees the target
+/// from each), and with `min_range` 0 the near cells gain too; a bad value is refused by name and
+/// writes nothing.
+#[test]
+fn map_of_the_utility_keeps_the_minimum_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, min_range: f64| {
+        let path = dir.path().join(name);
+        let text = format!(
+            r#"{{"dims": 2, "bounds": {{"min": [-3.0, -3.0], "max": [3.0, 3.0]}}, "targets": [{{"position": [0.0, 0.0]}}],
+               "sensor": {{"min_range": {min_range}}}}}"#
+        );
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let grid_of = |scene_path: &std::path::Path| {
+        let (png, npy) = (dir.path().join("u.png"), dir.path().join("u.npy"));
+        let args = ["map", "--scene", s(scene_path), "--out", s(&png), "--utility", "--values", s(&npy)];
+        ok(&[&args[..], &["--resolution", "40", "--headings", "16", "--backend", "cpu"]].concat());
+        let grid = Grid::for_scene(&Scene::load(scene_path).unwrap(), 40).unwrap();
+        let (_, u) = read_npy(&npy);
+        (0..u.len()).map(|i| (grid.cell_centre(i).xy().norm(), u[i])).collect::<Vec<(f64, f64)>>()
+    };
+    let with = grid_of(&write("with.json", 1.5));
+    let inside: Vec<f64> = with.iter().filter(|(r, _)| *r < 1.45).map(|&(_, u)| u).collect();
+    let between: Vec<f64> = with.iter().filter(|(r, _)| *r > 1.55 && *r < 2.9).map(|&(_, u)| u).collect();
+    assert!(inside.len() > 20 && inside.iter().all(|&u| u == 0.0), "a cell inside the minimum range gains");
+    assert!(between.len() > 20 && between.iter().all(|&u| u > 0.0), "a cell between the ranges gains nothing");
+    let without = grid_of(&write("without.json", 0.0));
+    assert!(without.iter().filter(|(r, _)| *r < 1.45 && *r > 0.01).all(|&(_, u)| u > 0.0), "min_range 0: near cells gain");
+    let out = dir.path().join("bad.png");
+    fails(&["map", "--scene", s(&write("bad.json", -1.0)), "--out", s(&out), "--utility"], &["bad.json", "sensor.min_range"]);
+    assert!(!out.exists());
+}
+
 #[test]
 fn eval_writes_psi_for_every_candidate_and_target() {
     let dir = tempfile::tempdir().unwrap();

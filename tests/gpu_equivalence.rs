@@ -168,3 +168,68 @@ fn psi_power_two_on_both_paths() {
     }
     assert!(failing >= 8, "only {failing} of 16 scenes have a factor above 1");
 }
+
+/// `sensor.min_range` on both fast paths: on 16 of `verify`'s scenes with the minimum range set to
+/// 0.4 of the range (so that many of the candidates drawn near a target have it inside),
+/// the utilities and the best view of both tasks agree with the reference, and ln Ψ is the same as
+/// without a minimum range (MODEL.md: it decides visibility, not Ψ). A path that ignored it fails:
+/// its utilities with `min_range` 0 against the reference's with it.
+#[test]
+fn min_range_on_both_paths() {
+    let mut cpu = common::gpu::cpu_evaluator();
+    let mut gpu = common::gpu::shared_gpu("min_range_on_both_paths");
+    let scenes: Vec<_> = (0..16)
+        .map(|i| {
+            let (mut scene, _, _, cands) = verify::workload(51, i);
+            scene.sensor.min_range = 0.4 * scene.sensor.range;
+            scene.validate("<min_range scene>").unwrap();
+            (scene, cands)
+        })
+        .collect();
+    // Pairs a minimum range hides: visible without it, not with it.
+    let mut hidden = 0;
+    for (scene, cands) in &scenes {
+        let mut without = scene.clone();
+        without.sensor.min_range = 0.0;
+        for c in cands {
+            for t in &scene.targets {
+                hidden += (permap::model::sensor::is_visible(&without, c, &t.position)
+                    && !permap::model::sensor::is_visible(scene, c, &t.position)) as usize;
+            }
+        }
+        assert_eq!(
+            reference::log_psi_candidates(scene, cands),
+            reference::log_psi_candidates(&without, cands),
+            "Ψ does not depend on it"
+        );
+    }
+    println!("{hidden} (candidate, target) pairs inside the minimum range");
+    assert!(hidden > 400, "only {hidden} (candidate, target) pairs inside the minimum range");
+    let mut evs: Vec<&mut permap::Evaluator> = vec![&mut cpu];
+    if let Some(g) = gpu.as_mut() {
+        evs.push(&mut *g);
+    }
+    for ev in evs {
+        let mut total = verify::Comparison::default();
+        for (scene, cands) in &scenes {
+            total.merge(verify::check_candidates(ev, scene, cands).unwrap());
+            for task in verify::tasks_of(scene) {
+                let reference = gain::utilities(scene, cands, task);
+                total.merge(verify::check_utilities(ev, scene, cands, task, None).unwrap());
+                total.merge(verify::check_best(ev, scene, cands, task, &reference).unwrap());
+            }
+        }
+        assert!(total.passed(), "{} with min_range: {}", ev.describe(), total.summary());
+        // The comparison sees the minimum range: the path's utilities without one fail.
+        let mut failing = 0;
+        for (scene, cands) in &scenes {
+            let mut without = scene.clone();
+            without.sensor.min_range = 0.0;
+            let got = ev.utilities(&without, cands, Task::Metric).unwrap();
+            let reference = gain::utilities(scene, cands, Task::Metric);
+            let none = vec![false; got.len()];
+            failing += !verify::compare("U", &reference, &got, &none, false).passed() as usize;
+        }
+        assert!(failing >= 14, "{}: only {failing} of 16 scenes tell min_range 0 from 0.4 of the range", ev.describe());
+    }
+}

@@ -86,7 +86,8 @@ fn shared_structs_match_naga_reflection() {
             block_first,
             mask_offset,
             block_counts,
-            psi_power
+            psi_power,
+            min_range
         }),
     ];
     let mut failures = Vec::new();

@@ -124,6 +124,41 @@ fn an_empty_feasible_region_gives_fewer_candidates_and_the_checked_form_an_error
     assert_eq!(planner::sample_candidates_checked(&s, &pose, 3.0, 100, 0).unwrap().len(), 100);
 }
 
+/// The sensor's minimum range: no sampled candidate, and so no plan, comes closer to a target's
+/// estimate than it; without one the planner drives onto the target (the bearing information grows
+/// as 1/r²); a view inside it gains nothing from that target.
+#[test]
+fn plans_keep_the_minimum_range_from_every_target() {
+    for dims in [2, 3] {
+        let (zeros, second) = (vec![0.0; dims], [vec![3.0], vec![0.0; dims - 1]].concat());
+        let s = scene(json!({"dims": dims, "bounds": {"min": vec![-5.0; dims], "max": vec![5.0; dims]},
+            "targets": [{"position": zeros, "radius": 0.1}, {"position": second}]}));
+        assert_eq!(s.sensor.min_range, 1.0, "the default");
+        let pose = Viewpoint { position: Vec3::new(0.4, 0.0, 0.0), yaw: 0.0, pitch: 0.0 };
+        let near = |v: &Viewpoint| s.targets.iter().map(|t| (t.position - v.position).norm()).fold(f64::INFINITY, f64::min);
+        let cands = planner::sample_candidates(&s, &pose, 2.0, 5000, 3);
+        assert_eq!(cands.len(), 5000);
+        assert!(cands.iter().all(|c| near(c) >= 1.0), "{dims}D: a candidate within the minimum range");
+        let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
+        let options = PlanOptions { samples: 2000, budget: 2.0, seed: 5, ..PlanOptions::default() };
+        let plan = planner::plan_from_pose(&mut ev, &s, &pose, &options, Task::Metric).unwrap();
+        assert!(near(&plan.view) >= 1.0 && plan.utility > 0.0, "{dims}D: chose {:?}", plan.view.position);
+        let mut without = s.clone();
+        without.sensor.min_range = 0.0;
+        let closest = planner::plan_from_pose(&mut ev, &without, &pose, &options, Task::Metric).unwrap();
+        assert!(near(&closest.view) < 1.0, "{dims}D: without a minimum range the plan goes near a target");
+        // From a view inside the minimum range of target 0 (facing it), its gain is 0, and without
+        // the minimum range it is not.
+        let inside = Viewpoint { position: Vec3::new(0.5, 0.0, 0.0), yaw: std::f64::consts::PI, pitch: 0.0 };
+        assert_eq!(gain::target_gains(&s, &inside, Task::Metric)[0], 0.0);
+        assert!(gain::target_gains(&without, &inside, Task::Metric)[0] > 0.0);
+    }
+    // A pose with every draw inside the minimum range: the checked form says so.
+    let s = scene(json!({"dims": 2, "targets": [{"position": [0.0, 0.0]}], "sensor": {"min_range": 3.0}}));
+    let err = planner::sample_candidates_checked(&s, &Viewpoint::planar(0.2, 0.0, 0.0), 1.0, 10, 0).unwrap_err();
+    assert!(err.to_string().contains("sensor.min_range"), "{err}");
+}
+
 #[test]
 fn plan_options_default_to_the_paper() {
     let o = PlanOptions::default();

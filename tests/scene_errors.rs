@@ -100,6 +100,28 @@ fn cases() -> Vec<Case> {
         case("negative redundancy sigma", r#""sigma": 0.1"#, r#""sigma": -0.1"#, "factors.redundancy.sigma", "> 0"),
         case("negative sensor sigma", r#""sigma_range": 0.3"#, r#""sigma_range": -0.3"#, "sensor.sigma_range", "> 0"),
         case("zero bearing sigma", r#""sigma_bearing": 0.1"#, r#""sigma_bearing": 0.0"#, "sensor.sigma_bearing", "> 0"),
+        case("negative minimum range", r#""range": 5.0,"#, r#""range": 5.0, "min_range": -0.5,"#, "sensor.min_range", "negative"),
+        case(
+            "infinite minimum range",
+            r#""range": 5.0,"#,
+            r#""range": 5.0, "min_range": 1e999,"#,
+            "sensor.min_range",
+            "out of range",
+        ),
+        case(
+            "minimum range above the range",
+            r#""range": 5.0,"#,
+            r#""range": 5.0, "min_range": 6.0,"#,
+            "sensor.min_range",
+            "above sensor.range 5 m",
+        ),
+        case(
+            "default minimum range above a short range",
+            r#""range": 5.0,"#,
+            r#""range": 0.5,"#,
+            "sensor.min_range",
+            "(the default)",
+        ),
         case(
             "negative delta",
             r#""delta": 3.0, "width": null"#,
@@ -391,4 +413,28 @@ fn a_failing_run_leaves_an_existing_output_untouched() {
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "previous\n");
     let leftovers: Vec<PathBuf> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(leftovers.len(), 3, "{leftovers:?}");
+}
+
+/// `sensor.min_range` of a scene built in code goes through the same checks as one read from JSON:
+/// not finite, negative and above the range are errors naming the field; 0 and the range itself are
+/// allowed, and the value is written back by `to_json`.
+#[test]
+fn a_minimum_range_built_in_code_is_checked_and_round_trips() {
+    let good = Scene::from_json_str(GOOD, "good.json").unwrap();
+    assert_eq!(good.sensor.min_range, 1.0, "the default");
+    for (value, says) in
+        [(f64::NAN, "not a finite number"), (f64::INFINITY, "not a finite number"), (-1e-9, "negative"), (5.001, "above")]
+    {
+        let mut scene = good.clone();
+        scene.sensor.min_range = value;
+        let e = scene.validate("code").expect_err(&format!("min_range {value} accepted")).to_string();
+        assert!(e.starts_with("code: sensor.min_range") && e.contains(says) && !e.contains('\n'), "{value}: {e}");
+    }
+    for value in [0.0, 2.5, 5.0] {
+        let mut scene = good.clone();
+        scene.sensor.min_range = value;
+        scene.validate("code").unwrap();
+        let back = Scene::from_json_str(&scene.to_json(), "back.json").unwrap();
+        assert_eq!(back.sensor.min_range, value);
+    }
 }

@@ -259,3 +259,30 @@ fn methods_share_environments_and_priors() {
         }
     }
 }
+
+/// The simulated sensor takes no measurement of a target closer than its minimum range (metric and
+/// semantic), and does at the minimum range and beyond; with the minimum range 0 it measures at
+/// 0.5 m too.
+#[test]
+fn no_measurement_inside_the_minimum_range() {
+    let w = world_with(vec![]);
+    let m = TruthModel::default();
+    let s = SensorConfig::default();
+    assert_eq!(s.min_range, 1.0);
+    let at = |d: f64| Viewpoint::planar(5.0 - d, 5.0, 0.0);
+    let measured = |s: &SensorConfig, d: f64| {
+        (0..50).any(|seed| {
+            let metric = m.measure_metric(&w, s, &at(d), 0, &mut ChaCha8Rng::seed_from_u64(seed));
+            let semantic = m.measure_semantic(&w, s, &at(d), 0, &mut ChaCha8Rng::seed_from_u64(seed));
+            assert_eq!(metric.conditions().is_some(), semantic.conditions().is_some(), "both tasks see the same");
+            metric.conditions().is_some()
+        })
+    };
+    for d in [0.3, 0.5, 0.99] {
+        assert!(!measured(&s, d), "measured at {d} m, inside the 1 m minimum range");
+        assert!(measured(&SensorConfig { min_range: 0.0, ..s }, d), "not measured at {d} m without a minimum range");
+    }
+    for d in [1.0, 1.5, 4.0] {
+        assert!(measured(&s, d), "not measured at {d} m");
+    }
+}

@@ -85,6 +85,7 @@ class SceneFactors(_SceneFactors, total=False):
 
 class SceneSensor(TypedDict):
     range: float
+    min_range: float
     fov_deg: float
     vfov_deg: float
     sigma_range: float
@@ -208,6 +209,7 @@ class TruthSettings(TypedDict):
 
 class ExperimentSensor(TypedDict):
     range: float
+    min_range: float
     fov_deg: float
     sigma_range: float
     sigma_bearing: float
@@ -264,7 +266,6 @@ class _ExperimentConfig(TypedDict):
     methods: List[str]
     candidates: int
     budget: float
-    standoff: float
     prior_sigma: float
     world: WorldSettings
     truth: TruthSettings

@@ -166,6 +166,22 @@ def test_scene_errors_name_the_field_as_the_cli_does(tmp_path, permap_bin):
         permap.Scene.load(tmp_path / "nowhere.json")
 
 
+def test_min_range_is_read_checked_and_written_back():
+    plain = {"dims": 2, "targets": [{"position": [0.0, 0.0]}]}
+    assert permap.Scene.from_dict(plain).to_dict()["sensor"]["min_range"] == 1.0
+    s = permap.Scene.from_dict({**plain, "sensor": {"min_range": 2.0}})
+    assert s.to_dict()["sensor"]["min_range"] == 2.0
+    # No drawn candidate, and so no plan, comes within the minimum range of the target.
+    views = permap.sample_candidates(s, [0.5, 0.0, 0.0], 500, radius=3.0)
+    assert np.all(np.hypot(views[:, 0], views[:, 1]) >= 2.0)
+    best = permap.plan(s, [0.5, 0.0, 0.0], samples=500, radius=3.0, backend="cpu")
+    assert np.hypot(*best["best"]["position"]) >= 2.0
+    with pytest.raises(permap.SceneError, match=r"^<dict>: sensor\.min_range: -1 is negative"):
+        permap.Scene.from_dict({**plain, "sensor": {"min_range": -1.0}})
+    with pytest.raises(permap.SceneError, match=r"^<dict>: sensor\.min_range: 6 m is above sensor\.range 5 m"):
+        permap.Scene.from_dict({**plain, "sensor": {"min_range": 6.0}})
+
+
 def test_scene_round_trips_through_dict_json_and_pickle(ev, cands):
     s = permap.Scene.load(scene_path("multi.json"))
     for back in (permap.Scene.from_dict(s.to_dict()), permap.Scene.from_json(s.to_json()), pickle.loads(pickle.dumps(s))):

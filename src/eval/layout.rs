@@ -239,8 +239,11 @@ pub struct Params {
     pub block_counts: [u32; 3],
     /// The scene's `psi_power` `p`: every target's ln Ψ is multiplied by it (ln Ψ^p, MODEL.md).
     pub psi_power: f32,
+    /// The sensor's minimum range: a target closer than it is not visible (MODEL.md).
+    pub min_range: f32,
+    pub _pad: [u32; 3],
 }
-const _: () = assert!(size_of::<Params>() == 208);
+const _: () = assert!(size_of::<Params>() == 224);
 
 /// The visibility factor's map (MAPS.md). WGSL twin: `MapParams` in visibility.wgsl. Positions in
 /// the kernels are in cells relative to the map's min corner (for a map in blocks, its block

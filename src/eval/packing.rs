@@ -277,6 +277,7 @@ impl PackedScene {
             redundancy_cutoff: redundancy_cutoff(f.redundancy.delta, poses.len()),
             n_classes: n_classes as u32,
             range: s.range as f32,
+            min_range: s.min_range as f32,
             cos_half_fov: if half_fov >= std::f64::consts::PI { -2.0 } else { half_fov.cos() as f32 },
             tan_half_hfov: tan_or_inf(half_fov),
             tan_half_vfov: tan_or_inf(half_vfov),

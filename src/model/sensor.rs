@@ -1,7 +1,8 @@
 //! The planner's sensor model (`f64`): which targets a viewpoint sees, how close that decision is
 //! to flipping, and the detector confidences the semantic task predicts.
 //!
-//! Visibility (MODEL.md: within range and inside the field of view), exactly: `r = |t − q|` with `1e-9 < r ≤ range`; in 2D
+//! Visibility (MODEL.md: between the minimum range and the range, and inside the field of view),
+//! exactly: `r = |t − q|` with `1e-9 < r`, `min_range ≤ r ≤ range`; in 2D
 //! `|wrap(atan2(δy, δx) − yaw)| ≤ fov/2`; in 3D, in the camera frame `f = direction(yaw, pitch)`,
 //! `l = (−sin yaw, cos yaw, 0)`, `u = f × l`, the target is visible iff `δ·f > 0`,
 //! `|atan2(δ·l, δ·f)| ≤ hfov/2` and `|atan2(δ·u, δ·f)| ≤ vfov/2`.
@@ -9,7 +10,8 @@
 use crate::geometry::wrap_angle;
 use crate::scene::{Scene, SensorConfig, Vec3, Viewpoint};
 
-/// Distance under which a target counts as being at the sensor (not visible).
+/// Distance under which a target counts as being at the sensor (not visible, whatever the
+/// sensor's `min_range`).
 pub const MIN_RANGE: f64 = 1e-9;
 
 /// The camera frame of a 3D viewpoint: forward `f`, left `l` and up `u = f × l`.
@@ -29,8 +31,8 @@ fn margins(scene: &Scene, view: &Viewpoint, target: &Vec3) -> (bool, f64) {
     let delta = target - view.position;
     let delta = if scene.dims == 2 { Vec3::new(delta.x, delta.y, 0.0) } else { delta };
     let r = delta.norm();
-    let mut visible = r > MIN_RANGE && r <= s.range;
-    let mut margin = ((s.range - r) / s.range).min((r - MIN_RANGE) / s.range);
+    let mut visible = r > MIN_RANGE && r >= s.min_range && r <= s.range;
+    let mut margin = ((s.range - r) / s.range).min((r - MIN_RANGE.max(s.min_range)) / s.range);
     let half_h = 0.5 * s.fov_deg.to_radians();
     if scene.dims == 2 {
         let bearing = wrap_angle(delta.y.atan2(delta.x) - view.yaw);
@@ -57,7 +59,7 @@ pub fn is_visible(scene: &Scene, view: &Viewpoint, target: &Vec3) -> bool {
 }
 
 /// The relative distance of `target` to the visibility boundary (0 on it): the smallest of
-/// `(range − r)/range`, `(fov/2 − |angle|)/(fov/2)` for each field-of-view angle and, in 3D,
+/// `(range − r)/range`, `(r − min_range)/range`, `(fov/2 − |angle|)/(fov/2)` for each field-of-view angle and, in 3D,
 /// `δ·f / r`. Positive inside, negative outside; a point whose `|margin|` is tiny may be judged
 /// differently by an `f32` path, so equivalence tests exclude it.
 pub fn visibility_margin(scene: &Scene, view: &Viewpoint, target: &Vec3) -> f64 {
@@ -84,13 +86,37 @@ mod tests {
     use super::*;
     use crate::scene::Scene;
 
+    /// A scene with the default sensor but no minimum range (the field-of-view tests use unit
+    /// distances); `min_range_*` set one.
     fn scene(dims: usize) -> Scene {
         let text = if dims == 2 {
-            r#"{"dims": 2, "targets": [{"position": [0.0, 0.0]}]}"#
+            r#"{"dims": 2, "targets": [{"position": [0.0, 0.0]}], "sensor": {"min_range": 0.0}}"#
         } else {
-            r#"{"dims": 3, "targets": [{"position": [0.0, 0.0, 0.0]}]}"#
+            r#"{"dims": 3, "targets": [{"position": [0.0, 0.0, 0.0]}], "sensor": {"min_range": 0.0}}"#
         };
         Scene::from_json_str(text, "<test>").unwrap()
+    }
+
+    #[test]
+    fn min_range_hides_near_targets_in_2d_and_3d() {
+        for dims in [2, 3] {
+            let mut s = scene(dims);
+            s.sensor.min_range = 1.5;
+            let v = Viewpoint { position: Vec3::zeros(), yaw: 0.0, pitch: 0.0 };
+            assert!(!is_visible(&s, &v, &Vec3::new(1.49, 0.0, 0.0)), "{dims}D: inside the minimum range");
+            assert!(is_visible(&s, &v, &Vec3::new(1.5, 0.0, 0.0)), "{dims}D: on it (closer than it is hidden)");
+            assert!(is_visible(&s, &v, &Vec3::new(1.51, 0.0, 0.0)));
+            assert!(visibility_margin(&s, &v, &Vec3::new(1.5, 0.0, 0.0)).abs() < 1e-12, "the margin vanishes on it");
+            assert!(visibility_margin(&s, &v, &Vec3::new(1.0, 0.0, 0.0)) < 0.0);
+            // With none, only the sensor's own position is hidden.
+            s.sensor.min_range = 0.0;
+            assert!(is_visible(&s, &v, &Vec3::new(1e-6, 0.0, 0.0)));
+        }
+        // The default is 1 m.
+        let s = Scene::from_json_str(r#"{"dims": 2, "targets": [{"position": [0.0, 0.0]}]}"#, "<t>").unwrap();
+        assert_eq!(s.sensor.min_range, 1.0);
+        let v = Viewpoint::planar(0.0, 0.0, 0.0);
+        assert!(!is_visible(&s, &v, &Vec3::new(0.9, 0.0, 0.0)) && is_visible(&s, &v, &Vec3::new(1.1, 0.0, 0.0)));
     }
 
     #[test]

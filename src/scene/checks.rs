@@ -215,6 +215,14 @@ impl Scene {
         }
         let s = &self.sensor;
         ck.positive("sensor.range", s.range)?;
+        let min_range = ck.non_negative("sensor.min_range", s.min_range)?;
+        if min_range > s.range {
+            let default = if min_range == DEFAULT_MIN_RANGE { " (the default)" } else { "" };
+            return Err(ck.err(
+                "sensor.min_range",
+                format!("{min_range} m{default} is above sensor.range {} m; expected at most the range", s.range),
+            ));
+        }
         for (name, v) in [("sensor.fov_deg", s.fov_deg), ("sensor.vfov_deg", s.vfov_deg)] {
             let v = ck.positive(name, v)?;
             if v > 360.0 {

@@ -156,6 +156,7 @@ struct RawRedundancy {
 #[serde(deny_unknown_fields)]
 struct RawSensor {
     range: Option<f64>,
+    min_range: Option<f64>,
     fov_deg: Option<f64>,
     vfov_deg: Option<f64>,
     sigma_range: Option<f64>,
@@ -306,6 +307,7 @@ impl Scene {
         let s = &raw.sensor;
         let sensor = SensorConfig {
             range: s.range.unwrap_or(ds.range),
+            min_range: s.min_range.unwrap_or(ds.min_range),
             fov_deg: s.fov_deg.unwrap_or(ds.fov_deg),
             vfov_deg: s.vfov_deg.unwrap_or(ds.vfov_deg),
             sigma_range: s.sigma_range.unwrap_or(ds.sigma_range),
@@ -393,6 +395,7 @@ impl Scene {
             },
             sensor: RawSensor {
                 range: Some(self.sensor.range),
+                min_range: Some(self.sensor.min_range),
                 fov_deg: Some(self.sensor.fov_deg),
                 vfov_deg: Some(self.sensor.vfov_deg),
                 sigma_range: Some(self.sensor.sigma_range),

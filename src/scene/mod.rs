@@ -179,6 +179,10 @@ impl FactorConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SensorConfig {
     pub range: f64,
+    /// The minimum range (m): a target closer than this to the viewpoint is not measured and gives
+    /// no gain (MODEL.md); the planner does not choose a view that close to a target. At most
+    /// `range`.
+    pub min_range: f64,
     pub fov_deg: f64,
     pub vfov_deg: f64,
     pub sigma_range: f64,
@@ -189,10 +193,14 @@ pub struct SensorConfig {
     pub confidence_far: f64,
 }
 
+/// The default minimum range (m): about what real detectors and the authors' simulator have.
+pub const DEFAULT_MIN_RANGE: f64 = 1.0;
+
 impl Default for SensorConfig {
     fn default() -> Self {
         SensorConfig {
             range: 5.0,
+            min_range: DEFAULT_MIN_RANGE,
             fov_deg: 69.0,
             vfov_deg: 42.0,
             sigma_range: 0.3,

@@ -268,12 +268,6 @@ pub struct ExperimentConfig {
     pub candidates: usize,
     /// Travel budget per step, metres (paper: 2).
     pub budget: f64,
-    /// Stand-off: a candidate closer than this to some target's estimate is not a viewpoint the
-    /// robot may take (metres; the authors' simulator uses a 1 m minimum sensing range, the paper
-    /// is silent). Without it the planner drives onto the targets, where the bearing information
-    /// `1/(r² σ_b²)` explodes and the range-bearing EKF is inconsistent even with an exact noise
-    /// model (measured: average NEES 83 after 50 steps with γ ≡ 1 and no stand-off).
-    pub standoff: f64,
     /// The kind of environment: the paper's circles (default) or floor plans.
     pub world_kind: WorldKind,
     /// The environment generator's parameters (for floor plans: the side, targets, lights and
@@ -282,7 +276,13 @@ pub struct ExperimentConfig {
     /// The floor-plan generator's parameters (`world_kind = Maps` only).
     pub floorplan: FloorPlanConfig,
     pub truth: TruthModel,
-    /// The planner's sensor model (range 5 m, 69° field of view, σ_d = 0.3, σ_b = 0.1).
+    /// The planner's sensor model (range 5 m, 69° field of view, σ_d = 0.3, σ_b = 0.1), and the
+    /// simulated sensor's range, field of view and minimum range (`min_range`, 1 m: a target closer
+    /// than it is not measured, and the planner takes no view that close to a target's estimate;
+    /// the authors' simulator has the same 1 m, the paper is silent). Without a minimum range the
+    /// planner drives onto the targets, where the bearing information `1/(r² σ_b²)` explodes and
+    /// the range-bearing EKF is inconsistent even with an exact noise model (measured: average NEES
+    /// 83 after 50 steps with γ ≡ 1 and none).
     pub sensor: SensorConfig,
     /// Standard deviation of the metric prior, per axis, metres: the prior mean is drawn from
     /// `N(truth, σ₀² I)` and the prior covariance is `σ₀² I` (a consistent prior).
@@ -312,7 +312,6 @@ impl Default for ExperimentConfig {
             methods: Method::ALL.to_vec(),
             candidates: 100,
             budget: 2.0,
-            standoff: 1.0,
             world_kind: WorldKind::default(),
             world: WorldConfig::default(),
             floorplan: FloorPlanConfig::default(),
@@ -353,12 +352,11 @@ impl ExperimentConfig {
             "methods": self.methods.iter().map(|m| m.name()).collect::<Vec<_>>(),
             "candidates": self.candidates,
             "budget": self.budget,
-            "standoff": self.standoff,
             "prior_sigma": self.prior_sigma,
             "world": self.world,
             "truth": self.truth,
             "sensor": {
-                "range": s.range, "fov_deg": s.fov_deg, "sigma_range": s.sigma_range, "sigma_bearing": s.sigma_bearing,
+                "range": s.range, "min_range": s.min_range, "fov_deg": s.fov_deg, "sigma_range": s.sigma_range, "sigma_bearing": s.sigma_bearing,
                 "confidence_near": s.confidence_near, "confidence_far": s.confidence_far,
             },
             "factors": { "delta_o": 3.0, "delta_l": 2.0, "w_l": 3.0, "delta_p": 3.0, "sigma_p": 0.1, "occlusion_width": "2*(r_target + r_occluder)" },

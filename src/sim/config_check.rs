@@ -19,8 +19,9 @@ impl ExperimentConfig {
         if !(self.budget.is_finite() && self.budget > 0.0) {
             return bad(format!("the budget {} is not a positive distance", self.budget));
         }
-        if !(self.standoff.is_finite() && self.standoff >= 0.0) {
-            return bad(format!("the stand-off {} is not a distance >= 0", self.standoff));
+        let s = &self.sensor;
+        if !(s.min_range.is_finite() && s.min_range >= 0.0 && s.min_range <= s.range) {
+            return bad(format!("sensor.min_range {} is not a distance between 0 and sensor.range {}", s.min_range, s.range));
         }
         if !(self.prior_sigma.is_finite() && self.prior_sigma > 0.0) {
             return bad(format!("the prior sigma {} is not positive", self.prior_sigma));

@@ -367,9 +367,9 @@ fn log_entry(
     }
 }
 
-/// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off
-/// from every target estimate and, in a floor plan, reachable in a straight line ([`World::can_move`]):
-/// drawn in rounds of 4× the count, the first feasible ones kept.
+/// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]: beyond the sensor's
+/// `min_range` of every target estimate among its rules) and, in a floor plan, reachable in a
+/// straight line ([`World::can_move`]): drawn in rounds of 4× the count, the first feasible ones kept.
 fn candidates(
     config: &ExperimentConfig,
     world: &World,
@@ -378,22 +378,11 @@ fn candidates(
     env: usize,
     step: usize,
 ) -> Vec<Viewpoint> {
-    let far_enough = |c: &Viewpoint| {
-        scene.targets.iter().all(|t| {
-            let d = t.position - c.position;
-            d.x * d.x + d.y * d.y >= config.standoff * config.standoff
-        })
-    };
     let mut out = Vec::with_capacity(config.candidates);
     for round in 0..8u64 {
         let seed = mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round]);
         let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
-        out.extend(
-            drawn
-                .into_iter()
-                .filter(|c| far_enough(c) && world.can_move(&pose.position, &c.position))
-                .take(config.candidates - out.len()),
-        );
+        out.extend(drawn.into_iter().filter(|c| world.can_move(&pose.position, &c.position)).take(config.candidates - out.len()));
         if out.len() == config.candidates {
             break;
         }

@@ -169,11 +169,15 @@ pub fn wrap_angle(a: f64) -> f64 {
     x
 }
 
-/// Whether the target centre is within the sensor's range and horizontal field of view (2D).
+/// Whether the target centre is between the sensor's minimum range and its range, and inside its
+/// horizontal field of view (2D): a target closer than the minimum range is not measured.
 pub fn in_view(sensor: &SensorConfig, view: &Viewpoint, target: &Vec3) -> bool {
     let d = target - view.position;
     let r = d.norm();
-    r > 1e-9 && r <= sensor.range && wrap_angle(d.y.atan2(d.x) - view.yaw).abs() <= sensor.fov_deg.to_radians() / 2.0
+    r > 1e-9
+        && r >= sensor.min_range
+        && r <= sensor.range
+        && wrap_angle(d.y.atan2(d.x) - view.yaw).abs() <= sensor.fov_deg.to_radians() / 2.0
 }
 
 /// The hidden fraction of target `k` seen from `q`, per occluder (`(j, h_j)` with `h_j > 0`), and

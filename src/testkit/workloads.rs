@@ -198,6 +198,9 @@ pub fn random_scene(seed: u64, dims: usize, ablation_index: usize, profile: Prof
     };
     let sensor = SensorConfig {
         range: rng.random_range(2.0..12.0),
+        // The default minimum range (no draw, so the scenes' other draws stay as they were): the
+        // candidates near a target fall inside it too.
+        min_range: SensorConfig::default().min_range,
         fov_deg: rng.random_range(40.0..360.0),
         vfov_deg: rng.random_range(30.0..150.0),
         sigma_range: rng.random_range(0.05..0.5),

@@ -63,7 +63,7 @@ fn target_visible(params: &Params, view: &View, t: &Target, visible: &mut [bool;
         let dy = t.position[1] - view.q.y[l];
         let dz = t.position[2] - view.q.z[l];
         let rr = (dx * dx + dy * dy + dz * dz).sqrt();
-        let in_range = rr > 1e-9 && rr <= params.range;
+        let in_range = rr > 1e-9 && rr >= params.min_range && rr <= params.range;
         let xf = dx * view.forward.x[l] + dy * view.forward.y[l] + dz * view.forward.z[l];
         let v = if params.dims == 2 {
             xf >= rr * params.cos_half_fov
