@@ -42,11 +42,13 @@ fn random_spd(dims: usize, entries: &[f64; 9], extra: f64) -> Matrix3<f64> {
     p
 }
 
+/// One target and no minimum range: the closed forms are checked down to 1 cm from the target.
 fn one_target_scene(dims: usize) -> Scene {
+    let sensor = json!({"min_range": 0.0});
     if dims == 2 {
-        scene(json!({"dims": 2, "targets": [{"position": [0.5, -0.2], "class_probs": [0.5, 0.3, 0.2]}]}))
+        scene(json!({"dims": 2, "targets": [{"position": [0.5, -0.2], "class_probs": [0.5, 0.3, 0.2]}], "sensor": sensor}))
     } else {
-        scene(json!({"dims": 3, "targets": [{"position": [0.5, -0.2, 0.3], "class_probs": [0.5, 0.3, 0.2]}]}))
+        scene(json!({"dims": 3, "targets": [{"position": [0.5, -0.2, 0.3], "class_probs": [0.5, 0.3, 0.2]}], "sensor": sensor}))
     }
 }
 
