@@ -379,7 +379,9 @@ fn the_circle_worlds_are_the_default_and_unchanged() {
     assert_eq!(ExperimentConfig::default().methods, Method::ALL.to_vec());
     assert_eq!(WorldKind::Circles.default_methods(), Method::ALL.to_vec());
     // steps.csv of `permap experiment --envs 2 --steps 3 --seed 11` as the binary wrote it before the
-    // floor plans were added (commit e425e8b).
+    // floor plans were added (commit e425e8b), but for one measurement (metric, Complete, env 1,
+    // step 3) of a target whose true position is closer than the sensor's 1 m minimum range, which
+    // the simulator no longer takes.
     let cfg = ExperimentConfig { envs: 2, steps: 3, seed: 11, plots: false, ..ExperimentConfig::default() };
     let dir = tempfile::tempdir().unwrap();
     run_experiment(&cfg, dir.path(), None).unwrap();
