@@ -12,6 +12,7 @@ use crate::error::{PermapError, Result};
 pub mod candidates;
 pub mod cells;
 mod checks;
+pub mod geodesic;
 pub mod grid;
 mod json;
 pub mod map;
