@@ -85,6 +85,7 @@ class SceneFactors(_SceneFactors, total=False):
 
 class SceneSensor(TypedDict):
     range: float
+    min_range: float
     fov_deg: float
     vfov_deg: float
     sigma_range: float
@@ -210,6 +211,7 @@ class TruthSettings(TypedDict):
 
 class ExperimentSensor(TypedDict):
     range: float
+    min_range: float
     fov_deg: float
     sigma_range: float
     sigma_bearing: float
@@ -266,7 +268,6 @@ class _ExperimentConfig(TypedDict):
     methods: List[str]
     candidates: int
     budget: float
-    standoff: float
     prior_sigma: float
     world: WorldSettings
     truth: TruthSettings
