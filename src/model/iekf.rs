@@ -11,9 +11,20 @@
 //! up to [`MAX_HALVINGS`] times until it does, and when none does the iteration stops at the last
 //! good iterate (the guard: `J` never rises). The iteration stops when a step's length in the
 //! prior's metric, `√(Δᵀ P₀⁻¹ Δ)`, is at most the step tolerance; reaching the iteration cap
-//! before that is a `Numerical` error ("did not converge") and the state is kept. The covariance
-//! is the Joseph form with `K` and `H` at the final iterate:
-//! `P = (I − K H) P₀ (I − K H)ᵀ + K R_Ψ Kᵀ`.
+//! before that is a `Numerical` error ("did not converge") and the state is kept.
+//!
+//! A small step is not enough: the iteration must also have reached a stationary point of `J`,
+//! its gradient `g = P₀⁻¹ (x − x₀) − Hᵀ R_Ψ⁻¹ ν(x)` of length `√(gᵀ P₀ g)` at most
+//! [`STATIONARY_TOLERANCE`] (a Gauss–Newton fixed point is exactly `g = 0`). The range-bearing `J`
+//! has a second kind of limit point: the sensor itself, where `h` is undefined. Along the measured
+//! bearing's ray the bearing residual is 0 and `J` stays finite down to the sensor, so when the prior
+//! lies behind or beside the sensor and the measurement contradicts it, the infimum of `J` is at the
+//! sensor. Gauss–Newton walks there, halving its distance each step, while the bearing's curvature
+//! `1/(ρ² σ_b²)` grows and the steps shrink below any tolerance; the Joseph covariance at such an
+//! iterate has a width of `ρ σ_b` across the ray (a NEES of 1e13 and more). The gradient there is
+//! the prior's pull, far from 0, so this ends in `Numerical` ("no stationary point") and the state
+//! is kept, as any failure does. The covariance is the Joseph form with `K` and `H` at the final
+//! iterate: `P = (I − K H) P₀ (I − K H)ᵀ + K R_Ψ Kᵀ`.
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
@@ -24,6 +35,13 @@ use crate::scene::{Vec3, Viewpoint};
 /// How many times a step that does not lower the objective is halved before the iteration stops
 /// at the last good iterate.
 pub const MAX_HALVINGS: usize = 30;
+
+/// The largest gradient of `J`, in the prior's metric `√(gᵀ P₀ g)`, at which a converged
+/// iteration counts as a stationary point. At a genuine minimum the step tolerance `ε` leaves a
+/// gradient of at most `(1 + λ) ε`, `λ` the largest ratio of the measurement's information to the
+/// prior's (below 10⁴ for any prior wider than a hundredth of the sensor's noise); at the sensor
+/// it is the prior's pull, of order its distance in prior standard deviations.
+pub const STATIONARY_TOLERANCE: f64 = 1e-2;
 
 /// The iteration's limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +63,8 @@ pub struct IterationReport {
     pub objective: f64,
     /// Whether the guard stopped the iteration (no halving of a step lowered `J`).
     pub stalled: bool,
+    /// The length `√(gᵀ P₀ g)` of the objective's gradient at the result.
+    pub gradient: f64,
 }
 
 /// The MAP objective `J(x)` of the module doc; `+∞` where `h` is undefined (the point at the
@@ -107,7 +127,7 @@ pub(crate) fn update_fixed<const D: usize>(
         return Err(undefined());
     }
     let mut j = objective_at_prior;
-    let mut report = IterationReport { iterations: 0, objective_at_prior, objective: j, stalled: false };
+    let mut report = IterationReport { iterations: 0, objective_at_prior, objective: j, stalled: false, gradient: f64::NAN };
     let mut converged = false;
     while report.iterations < limits.max_iterations {
         let (k, h) = linearise(&x)?;
@@ -150,6 +170,18 @@ pub(crate) fn update_fixed<const D: usize>(
     }
     report.objective = j;
     let (k, h) = linearise(&x)?;
+    let nu = innovation(z, &measure(view, &to_vec3(&x), D));
+    let nu = SVector::<f64, D>::from_fn(|i, _| nu[i] / r_diag[i]);
+    let gradient = p0_inv * (x - x0) - h.transpose() * nu;
+    report.gradient = (gradient.transpose() * p0 * gradient)[(0, 0)].max(0.0).sqrt();
+    if !(report.gradient <= STATIONARY_TOLERANCE) {
+        let rho = (to_vec3(&x) - view.position).xy().norm();
+        return Err(numerical(format!(
+            "the iterated update found no stationary point of its objective (gradient {:.3e} in prior units after {} \
+             iterations, {rho:.3e} m from the sensor): the measurement contradicts the prior",
+            report.gradient, report.iterations
+        )));
+    }
     let p = joseph(&p0, &k, &h, &r);
     let (mean, covariance) = checked_result(&x, &p)?;
     Ok((mean, covariance, report))
