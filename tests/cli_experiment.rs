@@ -122,3 +122,26 @@ fn an_experiment_larger_than_the_memory_is_refused_before_it_starts() {
     );
     assert!(!out.exists(), "no folder made");
 }
+
+/// An unknown estimator is a one-line error naming it and the valid ones; the default estimator is
+/// recorded in `summary.json`, its refused measurements are counted in `steps.csv`'s `rejected`
+/// column, and no output holds a NaN or an infinity.
+#[test]
+fn experiment_estimator_bad_names_rejected_measurements_and_no_nan() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    fails(&["experiment", "--estimator", "kalman", "--envs", "1", "--steps", "1", "--out", s(&out)], &["kalman", "iekf", "ukf"]);
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
+    ok(&["experiment", "--task", "metric", "--methods", "Basic", "--envs", "10", "--steps", "20", "--no-plots", "--out", s(&out)]);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["config"]["estimator"], "iekf", "{summary}");
+    let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "rejected").expect("steps.csv has a rejected column");
+    let rejected: usize = steps.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse::<usize>().unwrap()).sum();
+    assert!(rejected > 0, "no measurement refused in 10 x 20 Basic runs: the case is not exercised");
+    for name in ["steps.csv", "means.csv", "summary.json"] {
+        let text = std::fs::read_to_string(out.join(name)).unwrap().to_ascii_lowercase();
+        assert!(!text.contains("nan") && !text.contains("inf"), "{name} holds a NaN or an infinity");
+    }
+}

@@ -24,13 +24,15 @@ fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) ->
     (complete.final_nees.unwrap(), task.nees_interval.unwrap(), rejected)
 }
 
-/// Fused with the simulator's exact variance, the iterated EKF's final NEES is inside the
-/// 95% interval on seeds 0 and 1, and the EKF's is above it (the once-linearised filter is
-/// overconfident by itself). At 25 environments × 50 steps (250 estimates) this separates them;
-/// the full-size numbers over seeds 0-3 are in docs/experiments.md.
+/// Fused with the simulator's exact variance, the default estimator's final NEES (the iterated
+/// EKF's) is inside the 95% interval on seeds 0 and 1, and the EKF's is above it (the
+/// once-linearised filter is overconfident by itself). At 25 environments × 50 steps (250
+/// estimates) this separates them; the full-size numbers over seeds 0-3, which chose the default,
+/// are in docs/experiments.md.
 #[test]
-fn the_iterated_ekf_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
-    let default = EstimatorKind::Iekf;
+fn the_default_estimator_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
+    let default = EstimatorKind::default();
+    assert_eq!(default, EstimatorKind::Iekf, "docs/experiments.md measured the iterated EKF");
     for seed in [0, 1] {
         let (ekf, (lo, hi), _) = diagnostic(EstimatorKind::Ekf, seed, 25, 50);
         let (ours, _, rejected) = diagnostic(default, seed, 25, 50);

@@ -66,8 +66,8 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
-    /// The metric task's measurement update: ekf (the paper's filter), iekf (the iterated EKF) or
-    /// ukf (the unscented update).
+    /// The metric task's measurement update: iekf (the iterated EKF, the default), ekf (the
+    /// paper's filter) or ukf (the unscented update).
     #[arg(long, default_value_t = EstimatorKind::default())]
     pub estimator: EstimatorKind,
     /// A diagnostic: fuse metric measurements with the simulator's exact noise (its variances

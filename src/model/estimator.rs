@@ -17,12 +17,13 @@ use crate::scene::{SensorConfig, Viewpoint};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum EstimatorKind {
-    /// The extended Kalman filter, linearised once at the prior mean (the paper's; the default:
-    /// the iterated update, consistent with the simulator's exact noise, diverges on some
-    /// mis-modelled measurements, docs/experiments.md).
-    #[default]
+    /// The extended Kalman filter, linearised once at the prior mean: the paper's filter, bit for
+    /// bit.
     Ekf,
-    /// The iterated EKF: Gauss–Newton on the MAP objective, relinearised at each iterate.
+    /// The iterated EKF: Gauss–Newton on the MAP objective, relinearised at each iterate. The
+    /// default: fed the simulator's exact noise it is the one estimator whose final NEES is inside
+    /// the 95% interval on every seed 0-3 for Basic and Complete (docs/experiments.md).
+    #[default]
     Iekf,
     /// The unscented update (sigma points).
     Ukf,
@@ -60,7 +61,7 @@ impl FromStr for EstimatorKind {
     }
 }
 
-/// An update's kind and parameters. Defaults: the iterated EKF (when chosen) with at most 20 Gauss–Newton steps
+/// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps
 /// and a step tolerance of 1e-6 prior standard deviations; the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).
