@@ -132,7 +132,20 @@ fn experiment_estimator_bad_names_rejected_measurements_and_no_nan() {
     let out = dir.path().join("exp");
     fails(&["experiment", "--estimator", "kalman", "--envs", "1", "--steps", "1", "--out", s(&out)], &["kalman", "iekf", "ukf"]);
     assert!(!out.exists(), "a refused run wrote {}", out.display());
-    ok(&["experiment", "--task", "metric", "--methods", "Basic", "--envs", "10", "--steps", "20", "--no-plots", "--out", s(&out)]);
+    ok(&[
+        "experiment",
+        "--task",
+        "metric",
+        "--methods",
+        "Basic",
+        "--envs",
+        "10",
+        "--steps",
+        "20",
+        "--no-plots",
+        "--out",
+        s(&out),
+    ]);
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["config"]["estimator"], "iekf", "{summary}");
     let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();

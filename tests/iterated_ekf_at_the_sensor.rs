@@ -148,7 +148,8 @@ fn the_measurement_sequence_after_a_refusal_stays_consistent() {
     assert!(e.update_with(EstimatorKind::Iekf, &view(&COMPLETE_SEED_100[0]), &z(&COMPLETE_SEED_100[0]), &sensor, 1.0).is_err());
     let c = &COMPLETE_SEED_100[1];
     assert_eq!(e, prior(c), "the logged estimate before step 5 is the prior");
-    let report = e.update_with_settings(&EstimatorSettings::of(EstimatorKind::Iekf), &view(c), &z(c), &sensor, 1.0).unwrap().unwrap();
+    let report =
+        e.update_with_settings(&EstimatorSettings::of(EstimatorKind::Iekf), &view(c), &z(c), &sensor, 1.0).unwrap().unwrap();
     assert!(report.gradient <= 1e-4, "{report:?}");
     let n = nees(&e, c);
     println!("step 5: NEES {n:.3}, {report:?}");
