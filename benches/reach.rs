@@ -66,9 +66,12 @@ fn field(c: &mut Criterion) {
     let mut group = c.benchmark_group("reach_field/600x300");
     group.throughput(Throughput::Elements(180_000));
     group.sample_size(20);
-    for (name, clearance, budget) in
-        [("whole", 0.0, f64::INFINITY), ("whole_clearance_0.2", 0.2, f64::INFINITY), ("budget_2m", 0.0, 2.0), ("budget_2m_clearance_0.2", 0.2, 2.0)]
-    {
+    for (name, clearance, budget) in [
+        ("whole", 0.0, f64::INFINITY),
+        ("whole_clearance_0.2", 0.2, f64::INFINITY),
+        ("budget_2m", 0.0, 2.0),
+        ("budget_2m_clearance_0.2", 0.2, 2.0),
+    ] {
         group.bench_function(name, |b| b.iter(|| ReachField::compute(&scene, &start, clearance, budget).unwrap()));
     }
     group.finish();

@@ -130,7 +130,9 @@ fn without_a_map_nothing_changes_bit_for_bit() {
         "<open>",
     )
     .unwrap();
-    for dims_scene in [scene.clone(), Scene::from_json_str(r#"{"dims": 3, "targets": [{"position": [1, 1, 1]}]}"#, "<3d>").unwrap()] {
+    for dims_scene in
+        [scene.clone(), Scene::from_json_str(r#"{"dims": 3, "targets": [{"position": [1, 1, 1]}]}"#, "<3d>").unwrap()]
+    {
         let position = if dims_scene.dims == 3 { Vec3::new(0.5, 0.6, 0.4) } else { Vec3::new(0.1, -0.2, 0.0) };
         let pose = Viewpoint { position, yaw: 0.3, pitch: 0.0 };
         let field = ReachField::compute(&dims_scene, &pose.position, 0.0, 2.0).unwrap();
@@ -259,7 +261,14 @@ fn a_voxel_map_is_reached_through_a_hole_in_a_slab() {
     crosses_only_free_cells(scene.map.as_ref().unwrap(), &path, 0.002).unwrap();
     assert!(path_length(&path) <= d + 1e-9);
     let pose = Viewpoint { position: start, yaw: 0.0, pitch: 0.0 };
-    let cands = planner::sample_reachable_candidates(&scene, &pose, 1.5, 2000, 1, &ReachField::compute(&scene, &start, 0.0, 1.5).unwrap());
+    let cands = planner::sample_reachable_candidates(
+        &scene,
+        &pose,
+        1.5,
+        2000,
+        1,
+        &ReachField::compute(&scene, &start, 0.0, 1.5).unwrap(),
+    );
     assert_eq!(cands.len(), 2000);
     assert!(cands.iter().all(|c| c.position.z < 1.5), "within 1.5 m nothing is above the slab");
 }

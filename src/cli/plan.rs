@@ -136,7 +136,15 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 progress.update(batch.drawn);
                 Ok(())
             };
-            let plan = planner::plan_reachable(&mut ev, &scene, &pose, &options, args.task, &field, Some((&mut observe, want_utilities)));
+            let plan = planner::plan_reachable(
+                &mut ev,
+                &scene,
+                &pose,
+                &options,
+                args.task,
+                &field,
+                Some((&mut observe, want_utilities)),
+            );
             progress.finish();
             plan?
         }

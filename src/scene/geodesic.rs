@@ -324,21 +324,27 @@ impl GridField {
         let describe = |p: &Vec3| format!("{:?}", p.iter().take(map.dims).collect::<Vec<_>>());
         let Some([i, j, k]) = map.cell_of(start) else {
             let e = map.extent();
-            return Err(reach_error(ReachInput::Pose, format!(
-                "the pose {} is outside the map (which covers {} to {})",
-                describe(start),
-                describe(&e.min),
-                describe(&e.max)
-            )));
+            return Err(reach_error(
+                ReachInput::Pose,
+                format!(
+                    "the pose {} is outside the map (which covers {} to {})",
+                    describe(start),
+                    describe(&e.min),
+                    describe(&e.max)
+                ),
+            ));
         };
         let start_cell = map.index(i, j, k);
         if map.cells[start_cell] != super::Cell::Free {
-            return Err(reach_error(ReachInput::Pose, format!(
-                "the pose {} is in a cell of the map that is {} (cell [{i}, {j}{}]); a robot stands in a free cell",
-                describe(start),
-                if map.cells[start_cell] == super::Cell::Occupied { "occupied" } else { "unknown" },
-                if map.dims == 3 { format!(", {k}") } else { String::new() }
-            )));
+            return Err(reach_error(
+                ReachInput::Pose,
+                format!(
+                    "the pose {} is in a cell of the map that is {} (cell [{i}, {j}{}]); a robot stands in a free cell",
+                    describe(start),
+                    if map.cells[start_cell] == super::Cell::Occupied { "occupied" } else { "unknown" },
+                    if map.dims == 3 { format!(", {k}") } else { String::new() }
+                ),
+            ));
         }
         let mut passable = passable_cells(map, clearance);
         passable[start_cell] = true;

@@ -31,6 +31,7 @@ mod world;
 
 pub use crate::geometry::Rect;
 pub use building::{FloorPlan, FloorPlanConfig};
+pub use config::TrainingViews;
 pub use config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind};
 pub use experiment::{Progress, calibrate_config, run_experiment, simulate, simulate_envs, simulate_envs_logged, training_log};
 pub use output::write_all;
@@ -38,7 +39,6 @@ pub use output::write_all;
 pub use plot_style::{FONT_FAMILY, register_fonts};
 pub use records::{ExperimentResults, MethodSummary, RunTrace, StepRecord, Summary, TaskSummary};
 pub use sweep::{ExperimentPart, merge};
-pub use config::TrainingViews;
 pub use truth::TruthModel;
 pub use world::{TargetBelief, TrueTarget, World, WorldConfig};
 
