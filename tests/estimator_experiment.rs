@@ -5,7 +5,14 @@
 use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, Method, TaskSelection, simulate};
 
-fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) -> (f64, (f64, f64), usize) {
+/// The final NEES of Basic and Complete, the interval and the refused updates of an exact-noise run.
+struct Diagnostic {
+    nees: [(&'static str, f64); 2],
+    interval: (f64, f64),
+    rejected: usize,
+}
+
+fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) -> Diagnostic {
     let config = ExperimentConfig {
         task: TaskSelection::Metric,
         envs,
@@ -19,28 +26,42 @@ fn diagnostic(estimator: EstimatorKind, seed: u64, envs: usize, steps: usize) ->
     };
     let results = simulate(&config, None).unwrap();
     let task = &results.summary.tasks[0];
-    let complete = task.methods.iter().find(|m| m.method == Method::Complete).unwrap();
-    let rejected = results.records.iter().map(|r| r.rejected).sum();
-    (complete.final_nees.unwrap(), task.nees_interval.unwrap(), rejected)
+    let nees = |method: Method| task.methods.iter().find(|m| m.method == method).unwrap().final_nees.unwrap();
+    Diagnostic {
+        nees: [("Basic", nees(Method::Basic)), ("Complete", nees(Method::Complete))],
+        interval: task.nees_interval.unwrap(),
+        rejected: results.records.iter().map(|r| r.rejected).sum(),
+    }
 }
 
 /// Fused with the simulator's exact variance, the default estimator's final NEES (the iterated
-/// EKF's) is inside the 95% interval on seeds 0 and 1, and the EKF's is above it (the
-/// once-linearised filter is overconfident by itself). At 25 environments × 50 steps (250
-/// estimates) this separates them; the full-size numbers over seeds 0-3, which chose the default,
-/// are in docs/experiments.md.
+/// EKF's) is inside the 95% interval for Basic and Complete on every seed 0-3 (50 environments ×
+/// 50 steps, the size that chose the default), and the EKF's is inside less often (the
+/// once-linearised filter is overconfident by itself; with the sensor's 1 m minimum range it was
+/// inside on 3 of these 8, the iterated EKF on 8: docs/experiments.md).
 #[test]
-fn the_default_estimator_is_consistent_with_the_true_noise_and_the_ekf_is_not() {
+fn the_default_estimator_is_consistent_with_the_true_noise_and_the_ekf_is_less_so() {
     let default = EstimatorKind::default();
     assert_eq!(default, EstimatorKind::Iekf, "docs/experiments.md measured the iterated EKF");
-    for seed in [0, 1] {
-        let (ekf, (lo, hi), _) = diagnostic(EstimatorKind::Ekf, seed, 25, 50);
-        let (ours, _, rejected) = diagnostic(default, seed, 25, 50);
-        println!("seed {seed}: interval [{lo:.3}, {hi:.3}], ekf {ekf:.3}, {default} {ours:.3} ({rejected} rejected)");
-        assert!(ours >= lo && ours <= hi, "seed {seed}: {default} NEES {ours} outside [{lo}, {hi}]");
-        assert!(ekf > hi, "seed {seed}: the EKF's NEES {ekf} is not above {hi}: the diagnostic does not discriminate");
-        assert!(ekf > ours);
+    let (mut ours_inside, mut ekf_inside) = (0, 0);
+    for seed in 0..4 {
+        let ekf = diagnostic(EstimatorKind::Ekf, seed, 50, 50);
+        let ours = diagnostic(default, seed, 50, 50);
+        let (lo, hi) = ours.interval;
+        println!(
+            "seed {seed}: interval [{lo:.3}, {hi:.3}], ekf {:?}, {default} {:?} ({} rejected)",
+            ekf.nees, ours.nees, ours.rejected
+        );
+        for (name, nees) in ours.nees {
+            assert!(nees >= lo && nees <= hi, "seed {seed}, {name}: {default} NEES {nees} outside [{lo}, {hi}]");
+            ours_inside += 1;
+        }
+        ekf_inside += ekf.nees.iter().filter(|(_, n)| *n >= lo && *n <= hi).count();
     }
+    assert!(
+        ekf_inside < ours_inside,
+        "the EKF is inside on {ekf_inside} of 8 like the default: the diagnostic does not discriminate"
+    );
 }
 
 /// The iterated and unscented updates never produce NaN in an experiment's outputs, and their

@@ -381,8 +381,15 @@ fn the_circle_worlds_are_the_default_and_unchanged() {
     // steps.csv of `permap experiment --envs 2 --steps 3 --seed 11` as the binary wrote it before the
     // floor plans were added (commit e425e8b), but for one measurement (metric, Complete, env 1,
     // step 3) of a target whose true position is closer than the sensor's 1 m minimum range, which
-    // the simulator no longer takes.
-    let cfg = ExperimentConfig { envs: 2, steps: 3, seed: 11, plots: false, ..ExperimentConfig::default() };
+    // the simulator no longer takes. With the paper's filter (`--estimator ekf`), the default then.
+    let cfg = ExperimentConfig {
+        envs: 2,
+        steps: 3,
+        seed: 11,
+        plots: false,
+        estimator: permap::model::EstimatorKind::Ekf,
+        ..ExperimentConfig::default()
+    };
     let dir = tempfile::tempdir().unwrap();
     run_experiment(&cfg, dir.path(), None).unwrap();
     let now = std::fs::read_to_string(dir.path().join("steps.csv")).unwrap();
