@@ -173,7 +173,7 @@ def test_scene_errors_name_the_field_as_the_cli_does(tmp_path, permap_bin):
 
 
 def test_min_range_is_read_checked_and_written_back():
-    plain = {"dims": 2, "targets": [{"position": [0.0, 0.0]}]}
+    plain = {"dims": 2, "bounds": {"min": [-5.0, -5.0], "max": [5.0, 5.0]}, "targets": [{"position": [0.0, 0.0]}]}
     assert permap.Scene.from_dict(plain).to_dict()["sensor"]["min_range"] == 1.0
     s = permap.Scene.from_dict({**plain, "sensor": {"min_range": 2.0}})
     assert s.to_dict()["sensor"]["min_range"] == 2.0
@@ -181,7 +181,8 @@ def test_min_range_is_read_checked_and_written_back():
     views = permap.sample_candidates(s, [0.5, 0.0, 0.0], 500, radius=3.0)
     assert np.all(np.hypot(views[:, 0], views[:, 1]) >= 2.0)
     best = permap.plan(s, [0.5, 0.0, 0.0], samples=500, radius=3.0, backend="cpu")
-    assert np.hypot(*best["best"]["position"]) >= 2.0
+    x, y = best["best"]["position"][:2]
+    assert np.hypot(x, y) >= 2.0
     with pytest.raises(permap.SceneError, match=r"^<dict>: sensor\.min_range: -1 is negative"):
         permap.Scene.from_dict({**plain, "sensor": {"min_range": -1.0}})
     with pytest.raises(permap.SceneError, match=r"^<dict>: sensor\.min_range: 6 m is above sensor\.range 5 m"):
