@@ -142,7 +142,7 @@ fn check_budget(budget: f64) -> Result<()> {
 fn check_drawn(scene: &Scene, pose: &Viewpoint, budget: f64, drawn: usize, n: usize) -> Result<()> {
     if drawn < n {
         return Err(PermapError::InvalidRequest(format!(
-            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders and in the map's free cells (with the clearance) is empty or too small",
+            "could draw only {drawn} of {n} candidates within {budget} m of {:?}: the region inside the bounds, outside the occluders, beyond sensor.min_range of the targets and in the map's free cells (with the clearance) is empty or too small",
             pose.position.iter().take(scene.dims).collect::<Vec<_>>()
         )));
     }

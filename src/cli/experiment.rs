@@ -66,8 +66,8 @@ pub struct ExperimentArgs {
     /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
-    /// The metric task's measurement update: ekf (the paper's filter), iekf (the iterated EKF) or
-    /// ukf (the unscented update).
+    /// The metric task's measurement update: iekf (the iterated EKF, the default), ekf (the
+    /// paper's filter) or ukf (the unscented update).
     #[arg(long, default_value_t = EstimatorKind::default())]
     pub estimator: EstimatorKind,
     /// A diagnostic: fuse metric measurements with the simulator's exact noise (its variances
@@ -77,6 +77,22 @@ pub struct ExperimentArgs {
     /// The planner's horizon and search (the rollouts' seeds come from --seed).
     #[command(flatten)]
     pub horizon: crate::cli::plan_horizon::HorizonArgs,
+    /// The training runs the Calibrated method is fitted on: complete (Complete's), methods (the
+    /// paper's five methods') or refit (Complete's, then rounds of Calibrated with the current fit,
+    /// refitted on all; --refit-rounds).
+    #[arg(long, value_enum, default_value_t = CalibrationViews::Complete)]
+    pub calibration_views: CalibrationViews,
+    /// Rounds of plan-and-refit with --calibration-views refit.
+    #[arg(long, default_value_t = 2)]
+    pub refit_rounds: usize,
+}
+
+/// The training runs of `--calibration-views` (MODEL.md "Calibrated factors").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CalibrationViews {
+    Complete,
+    Methods,
+    Refit,
 }
 
 /// The metric objectives of `--calibrate-metric` (MODEL.md "Calibrated factors").
@@ -104,7 +120,13 @@ impl ExperimentArgs {
             MetricObjective::Errors => Objective::MetricErrors,
             MetricObjective::Filter => Objective::MetricFilter,
         };
-        let mut calibration = permap::sim::Calibration { train_envs: self.train_envs, metric_objective, ..Default::default() };
+        let views = match self.calibration_views {
+            CalibrationViews::Complete => permap::sim::TrainingViews::Complete,
+            CalibrationViews::Methods => permap::sim::TrainingViews::Methods,
+            CalibrationViews::Refit => permap::sim::TrainingViews::Refit(self.refit_rounds),
+        };
+        let mut calibration =
+            permap::sim::Calibration { train_envs: self.train_envs, metric_objective, views, ..Default::default() };
         for path in &self.factors {
             let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
             let (task, f) = permap::calibrate::parse_factors(&text, &path.display().to_string())?;

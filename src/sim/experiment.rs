@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
-use crate::calibrate::{Estimate, FitOptions, LogMeasurement, MeasurementLog, Observation, Truth, fit_log_with};
+use crate::calibrate::{Estimate, LogMeasurement, MeasurementLog, Observation, Truth};
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
 use crate::model::categorical;
@@ -28,7 +28,7 @@ use crate::model::factors;
 use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
 use crate::seeds::mix_seed;
-use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, planner_backend};
+use crate::sim::config::{ExperimentConfig, Method, TaskSelection, planner_backend};
 use crate::sim::environments::environment;
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, Summary};
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
@@ -129,9 +129,10 @@ pub fn training_log(config: &ExperimentConfig, task: Task, envs: usize, seed: u6
 }
 
 /// `config` with the `Calibrated` method's factors fitted for every task that has none given: on
-/// the log of Complete's runs in `calibration.train_envs` environments from
-/// [`Calibration::training_seed`] (disjoint from the evaluated ones), by `fit_log_with` and
-/// the calibration's objective, without intervals. Unchanged when Calibrated does not run.
+/// the log of the runs its `calibration.views` name in `calibration.train_envs` environments from
+/// [`crate::sim::Calibration::training_seed`] (disjoint from the evaluated ones), by the
+/// calibration's objective, without intervals (`training_views`). Unchanged when Calibrated does
+/// not run.
 pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
     let mut out = config.clone();
     if !config.methods.contains(&Method::Calibrated) {
@@ -141,14 +142,8 @@ pub fn calibrate_config(config: &ExperimentConfig) -> Result<ExperimentConfig> {
         if config.calibration.given(task).is_some() {
             continue;
         }
-        let seed = Calibration::training_seed(config.seed);
-        let log = training_log(config, task, config.calibration.train_envs, seed)?;
-        let options = FitOptions { intervals: false, seed, ..FitOptions::default() };
-        let objective = match task {
-            Task::Metric => config.calibration.metric_objective,
-            Task::Semantic => config.calibration.semantic_objective,
-        };
-        let f = fit_log_with(&log, task, objective, &options)?.factors;
+        let run_logged = |c: &ExperimentConfig| simulate_envs_logged(c, 0..c.envs, None, true).map(|(_, log)| log);
+        let f = crate::sim::training_views::fitted_factors(&run_logged, config, task)?;
         match task {
             Task::Metric => out.calibration.metric = Some(f),
             Task::Semantic => out.calibration.semantic = Some(f),
@@ -382,10 +377,10 @@ fn log_entry(
     }
 }
 
-/// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off
-/// from every target estimate and, in a floor plan, reachable in a straight line ([`World::can_move`]):
-/// drawn in rounds of 4× the count, the first feasible ones kept. `node` is the horizon planner's
-/// node (0: the robot's pose), whose draws have seeds of their own.
+/// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]: beyond the sensor's
+/// `min_range` of every target estimate among its rules) and, in a floor plan, reachable in a
+/// straight line ([`World::can_move`]): drawn in rounds of 4× the count, the first feasible ones kept.
+/// `node` is the horizon planner's node (0: the robot's pose), whose draws have seeds of their own.
 pub(crate) fn candidates(
     config: &ExperimentConfig,
     world: &World,
@@ -395,12 +390,6 @@ pub(crate) fn candidates(
     step: usize,
     node: u64,
 ) -> Vec<Viewpoint> {
-    let far_enough = |c: &Viewpoint| {
-        scene.targets.iter().all(|t| {
-            let d = t.position - c.position;
-            d.x * d.x + d.y * d.y >= config.standoff * config.standoff
-        })
-    };
     let mut out = Vec::with_capacity(config.candidates);
     for round in 0..8u64 {
         let seed = if node == 0 {
@@ -409,12 +398,7 @@ pub(crate) fn candidates(
             mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round, node])
         };
         let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
-        out.extend(
-            drawn
-                .into_iter()
-                .filter(|c| far_enough(c) && world.can_move(&pose.position, &c.position))
-                .take(config.candidates - out.len()),
-        );
+        out.extend(drawn.into_iter().filter(|c| world.can_move(&pose.position, &c.position)).take(config.candidates - out.len()));
         if out.len() == config.candidates {
             break;
         }

@@ -6,7 +6,7 @@
 //! (`world`, drawn from circles or, by `floorplan`, from floor plans); the ground truth of a
 //! measurement (`truth`); the configuration (`config`); the records and their summary (`records`);
 //! the merge of runs split by environment (`sweep`); the horizon planner's step (`horizon`); the
-//! runs (`experiment`); and the outputs
+//! runs (`experiment`) and the Calibrated method's training runs (`training_views`); and the outputs
 //! (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
 //! memory; [`simulate_envs`] and [`merge`] split one experiment by environment).
 
@@ -26,11 +26,13 @@ mod plot_style;
 mod plots;
 mod records;
 mod sweep;
+mod training_views;
 mod truth;
 mod world;
 
 pub use crate::geometry::Rect;
 pub use building::{FloorPlan, FloorPlanConfig};
+pub use config::TrainingViews;
 pub use config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind};
 pub use experiment::{Progress, calibrate_config, run_experiment, simulate, simulate_envs, simulate_envs_logged, training_log};
 pub use output::write_all;
