@@ -12,6 +12,7 @@ use permap::model::gain;
 use permap::planner::belief::after_view;
 use permap::planner::tree::{DiscViews, HorizonOptions, Reachable, Rollout, Search, ViewSource, plan_horizon};
 use permap::planner::{self, PlanOptions};
+use permap::scene::geodesic::{ReachField, path_length};
 use permap::scene::{Scene, Viewpoint};
 use permap::testkit::verify;
 use permap::{BackendChoice, Evaluator, Task};
@@ -77,8 +78,14 @@ fn the_greedy_sequence_follows_the_expected_beliefs() {
         let mut value = 0.0;
         for (d, step) in p.steps.iter().enumerate() {
             assert_eq!(step.gains, gain::target_gains(&s, &step.reach.view, task), "{task:?} step {d}");
-            assert_eq!(step.reach.path, vec![at.position, step.reach.view.position]);
-            assert!((step.reach.length - (step.reach.view.position - at.position).norm()).abs() < 1e-12);
+            // The path is the geodesic one from the view before (the office has a map): it starts
+            // there, ends at the view, keeps to free cells, and its length is the polyline's.
+            let field = ReachField::compute(&s, &at.position, 0.0, 2.0).unwrap();
+            let path = &step.reach.path;
+            assert_eq!((path[0], *path.last().unwrap()), (at.position, step.reach.view.position));
+            assert!(path.windows(2).all(|w| field.segment_is_clear(&w[0], &w[1])), "{task:?} step {d}: {path:?}");
+            assert!((step.reach.length - path_length(path)).abs() < 1e-12);
+            assert!(step.reach.length <= field.distance(&step.reach.view.position).unwrap() + 1e-9);
             let reward = step.gains.iter().sum::<f64>() - o.travel_cost * step.reach.length;
             assert!((step.reward - reward).abs() < 1e-12);
             value += o.discount.powi(d as i32) * reward;
@@ -95,7 +102,7 @@ fn the_greedy_sequence_follows_the_expected_beliefs() {
         assert_eq!(json["sequence"].as_array().unwrap().len(), 3);
         assert_eq!(json["best"], json["sequence"][0]);
         assert_eq!(json["best"]["index"], first.index);
-        assert_eq!(json["best"]["path"].as_array().unwrap().len(), 2);
+        assert_eq!(json["best"]["path"].as_array().unwrap().len(), p.steps[0].reach.path.len());
         assert_eq!(json["search"]["planner"], "greedy");
     }
 }

@@ -13,8 +13,8 @@
 //! on the thread count.
 //!
 //! The plan: from the root, the visited child with the largest mean return (ties: the lowest
-//! index), then the same below it; where a node's children were evaluated by a rollout but none
-//! visited, the one with the largest reward.
+//! index), then the same below it; where none of a node's children was visited, the one with the
+//! largest reward (expanding the nodes a rollout did not reach, so that the plan has `H` views).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -63,7 +63,7 @@ pub(crate) fn search(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
             child.total += g;
         }
     }
-    Ok(chosen(tree))
+    chosen(tree)
 }
 
 /// The first iterations, batched: until every root child with a finite reward is visited once,
@@ -159,8 +159,11 @@ fn rollout(tree: &mut Tree<'_>, id: usize, c: usize, rng: &mut ChaCha8Rng) -> Re
     Ok(rewards.iter().rev().fold(0.0, |g, r| r + discount * g))
 }
 
-/// The plan the statistics point to (see the module doc).
-fn chosen(tree: &Tree<'_>) -> Vec<(usize, usize)> {
+/// The plan the statistics point to (see the module doc), to the horizon: below a node none of
+/// whose children was visited, the sequence goes on by the largest reward, making and expanding
+/// the nodes a rollout did not (a random rollout may have gone another way), so that the plan has
+/// `H` views wherever the tree has them.
+fn chosen(tree: &mut Tree<'_>) -> Result<Vec<(usize, usize)>> {
     let mut out = Vec::new();
     let mut id = 0;
     loop {
@@ -173,10 +176,11 @@ fn chosen(tree: &Tree<'_>) -> Vec<(usize, usize)> {
         };
         let Some(c) = pick else { break };
         out.push((id, c));
-        match children[c].node {
-            Some(n) if tree.nodes[n].depth < tree.options.horizon => id = n,
-            _ => break,
+        if tree.nodes[id].depth + 1 >= tree.options.horizon {
+            break;
         }
+        id = tree.child_node(id, c);
+        tree.expand(id)?;
     }
-    out
+    Ok(out)
 }

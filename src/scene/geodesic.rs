@@ -17,8 +17,11 @@
 
 use std::sync::Arc;
 
+use self::grid_cells::{Move, Window, moves, passable_cells, stencil_radius};
 use super::{OccupancyMap, Scene, Vec3};
 use crate::error::PermapError;
+
+mod grid_cells;
 
 /// Which input of a reach request is wrong.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,134 +55,14 @@ fn reach_error(input: ReachInput, message: String) -> ReachError {
     ReachError { input, message }
 }
 
-/// A move between cell centres: its offset, its length in cells, and the cells (offsets) other than
-/// its two ends that its segment touches.
-#[derive(Clone, Debug)]
-struct Move {
-    offset: [i64; 3],
-    length: f64,
-    touches: Vec<[i64; 3]>,
-}
-
-/// The moves of the graph in `dims` dimensions: 2D the 8 neighbours and 8 knight moves, 3D the 26
-/// neighbours.
-fn moves(dims: usize) -> Vec<Move> {
-    let mut out = Vec::new();
-    let range = |a: usize| if a < dims { -2i64..=2 } else { 0..=0 };
-    for dk in range(2) {
-        for dj in range(1) {
-            for di in range(0) {
-                let o = [di, dj, dk];
-                let big = o.iter().filter(|x| x.abs() == 2).count();
-                let small = o.iter().filter(|x| x.abs() == 1).count();
-                let keep = if dims == 2 { (big == 0 && small > 0) || (big == 1 && small == 1) } else { big == 0 && small > 0 };
-                if !keep {
-                    continue;
-                }
-                out.push(Move { offset: o, length: ((di * di + dj * dj + dk * dk) as f64).sqrt(), touches: touched(dims, o) });
-            }
-        }
-    }
-    out
-}
-
-/// The cells (offsets, other than `0` and `o`) whose closed box the segment between the centres of
-/// cell `0` and cell `o` touches.
-fn touched(dims: usize, o: [i64; 3]) -> Vec<[i64; 3]> {
-    let mut out = Vec::new();
-    let lo = |a: usize| o[a].min(0);
-    let hi = |a: usize| o[a].max(0);
-    for k in lo(2)..=hi(2) {
-        for j in lo(1)..=hi(1) {
-            for i in lo(0)..=hi(0) {
-                let c = [i, j, k];
-                if c == [0, 0, 0] || c == o {
-                    continue;
-                }
-                // The segment 0.5 + t·o (cell units) against the closed box [c, c + 1] (slabs).
-                let (mut t0, mut t1) = (0.0f64, 1.0f64);
-                for a in 0..dims {
-                    let (min, max) = (c[a] as f64, c[a] as f64 + 1.0);
-                    let d = o[a] as f64;
-                    if d == 0.0 {
-                        if 0.5 < min || 0.5 > max {
-                            t0 = 2.0;
-                        }
-                        continue;
-                    }
-                    let (ta, tb) = ((min - 0.5) / d, (max - 0.5) / d);
-                    t0 = t0.max(ta.min(tb));
-                    t1 = t1.min(ta.max(tb));
-                }
-                if t0 <= t1 + 1e-12 {
-                    out.push(c);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The cells of `map` a robot may pass through with `clearance`: free, with every cell whose box
-/// lies within `clearance` of its centre free (and inside the map).
-fn passable_cells(map: &OccupancyMap, clearance: f64) -> Vec<bool> {
-    let [nx, ny, nz] = map.size;
-    let free: Vec<bool> = map.cells.iter().map(|&c| c == super::Cell::Free).collect();
-    if clearance <= 0.0 {
-        return free;
-    }
-    // The stencil, row by row: for each (dj, dk), the largest |di| whose box is within the clearance.
-    let reach = |d: i64| (d.abs() as f64 - 0.5).max(0.0) * map.resolution;
-    let r = (clearance / map.resolution + 0.5).ceil() as i64 + 1;
-    let layers = if map.dims == 3 { r } else { 0 };
-    let mut rows: Vec<(i64, i64, i64)> = Vec::new();
-    for dk in -layers..=layers {
-        for dj in -r..=r {
-            let base = reach(dj).powi(2) + reach(dk).powi(2);
-            if base >= clearance * clearance {
-                continue;
-            }
-            let mut w = 0;
-            while reach(w + 1).powi(2) + base < clearance * clearance {
-                w += 1;
-            }
-            rows.push((dj, dk, w));
-        }
-    }
-    // Prefix counts of the cells that are not free, per row (x fastest).
-    let mut prefix = vec![0u32; (nx + 1) * ny * nz];
-    for row in 0..ny * nz {
-        let p = &mut prefix[row * (nx + 1)..(row + 1) * (nx + 1)];
-        for i in 0..nx {
-            p[i + 1] = p[i] + u32::from(!free[row * nx + i]);
-        }
-    }
-    let mut out = vec![false; free.len()];
-    for k in 0..nz as i64 {
-        for j in 0..ny as i64 {
-            for i in 0..nx as i64 {
-                let idx = map.index(i as usize, j as usize, k as usize);
-                if !free[idx] {
-                    continue;
-                }
-                out[idx] = rows.iter().all(|&(dj, dk, w)| {
-                    let (jj, kk) = (j + dj, k + dk);
-                    if jj < 0 || jj >= ny as i64 || kk < 0 || kk >= nz as i64 || i - w < 0 || i + w >= nx as i64 {
-                        return false;
-                    }
-                    let p = &prefix[(kk as usize * ny + jj as usize) * (nx + 1)..];
-                    p[(i + w + 1) as usize] == p[(i - w) as usize]
-                });
-            }
-        }
-    }
-    out
-}
-
 /// The geodesic field of a map from a start, within a budget.
 #[derive(Clone, Debug)]
 struct GridField {
     map: Arc<OccupancyMap>,
+    /// The cells the field covers (with a finite budget, those within reach of the start and of
+    /// the clearance's stencil: a field costs the budget's area, not the map's); the vectors below
+    /// and the cell indices of the field are the window's.
+    window: Window,
     start_cell: usize,
     passable: Vec<bool>,
     /// Metres from the start to each cell's centre; infinite where not reached within the budget.
@@ -334,57 +217,78 @@ impl GridField {
                 ),
             ));
         };
-        let start_cell = map.index(i, j, k);
-        if map.cells[start_cell] != super::Cell::Free {
+        let state = map.cells[map.index(i, j, k)];
+        if state != super::Cell::Free {
             return Err(reach_error(
                 ReachInput::Pose,
                 format!(
                     "the pose {} is in a cell of the map that is {} (cell [{i}, {j}{}]); a robot stands in a free cell",
                     describe(start),
-                    if map.cells[start_cell] == super::Cell::Occupied { "occupied" } else { "unknown" },
+                    if state == super::Cell::Occupied { "occupied" } else { "unknown" },
                     if map.dims == 3 { format!(", {k}") } else { String::new() }
                 ),
             ));
         }
-        let mut passable = passable_cells(map, clearance);
+        // A reached cell's centre is within the budget of the start (a path is never shorter than
+        // the straight line), so within budget/resolution + 1 cells of the start's cell; a move
+        // reaches 2 cells further, and its cells' clearance reads the stencil's radius beyond.
+        let half = if budget.is_finite() {
+            ((budget / map.resolution).ceil() as usize).saturating_add(stencil_radius(clearance, map.resolution) + 4)
+        } else {
+            usize::MAX
+        };
+        let window = Window::around(map, [i, j, k], half);
+        let start_cell = ((k - window.lo[2]) * window.size[1] + (j - window.lo[1])) * window.size[0] + (i - window.lo[0]);
+        let mut passable = passable_cells(map, clearance, &window);
         passable[start_cell] = true;
+        let cells = passable.len();
         let mut g = GridField {
             map: map.clone(),
+            window,
             start_cell,
             passable,
-            distance: vec![f64::INFINITY; map.cells.len()],
-            parent: vec![u8::MAX; map.cells.len()],
+            distance: vec![f64::INFINITY; cells],
+            parent: vec![u8::MAX; cells],
             moves: moves(map.dims),
         };
         g.dijkstra(start, budget);
         Ok(g)
     }
 
+    /// The window coordinates of the field's cell `c`.
     fn coords(&self, c: usize) -> [i64; 3] {
-        let [nx, ny, _] = self.map.size;
+        let [nx, ny, _] = self.window.size;
         [(c % nx) as i64, ((c / nx) % ny) as i64, (c / (nx * ny)) as i64]
     }
 
+    /// The field's cell at window coordinates `c`, if inside the window.
     fn index_of(&self, c: [i64; 3]) -> Option<usize> {
-        let s = self.map.size;
-        (0..3).all(|a| c[a] >= 0 && (c[a] as usize) < s[a]).then(|| self.map.index(c[0] as usize, c[1] as usize, c[2] as usize))
+        let s = self.window.size;
+        (0..3).all(|a| c[a] >= 0 && (c[a] as usize) < s[a]).then(|| (c[2] as usize * s[1] + c[1] as usize) * s[0] + c[0] as usize)
+    }
+
+    /// The field's cell holding `p`, if inside the window.
+    fn cell_of(&self, p: &Vec3) -> Option<usize> {
+        let c = self.map.cell_of(p)?;
+        self.index_of(std::array::from_fn(|a| c[a] as i64 - self.window.lo[a] as i64))
     }
 
     fn centre(&self, c: usize) -> Vec3 {
         let [i, j, k] = self.coords(c);
-        self.map.cell_center(i as usize, j as usize, k as usize)
+        let lo = self.window.lo;
+        self.map.cell_center(lo[0] + i as usize, lo[1] + j as usize, lo[2] + k as usize)
     }
 
     /// The flat index offset of a cell offset.
     fn flat(&self, o: [i64; 3]) -> i64 {
-        let [nx, ny, _] = self.map.size;
+        let [nx, ny, _] = self.window.size;
         (o[2] * ny as i64 + o[1]) * nx as i64 + o[0]
     }
 
     /// The cell move `m` reaches from cell `from` (flat index `c`), if it is allowed. The cells a
-    /// move touches lie in the box between its ends, so they are inside the map when its end is.
+    /// move touches lie in the box between its ends, so they are inside the window when its end is.
     fn allowed(&self, from: [i64; 3], c: usize, m: &Move, flat: &(i64, Vec<i64>)) -> Option<usize> {
-        let s = self.map.size;
+        let s = self.window.size;
         if !(0..3).all(|a| {
             let x = from[a] + m.offset[a];
             x >= 0 && (x as usize) < s[a]
@@ -460,8 +364,7 @@ impl GridField {
     }
 
     fn distance_to(&self, start: &Vec3, p: &Vec3) -> Option<f64> {
-        let [i, j, k] = self.map.cell_of(p)?;
-        let c = self.map.index(i, j, k);
+        let c = self.cell_of(p)?;
         if c == self.start_cell {
             return Some((p - start).norm());
         }
@@ -471,14 +374,13 @@ impl GridField {
 
     /// The moves back from `p`'s cell to the start, then shortened (greedy line of sight).
     fn path(&self, start: &Vec3, p: &Vec3) -> Vec<Vec3> {
-        let [i, j, k] = self.map.cell_of(p).expect("a reached point lies in the map");
-        let mut c = self.map.index(i, j, k);
+        let mut c = self.cell_of(p).expect("a reached point lies in the window");
         let mut chain = vec![*p];
         while c != self.start_cell {
             chain.push(self.centre(c));
             let m = &self.moves[self.parent[c] as usize];
             let [x, y, z] = self.coords(c);
-            c = self.index_of([x - m.offset[0], y - m.offset[1], z - m.offset[2]]).expect("a parent lies in the map");
+            c = self.index_of([x - m.offset[0], y - m.offset[1], z - m.offset[2]]).expect("a parent lies in the window");
         }
         chain.push(*start);
         chain.reverse();
@@ -496,12 +398,14 @@ impl GridField {
     }
 
     /// Whether every cell the closed segment from `a` to `b` touches is passable (a traversal that,
-    /// where the segment crosses a cell's edge or corner exactly, checks every cell there).
+    /// where the segment crosses a cell's edge or corner exactly, checks every cell there); cells
+    /// outside the window are not.
     fn segment_is_clear(&self, a: &Vec3, b: &Vec3) -> bool {
         let map = &self.map;
         let dims = map.dims;
         let res = map.resolution;
-        let ok = |c: [i64; 3]| self.index_of(c).is_some_and(|i| self.passable[i]);
+        let lo = self.window.lo.map(|x| x as i64);
+        let ok = |c: [i64; 3]| self.index_of([c[0] - lo[0], c[1] - lo[1], c[2] - lo[2]]).is_some_and(|i| self.passable[i]);
         let mut cell = [0i64; 3];
         let mut end = [0i64; 3];
         let mut step = [0i64; 3];
@@ -532,7 +436,13 @@ impl GridField {
             if t > 1.0 + 1e-12 || cell == end {
                 return true;
             }
-            let tied: Vec<usize> = (0..dims).filter(|&x| t_max[x] <= t + 1e-9).collect();
+            let mut tied = [0usize; 3];
+            let mut n_tied = 0;
+            for x in (0..dims).filter(|&x| t_max[x] <= t + 1e-9) {
+                tied[n_tied] = x;
+                n_tied += 1;
+            }
+            let tied = &tied[..n_tied];
             // Every cell reached by stepping a non-empty subset of the tied axes.
             for mask in 1u32..(1 << tied.len()) {
                 let mut c = cell;
@@ -545,7 +455,7 @@ impl GridField {
                     return false;
                 }
             }
-            for &x in &tied {
+            for &x in tied {
                 cell[x] += step[x];
                 t_max[x] += t_delta[x];
             }
@@ -555,54 +465,4 @@ impl GridField {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::scene::Cell;
-
-    #[test]
-    fn the_moves_touch_the_cells_between() {
-        let m2 = moves(2);
-        assert_eq!(m2.len(), 16);
-        let diag = m2.iter().find(|m| m.offset == [1, 1, 0]).unwrap();
-        assert_eq!(diag.touches.len(), 2);
-        let knight = m2.iter().find(|m| m.offset == [1, 2, 0]).unwrap();
-        let mut t = knight.touches.clone();
-        t.sort();
-        assert_eq!(t, vec![[0, 1, 0], [1, 1, 0]]);
-        let m3 = moves(3);
-        assert_eq!(m3.len(), 26);
-        assert_eq!(m3.iter().find(|m| m.offset == [1, 1, 1]).unwrap().touches.len(), 6);
-    }
-
-    fn open_map(n: usize) -> Arc<OccupancyMap> {
-        Arc::new(OccupancyMap::new(2, [n, n, 1], Vec3::zeros(), 0.1, vec![Cell::Free; n * n]).unwrap())
-    }
-
-    #[test]
-    fn open_space_distances_are_close_to_straight() {
-        let map = open_map(100);
-        let start = Vec3::new(5.05, 5.05, 0.0);
-        let g = GridField::compute(&map, &start, 0.0, f64::INFINITY).unwrap();
-        for p in [Vec3::new(9.05, 5.05, 0.0), Vec3::new(8.05, 8.05, 0.0), Vec3::new(9.05, 6.55, 0.0), Vec3::new(1.05, 2.0, 0.0)] {
-            let d = g.distance_to(&start, &p).unwrap();
-            let e = (p - start).norm();
-            assert!(d >= e - 1e-9 && d <= 1.03 * e + 0.1, "{d} vs {e}");
-            let path = g.path(&start, &p);
-            assert_eq!(path.len(), 2, "a straight line in open space: {path:?}");
-        }
-    }
-
-    #[test]
-    fn clearance_keeps_cells_near_walls_out() {
-        let mut cells = vec![Cell::Free; 20 * 20];
-        cells[10 * 20 + 10] = Cell::Occupied;
-        let map = OccupancyMap::new(2, [20, 20, 1], Vec3::zeros(), 0.1, cells).unwrap();
-        let p = passable_cells(&map, 0.12);
-        for j in 0..20 {
-            for i in 0..20 {
-                let centre = map.cell_center(i, j, 0);
-                assert_eq!(p[map.index(i, j, 0)], map.is_free_within(&centre, 0.12), "cell {i},{j}");
-            }
-        }
-    }
-}
+mod tests;
