@@ -12,8 +12,9 @@
 //!
 //! A point `p` in a reached cell `c` is at `distance(c) + |p − centre(c)|` (the straight piece inside
 //! its own cell; in the start's cell, `|p − start|`). [`ReachField::path_to`] follows the moves back
-//! to the start and shortens the polyline where a straight segment touches only passable cells, so
-//! its length never exceeds [`ReachField::distance`].
+//! to the start and shortens the polyline: the straight segment when it touches only passable
+//! cells, otherwise greedily from the start where a straight segment does, so its length never
+//! exceeds [`ReachField::distance`].
 
 use std::sync::Arc;
 
@@ -53,6 +54,28 @@ type Result<T> = std::result::Result<T, ReachError>;
 
 fn reach_error(input: ReachInput, message: String) -> ReachError {
     ReachError { input, message }
+}
+
+/// A [`Move`] on one window: its offset, its length in metres, and its end and the (at most 6)
+/// cells it touches as flat index offsets.
+#[derive(Clone, Copy, Debug)]
+struct FlatMove {
+    offset: [i64; 3],
+    length: f64,
+    to: i64,
+    touches: [i64; 6],
+    count: usize,
+}
+
+impl FlatMove {
+    fn of(m: &Move, resolution: f64, flat: impl Fn([i64; 3]) -> i64) -> FlatMove {
+        assert!(m.touches.len() <= 6, "a move touches at most 6 cells");
+        let mut touches = [0i64; 6];
+        for (t, &o) in touches.iter_mut().zip(&m.touches) {
+            *t = flat(o);
+        }
+        FlatMove { offset: m.offset, length: m.length * resolution, to: flat(m.offset), touches, count: m.touches.len() }
+    }
 }
 
 /// The geodesic field of a map from a start, within a budget.
@@ -285,23 +308,6 @@ impl GridField {
         (o[2] * ny as i64 + o[1]) * nx as i64 + o[0]
     }
 
-    /// The cell move `m` reaches from cell `from` (flat index `c`), if it is allowed. The cells a
-    /// move touches lie in the box between its ends, so they are inside the window when its end is.
-    fn allowed(&self, from: [i64; 3], c: usize, m: &Move, flat: &(i64, Vec<i64>)) -> Option<usize> {
-        let s = self.window.size;
-        if !(0..3).all(|a| {
-            let x = from[a] + m.offset[a];
-            x >= 0 && (x as usize) < s[a]
-        }) {
-            return None;
-        }
-        let to = (c as i64 + flat.0) as usize;
-        if !self.passable[to] {
-            return None;
-        }
-        flat.1.iter().all(|&t| self.passable[(c as i64 + t) as usize]).then_some(to)
-    }
-
     /// Dijkstra with a circular queue of cell-wide buckets: every edge is at least one cell long,
     /// so the cells of one bucket cannot improve each other and are settled in any order.
     fn dijkstra(&mut self, start: &Vec3, budget: f64) {
@@ -316,9 +322,13 @@ impl GridField {
         let mut current = bucket_of(d0);
         buckets[current as usize % n_buckets].push(self.start_cell as u32);
         let mut pending = 1usize;
-        let lengths: Vec<f64> = self.moves.iter().map(|m| m.length * res).collect();
-        let flats: Vec<(i64, Vec<i64>)> =
-            self.moves.iter().map(|m| (self.flat(m.offset), m.touches.iter().map(|&t| self.flat(t)).collect())).collect();
+        let flats: Vec<FlatMove> = self.moves.iter().map(|m| FlatMove::of(m, res, |o| self.flat(o))).collect();
+        // A cell at least two cells (the longest move's reach) inside the window on every axis
+        // needs no bounds check of its moves' ends; the cells a move touches lie in the box
+        // between its ends, so they are inside the window when its end is.
+        let size = self.window.size.map(|n| n as i64);
+        let dims = self.map.dims;
+        let inner = |from: [i64; 3]| (0..dims).all(|a| from[a] >= 2 && from[a] < size[a] - 2);
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -339,10 +349,17 @@ impl GridField {
                 }
                 settled[c] = true;
                 let from = self.coords(c);
-                for (m, mv) in self.moves.iter().enumerate() {
-                    let Some(to) = self.allowed(from, c, mv, &flats[m]) else { continue };
-                    let nd = d + lengths[m];
-                    if settled[to] || nd >= self.distance[to] || nd > budget {
+                let checked = !inner(from);
+                for (m, mv) in flats.iter().enumerate() {
+                    if checked && !(0..3).all(|a| (0..size[a]).contains(&(from[a] + mv.offset[a]))) {
+                        continue;
+                    }
+                    let to = (c as i64 + mv.to) as usize;
+                    let nd = d + mv.length;
+                    if nd > budget || settled[to] || nd >= self.distance[to] || !self.passable[to] {
+                        continue;
+                    }
+                    if !mv.touches[..mv.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]) {
                         continue;
                     }
                     self.distance[to] = nd;
@@ -372,7 +389,8 @@ impl GridField {
         d.is_finite().then(|| d + (p - self.centre(c)).norm())
     }
 
-    /// The moves back from `p`'s cell to the start, then shortened (greedy line of sight).
+    /// The moves back from `p`'s cell to the start, then shortened (the straight segment where it
+    /// is clear, else greedy line of sight).
     fn path(&self, start: &Vec3, p: &Vec3) -> Vec<Vec3> {
         let mut c = self.cell_of(p).expect("a reached point lies in the window");
         let mut chain = vec![*p];
@@ -384,6 +402,9 @@ impl GridField {
         }
         chain.push(*start);
         chain.reverse();
+        if self.segment_is_clear(start, p) {
+            return if start == p { vec![*start] } else { vec![*start, *p] };
+        }
         let mut out = vec![chain[0]];
         let mut anchor = 0;
         for next in 1..chain.len() - 1 {
