@@ -263,3 +263,62 @@ fn a_voxel_map_is_reached_through_a_hole_in_a_slab() {
     assert_eq!(cands.len(), 2000);
     assert!(cands.iter().all(|c| c.position.z < 1.5), "within 1.5 m nothing is above the slab");
 }
+
+/// `permap plan` on the office map: a pose in a wall, a pose outside the map, and budgets too
+/// short to leave the pose's cell or not a distance are refused in one line naming the option,
+/// with nothing written; the poses get views whose `best.json` path is within the budget
+/// and crosses only free cells.
+#[test]
+fn the_command_line_refuses_bad_poses_and_budgets_and_plans_reachable_views() {
+    use common::cli::{examples, fails, ok, read_json};
+    use common::s;
+    let dir = tempfile::tempdir().unwrap();
+    let scene = examples("office.json");
+    let best = dir.path().join("best.json");
+    let utilities = dir.path().join("u.csv");
+    // A scene whose bounds reach past the map, so that a pose can be inside the bounds and outside
+    // the map.
+    let mut wide: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
+    let map_file = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/maps/office.yaml");
+    wide["map"]["occupancy"] = serde_json::json!(map_file.to_str().unwrap());
+    wide["bounds"] = serde_json::json!({"min": [-5.0, -5.0], "max": [30.0, 20.0]});
+    let wide_path = dir.path().join("wide.json");
+    std::fs::write(&wide_path, wide.to_string()).unwrap();
+    let plan = |scene: &Path, pose: &str, budget: &str| -> Vec<String> {
+        ["plan", "--scene", s(scene), "--pose", pose, &format!("--budget={budget}"), "--samples", "200", "--seed", "3"]
+            .iter()
+            .map(|a| a.to_string())
+            .chain(["--out", s(&best), "--utilities", s(&utilities), "--backend", "cpu"].iter().map(|a| a.to_string()))
+            .collect()
+    };
+    let refused: [(&Path, &str, &str, &[&str]); 5] = [
+        (scene.as_path(), "10,5,0", "2", &["--pose 10,5,0", "occupied"][..]),
+        (wide_path.as_path(), "-2,6,0", "2", &["--pose -2,6,0", "outside the map"][..]),
+        (scene.as_path(), "10.02,6.02,0", "0.01", &["--budget 0.01", "no free cell"][..]),
+        (scene.as_path(), "10,6,0", "-1", &["--budget -1"][..]),
+        (scene.as_path(), "10,6,0", "NaN", &["--budget NaN"][..]),
+    ];
+    for (scene, pose, budget, names) in refused {
+        let args = plan(scene, pose, budget);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        fails(&args, names);
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("wide.json")], "{pose} {budget}: files left behind");
+    }
+    let map = office().map.unwrap();
+    for pose in ["10,6,0", "16,6.5,0", "3,2,0"] {
+        let args = plan(&scene, pose, "2");
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let stdout = ok(&args);
+        assert!(stdout.contains("path from the pose"), "{stdout}");
+        let b = read_json(&best)["best"].clone();
+        let path: Vec<Vec3> =
+            b["path"].as_array().unwrap().iter().map(|p| Vec3::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), 0.0)).collect();
+        let xy: Vec<f64> = pose.split(',').take(2).map(|v| v.parse().unwrap()).collect();
+        assert_eq!(path[0], Vec3::new(xy[0], xy[1], 0.0));
+        assert_eq!(*path.last().unwrap(), Vec3::new(b["position"][0].as_f64().unwrap(), b["position"][1].as_f64().unwrap(), 0.0));
+        let length = b["path_length"].as_f64().unwrap();
+        assert!((length - path_length(&path)).abs() < 1e-9 && length <= 2.0 + 1e-9, "{pose}: {length} m");
+        crosses_only_free_cells(&map, &path, 0.0025).unwrap_or_else(|m| panic!("{pose}: {m}"));
+    }
+}

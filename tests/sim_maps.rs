@@ -344,13 +344,55 @@ fn maps_runs_stay_in_free_space_and_walls_hide_targets() {
         if b.step > 0 && (a.method, a.env) == (b.method, b.env) {
             let w = &r.worlds[b.env];
             assert!(w.is_free(&b.pose.position), "{:?} env {} step {}: {:?} not free", b.method, b.env, b.step, b.pose);
-            if a.pose.position != b.pose.position {
-                assert!(w.can_move(&a.pose.position, &b.pose.position), "a move through a wall");
-            }
-            assert!((b.pose.position - a.pose.position).norm() <= cfg.budget + 1e-9);
         }
     }
     assert!(hidden > 0, "no target was ever hidden behind a wall");
+}
+
+/// Every move of a floor-plan run follows the map's paths: each piece keeps the robot's clearance
+/// from the walls and furniture ([`World::can_move`]) and crosses only free cells (the segment
+/// sampled every 2.5 mm), each step's path is within the budget, and the route passes through every
+/// view in order; some moves go round a wall or a block, which a straight line could not.
+#[test]
+fn maps_runs_move_along_collision_free_paths() {
+    let cfg = ExperimentConfig { plots: false, task: TaskSelection::Metric, steps: 10, ..small_maps_config() };
+    let r = simulate(&cfg, None).unwrap();
+    let (mut moves, mut detours) = (0, 0);
+    for t in &r.traces {
+        let w = &r.worlds[t.env];
+        let map = &w.plan.as_ref().unwrap().map;
+        assert_eq!(t.route[0], t.path[0].position);
+        let mut at = 0;
+        for views in t.path.windows(2) {
+            let (from, to) = (views[0].position, views[1].position);
+            let start = at;
+            while t.route[at] != to {
+                at += 1;
+                assert!(at < t.route.len(), "{:?} env {}: the route misses the view {to:?}", t.method, t.env);
+            }
+            let piece = &t.route[start..=at];
+            assert_eq!(piece[0], from);
+            let length: f64 = piece.windows(2).map(|s| (s[1] - s[0]).norm()).sum();
+            assert!(length <= cfg.budget + 1e-9, "{:?} env {}: a move of {length} m", t.method, t.env);
+            for s in piece.windows(2) {
+                assert!(w.can_move(&s[0], &s[1]), "{:?} env {}: {:?} -> {:?} through a wall", t.method, t.env, s[0], s[1]);
+                let n = ((s[1] - s[0]).norm() / 0.0025).ceil().max(1.0) as usize;
+                for i in 0..=n {
+                    let p = s[0] + (s[1] - s[0]) * (i as f64 / n as f64);
+                    let [ci, cj, ck] = map.cell_of(&p).expect("a route point lies in the map");
+                    assert_eq!(map.cell(ci, cj, ck), Cell::Free, "{:?} env {}: {p:?} on a blocking cell", t.method, t.env);
+                }
+            }
+            if from != to {
+                moves += 1;
+                detours += usize::from(length > (to - from).norm() + 0.01);
+            }
+        }
+        assert_eq!(at, t.route.len() - 1, "the route ends at the last view");
+    }
+    assert!(moves > 20, "{moves} moves");
+    assert!(detours > 0, "no move went round an obstacle, so the test did not exercise the paths");
+    eprintln!("{moves} moves, {detours} of them round a wall or a block");
 }
 
 #[test]

@@ -61,6 +61,25 @@ struct Move {
     touches: Vec<[i64; 3]>,
 }
 
+/// A [`Move`] as flat index offsets on one map: its end and the (at most 6) cells it touches.
+#[derive(Clone, Copy, Debug)]
+struct FlatMove {
+    to: i64,
+    touches: [i64; 6],
+    count: usize,
+}
+
+impl FlatMove {
+    fn of(m: &Move, flat: impl Fn([i64; 3]) -> i64) -> FlatMove {
+        let mut touches = [0i64; 6];
+        for (t, &o) in touches.iter_mut().zip(&m.touches) {
+            *t = flat(o);
+        }
+        assert!(m.touches.len() <= 6, "a move touches at most 6 cells");
+        FlatMove { to: flat(m.offset), touches, count: m.touches.len() }
+    }
+}
+
 /// The moves of the graph in `dims` dimensions: 2D the 8 neighbours and 8 knight moves, 3D the 26
 /// neighbours.
 fn moves(dims: usize) -> Vec<Move> {
@@ -121,8 +140,9 @@ fn touched(dims: usize, o: [i64; 3]) -> Vec<[i64; 3]> {
 }
 
 /// The cells of `map` a robot may pass through with `clearance`: free, with every cell whose box
-/// lies within `clearance` of its centre free (and inside the map).
-fn passable_cells(map: &OccupancyMap, clearance: f64) -> Vec<bool> {
+/// lies within `clearance` of its centre free (and inside the map). With a clearance, only the
+/// cells of `window` (index ranges per axis) are looked at; the others are left impassable.
+fn passable_cells(map: &OccupancyMap, clearance: f64, window: &[std::ops::Range<usize>; 3]) -> Vec<bool> {
     let [nx, ny, nz] = map.size;
     let free: Vec<bool> = map.cells.iter().map(|&c| c == super::Cell::Free).collect();
     if clearance <= 0.0 {
@@ -146,18 +166,24 @@ fn passable_cells(map: &OccupancyMap, clearance: f64) -> Vec<bool> {
             rows.push((dj, dk, w));
         }
     }
-    // Prefix counts of the cells that are not free, per row (x fastest).
+    // Prefix counts of the cells that are not free, per row (x fastest), for the rows the
+    // window's stencils read.
     let mut prefix = vec![0u32; (nx + 1) * ny * nz];
-    for row in 0..ny * nz {
-        let p = &mut prefix[row * (nx + 1)..(row + 1) * (nx + 1)];
-        for i in 0..nx {
-            p[i + 1] = p[i] + u32::from(!free[row * nx + i]);
+    let r_usize = r as usize;
+    let rows_of = |w: &std::ops::Range<usize>, n: usize, pad: usize| w.start.saturating_sub(pad)..(w.end + pad).min(n);
+    for k in rows_of(&window[2], nz, if map.dims == 3 { r_usize } else { 0 }) {
+        for j in rows_of(&window[1], ny, r_usize) {
+            let row = k * ny + j;
+            let p = &mut prefix[row * (nx + 1)..(row + 1) * (nx + 1)];
+            for i in 0..nx {
+                p[i + 1] = p[i] + u32::from(!free[row * nx + i]);
+            }
         }
     }
     let mut out = vec![false; free.len()];
-    for k in 0..nz as i64 {
-        for j in 0..ny as i64 {
-            for i in 0..nx as i64 {
+    for k in window[2].start as i64..window[2].end as i64 {
+        for j in window[1].start as i64..window[1].end as i64 {
+            for i in window[0].start as i64..window[0].end as i64 {
                 let idx = map.index(i as usize, j as usize, k as usize);
                 if !free[idx] {
                     continue;
@@ -340,7 +366,13 @@ impl GridField {
                 if map.dims == 3 { format!(", {k}") } else { String::new() }
             )));
         }
-        let mut passable = passable_cells(map, clearance);
+        // Only cells whose centre lies within the budget of the start can be reached (a path is
+        // never shorter than the straight line), and the cells a move touches lie between its
+        // ends: the window of the start's cell ± budget (plus two cells) holds them all.
+        let reach = if budget.is_finite() { ((budget / map.resolution).ceil() as usize).saturating_add(2) } else { usize::MAX };
+        let window = [i, j, k].map(|c| c.saturating_sub(reach)..c.saturating_add(reach).saturating_add(1));
+        let window = std::array::from_fn(|a| window[a].start..window[a].end.min(map.size[a]));
+        let mut passable = passable_cells(map, clearance, &window);
         passable[start_cell] = true;
         let mut g = GridField {
             map: map.clone(),
@@ -375,21 +407,26 @@ impl GridField {
         (o[2] * ny as i64 + o[1]) * nx as i64 + o[0]
     }
 
-    /// The cell move `m` reaches from cell `from` (flat index `c`), if it is allowed. The cells a
-    /// move touches lie in the box between its ends, so they are inside the map when its end is.
-    fn allowed(&self, from: [i64; 3], c: usize, m: &Move, flat: &(i64, Vec<i64>)) -> Option<usize> {
-        let s = self.map.size;
-        if !(0..3).all(|a| {
-            let x = from[a] + m.offset[a];
-            x >= 0 && (x as usize) < s[a]
-        }) {
-            return None;
+    /// The cell move `m` reaches from cell `from` (flat index `c`), if it is allowed: its end
+    /// inside the map (checked only when `from` is within two cells of the map's border) and
+    /// passable, and every cell its segment touches passable. The cells a move touches lie in the
+    /// box between its ends, so they are inside the map when its end is.
+    #[inline(always)]
+    fn allowed(&self, from: [i64; 3], near_border: bool, c: usize, m: &Move, flat: &FlatMove) -> Option<usize> {
+        if near_border {
+            let s = self.map.size;
+            for a in 0..3 {
+                let x = from[a] + m.offset[a];
+                if x < 0 || x as usize >= s[a] {
+                    return None;
+                }
+            }
         }
-        let to = (c as i64 + flat.0) as usize;
+        let to = (c as i64 + flat.to) as usize;
         if !self.passable[to] {
             return None;
         }
-        flat.1.iter().all(|&t| self.passable[(c as i64 + t) as usize]).then_some(to)
+        flat.touches[..flat.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]).then_some(to)
     }
 
     /// Dijkstra with a circular queue of cell-wide buckets: every edge is at least one cell long,
@@ -407,8 +444,10 @@ impl GridField {
         buckets[current as usize % n_buckets].push(self.start_cell as u32);
         let mut pending = 1usize;
         let lengths: Vec<f64> = self.moves.iter().map(|m| m.length * res).collect();
-        let flats: Vec<(i64, Vec<i64>)> =
-            self.moves.iter().map(|m| (self.flat(m.offset), m.touches.iter().map(|&t| self.flat(t)).collect())).collect();
+        let flats: Vec<FlatMove> = self.moves.iter().map(|m| FlatMove::of(m, |o| self.flat(o))).collect();
+        let [nx, ny, nz] = self.map.size.map(|n| n as i64);
+        let margin = self.moves.iter().flat_map(|m| m.offset).map(i64::abs).max().unwrap_or(0);
+        let inner = |x: i64, n: i64| x >= margin && x < n - margin;
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -429,8 +468,9 @@ impl GridField {
                 }
                 settled[c] = true;
                 let from = self.coords(c);
+                let near_border = !(inner(from[0], nx) && inner(from[1], ny) && (nz == 1 || inner(from[2], nz)));
                 for (m, mv) in self.moves.iter().enumerate() {
-                    let Some(to) = self.allowed(from, c, mv, &flats[m]) else { continue };
+                    let Some(to) = self.allowed(from, near_border, c, mv, &flats[m]) else { continue };
                     let nd = d + lengths[m];
                     if settled[to] || nd >= self.distance[to] || nd > budget {
                         continue;
@@ -591,7 +631,7 @@ mod tests {
         let mut cells = vec![Cell::Free; 20 * 20];
         cells[10 * 20 + 10] = Cell::Occupied;
         let map = OccupancyMap::new(2, [20, 20, 1], Vec3::zeros(), 0.1, cells).unwrap();
-        let p = passable_cells(&map, 0.12);
+        let p = passable_cells(&map, 0.12, &[0..20, 0..20, 0..1]);
         for j in 0..20 {
             for i in 0..20 {
                 let centre = map.cell_center(i, j, 0);

@@ -30,6 +30,7 @@ use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
 use crate::seeds::mix_seed;
 use crate::sim::config::{Calibration, ExperimentConfig, Method, TaskSelection, planner_backend};
 use crate::sim::environments::environment;
+use crate::sim::moves::FloorMoves;
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, Summary};
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
 use crate::sim::truth::Detection;
@@ -201,6 +202,7 @@ fn run_one(
         .collect::<Result<_>>()?;
     let mut pose = world.start;
     let mut path = vec![pose];
+    let mut route = vec![pose.position];
     let mut records = Vec::with_capacity(config.steps + 1);
     let blank = StepRecord {
         task,
@@ -307,11 +309,12 @@ fn run_one(
             rec.mean_gamma = gamma_sum / rec.in_view as f64;
         }
         records.push(with_metrics(rec, world, &estimators));
+        route.extend(executed_move(config, world, &scene, &pose, &view).into_iter().skip(1));
         pose = view;
         path.push(view);
     }
     let beliefs = beliefs_of(world, &estimators);
-    Ok((records, RunTrace { task, method, env, path, beliefs }, logged))
+    Ok((records, RunTrace { task, method, env, path, route, beliefs }, logged))
 }
 
 /// The sensor noise and the factor a metric measurement is fused with: the method's `R·Ψ`, or
@@ -368,8 +371,9 @@ fn log_entry(
 }
 
 /// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]), keeping the stand-off
-/// from every target estimate and, in a floor plan, reachable in a straight line ([`World::can_move`]):
-/// drawn in rounds of 4× the count, the first feasible ones kept.
+/// from every target estimate; in a floor plan drawn among the places reachable within the budget
+/// along the map's paths, with a path the robot can take ([`FloorMoves`]): drawn in rounds of 4×
+/// the count, the first feasible ones kept.
 fn candidates(
     config: &ExperimentConfig,
     world: &World,
@@ -384,9 +388,21 @@ fn candidates(
             d.x * d.x + d.y * d.y >= config.standoff * config.standoff
         })
     };
+    let moves = FloorMoves::from(world, scene, pose, config.budget);
     let mut out = Vec::with_capacity(config.candidates);
     for round in 0..8u64 {
         let seed = mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round]);
+        if world.plan.is_some() {
+            // A floor plan: views reachable along the map's paths, the robot's clearance kept.
+            let Some(moves) = &moves else { break };
+            let drawn = moves.sample(scene, pose, 4 * config.candidates, seed);
+            let feasible = drawn.into_iter().filter(|c| far_enough(c) && moves.path_to(&c.position).is_some());
+            out.extend(feasible.take(config.candidates - out.len()));
+            if out.len() == config.candidates {
+                break;
+            }
+            continue;
+        }
         let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
         out.extend(
             drawn
@@ -399,6 +415,20 @@ fn candidates(
         }
     }
     out
+}
+
+/// The polyline the robot travels from `pose` to `view` (`pose` first): in a floor plan the path
+/// its candidate was kept for ([`FloorMoves::path_to`]), otherwise the straight segment (also
+/// when it stays).
+fn executed_move(config: &ExperimentConfig, world: &World, scene: &Scene, pose: &Viewpoint, view: &Viewpoint) -> Vec<Vec3> {
+    if view.position == pose.position {
+        return vec![pose.position, view.position];
+    }
+    let moves = FloorMoves::from(world, scene, pose, config.budget);
+    match moves.and_then(|m| m.path_to(&view.position)) {
+        Some(path) => path,
+        None => vec![pose.position, view.position],
+    }
 }
 
 const PRIOR: u64 = 0x50_5249_4f52;

@@ -17,6 +17,7 @@ mod environments;
 mod estimator_plot;
 mod experiment;
 mod floorplan;
+mod moves;
 mod output;
 #[cfg(feature = "plots")]
 mod plot_style;

@@ -352,9 +352,10 @@ fn draw_environment(
     e!(chart.draw_series(
         world.targets.iter().map(|t| Polygon::new(disc(t.position.x, t.position.y, t.radius), RGBColor(40, 90, 220).filled()))
     ))?;
-    // The path (red).
+    // The route travelled (red), a dot at every view.
     let pts: Vec<(f64, f64)> = trace.path.iter().map(|p| (p.position.x, p.position.y)).collect();
-    e!(chart.draw_series(LineSeries::new(pts.clone(), RGBColor(220, 30, 30).stroke_width(2))))?;
+    let route: Vec<(f64, f64)> = trace.route.iter().map(|p| (p.x, p.y)).collect();
+    e!(chart.draw_series(LineSeries::new(route, RGBColor(220, 30, 30).stroke_width(2))))?;
     e!(chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, RGBColor(220, 30, 30).filled()))))?;
     if let Some(&start) = pts.first() {
         e!(chart.draw_series(std::iter::once(Circle::new(start, 7, RGBColor(220, 30, 30).stroke_width(2)))))?;

@@ -1,7 +1,7 @@
 //! What an experiment produces: the per-step records, the end state of each run, and the summaries
 //! of the final values; the outputs and plots read these.
 
-use crate::scene::Viewpoint;
+use crate::scene::{Vec3, Viewpoint};
 use crate::sim::config::{ExperimentConfig, Method};
 use crate::sim::world::{TargetBelief, World};
 use crate::stats::nees_interval;
@@ -60,6 +60,9 @@ pub struct RunTrace {
     pub env: usize,
     /// Start pose, then the pose after each step.
     pub path: Vec<Viewpoint>,
+    /// The polyline the robot travelled, from the start through every step's view: in a floor
+    /// plan along the map's paths (through doors, around furniture), otherwise straight.
+    pub route: Vec<Vec3>,
     /// The final beliefs.
     pub beliefs: Vec<TargetBelief>,
 }

@@ -221,6 +221,7 @@ struct WireTrace {
     method: String,
     env: usize,
     path: Vec<[Bits; 5]>,
+    route: Vec<[Bits; 3]>,
     beliefs: Vec<WireBelief>,
 }
 
@@ -295,6 +296,7 @@ fn wire_trace(t: &RunTrace) -> WireTrace {
         method: t.method.name().into(),
         env: t.env,
         path: t.path.iter().map(pose_bits).collect(),
+        route: t.route.iter().map(|p| [p.x, p.y, p.z].map(Bits::from)).collect(),
         beliefs: t
             .beliefs
             .iter()
@@ -313,6 +315,7 @@ fn trace_of(w: &WireTrace) -> Result<RunTrace> {
         method: w.method.parse()?,
         env: w.env,
         path: w.path.iter().map(pose_of).collect(),
+        route: w.route.iter().map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into())).collect(),
         beliefs: w
             .beliefs
             .iter()
