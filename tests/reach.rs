@@ -182,10 +182,12 @@ fn reachable_candidates_are_seeded_reachable_and_spread_over_the_region() {
 }
 
 /// From every pose of a 1 m grid over the office map's free space, the plan's view is reachable
-/// within the budget and its path crosses no blocking cell (rasterised at 2.5 mm).
+/// within the budget, its path crosses no blocking cell (rasterised at 2.5 mm), and it is no closer
+/// than the sensor's minimum range to any target.
 #[test]
 fn from_every_office_pose_the_chosen_view_is_reachable() {
     let scene = office();
+    assert!(scene.sensor.min_range >= 1.0, "the office keeps the default minimum range of 1 m");
     let map = scene.map.clone().unwrap();
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
     let e = map.extent();
@@ -221,6 +223,13 @@ fn from_every_office_pose_the_chosen_view_is_reachable() {
                     panic!("{:?}: {m}", pose.position);
                 }
                 through_doors += usize::from(length > (plan.view.position - pose.position).norm() + 0.05);
+                // No closer than the sensor's minimum range to any target (a detector sees nothing
+                // nearer), whatever the target's own radius.
+                let min_range = scene.sensor.min_range;
+                for (k, t) in scene.targets.iter().enumerate() {
+                    let d = (plan.view.position - t.position).norm();
+                    assert!(d >= min_range, "{:?}: the view is {d} m from target {k} (min_range {min_range})", pose.position);
+                }
             }
             y += 1.0;
         }
