@@ -330,8 +330,12 @@ fn the_command_line_refuses_bad_poses_and_budgets_and_plans_reachable_views() {
         let stdout = ok(&args);
         assert!(stdout.contains("path from the pose"), "{stdout}");
         let b = read_json(&best)["best"].clone();
-        let path: Vec<Vec3> =
-            b["path"].as_array().unwrap().iter().map(|p| Vec3::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), 0.0)).collect();
+        let path: Vec<Vec3> = b["path"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| Vec3::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), 0.0))
+            .collect();
         let xy: Vec<f64> = pose.split(',').take(2).map(|v| v.parse().unwrap()).collect();
         assert_eq!(path[0], Vec3::new(xy[0], xy[1], 0.0));
         assert_eq!(*path.last().unwrap(), Vec3::new(b["position"][0].as_f64().unwrap(), b["position"][1].as_f64().unwrap(), 0.0));

@@ -231,7 +231,8 @@ fn run_one(
         // The chosen move (its view and the path there), or none: stay and look again.
         let (chosen, utility) = if config.planner.horizon > 1 {
             let draw = |scene: &Scene, pose: &Viewpoint, node: u64| candidate_moves(config, world, scene, pose, env, step, node);
-            crate::sim::horizon::next_view(config, &draw, &scene, &pose, env, step, evaluator, task)?.map_or((None, 0.0), |(m, u)| (Some(m), u))
+            crate::sim::horizon::next_view(config, &draw, &scene, &pose, env, step, evaluator, task)?
+                .map_or((None, 0.0), |(m, u)| (Some(m), u))
         } else {
             let moves = candidate_moves(config, world, &scene, &pose, env, step, 0);
             if moves.is_empty() {
