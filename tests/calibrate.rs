@@ -172,7 +172,7 @@ fn the_fit_recovers_known_parameters() {
         let (theta, p) = cases[s % cases.len()];
         let log = model_log(seed, &theta, p);
         let powers = if p == 1 { [true, false] } else { [false, true] };
-        let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers };
+        let options = FitOptions { level: LEVEL, held_out: 0.0, seed, intervals: true, powers, ..FitOptions::default() };
         let f = fit_log(&log, Task::Metric, &options).unwrap();
         assert_eq!((f.factors.psi_power, f.held_out, f.train), (p, 0, log.measurements.len()));
         assert!(f.log_likelihood.1 >= f.log_likelihood.0);
@@ -333,7 +333,7 @@ fn the_fits_reduced_geometry_gives_the_models_psi() {
     // The fit evaluates ln Ψ(θ) from each measurement's reduced geometry: at any θ it must equal
     // the f64 model's in that measurement's scene.
     let log = permap::sim::training_log(&small(10), Task::Metric, 2, 3).unwrap();
-    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
+    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors, Default::default()).unwrap();
     assert_eq!(data.len(), log.measurements.len());
     for theta in [paper_theta(), [7.0, 0.5, 1.2, 4.0, 0.6]] {
         for (r, m) in data.iter().zip(&log.measurements) {
@@ -366,7 +366,7 @@ fn the_fits_psi_through_the_evaluator_matches_the_reduced_geometry() {
             assert!((a.log_likelihood.0 - a.log_likelihood.1).abs() < 1e-3 * a.log_likelihood.0.abs().max(1.0), "{a:?}");
         }
         assert!(c.seconds_reduced > 0.0 && c.seconds_evaluator > 0.0);
-        let data = reduce(&log, Task::Metric, f.objective).unwrap();
+        let data = reduce(&log, Task::Metric, f.objective, Default::default()).unwrap();
         let other = evaluator_log_psi(&log, &data, &[1.0, 1.0, 1.0, 1.0, 1.0], 2, &mut ev).unwrap();
         let theta = theta_of(&f.factors);
         let differ = data.iter().zip(&other).filter(|(r, o)| (2.0 * r.log_psi(&theta) - **o).abs() > 1e-3).count();
@@ -383,7 +383,7 @@ fn the_width_scan_finds_the_best_width_on_a_fine_grid() {
     // and the scan's maximum is the likelihood at the width it returns.
     let config = ExperimentConfig { steps: 20, plots: false, backend: BackendChoice::Cpu, ..ExperimentConfig::default() };
     let log = permap::sim::training_log(&config, Task::Metric, 2, 5).unwrap();
-    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors).unwrap();
+    let data = reduce(&log, Task::Metric, permap::calibrate::Objective::MetricErrors, Default::default()).unwrap();
     assert!(exact_width(&data));
     let (lo, hi) = BOUNDS[LIGHT_WIDTH];
     for (theta, p) in [(paper_theta(), 1), ([6.0, 4.0, 2.0, 2.0, 0.3], 2), ([1.0, 9.0, 0.5, 0.0, 1.0], 1)] {

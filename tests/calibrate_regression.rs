@@ -103,7 +103,7 @@ fn training(log: &str, task: Task, truth: bool, objective: Objective) -> Vec<per
     if !truth {
         log.measurements.iter_mut().for_each(|m| m.truth = None);
     }
-    split(reduce(&log, task, objective).unwrap(), 0.2, 0).0
+    split(reduce(&log, task, objective, Default::default()).unwrap(), 0.2, 0).0
 }
 
 #[test]

@@ -129,7 +129,7 @@ pub fn calibrate<'py>(
             Some((config, envs))
         }
     };
-    let options = FitOptions { level, held_out, seed, intervals: true, powers };
+    let options = FitOptions { level, held_out, seed, intervals: true, powers, ..FitOptions::default() };
     let json = detached(py, || {
         let mut log = match (&source, &simulated) {
             (Some(source), _) => source.read()?,

@@ -57,7 +57,7 @@ pub fn evaluator_log_psi(
 /// Checks `fit` (of `log`) through `ev`: every measurement the fit used, at the start and at the
 /// optimum.
 pub fn check_with_evaluator(log: &MeasurementLog, fit: &Fit, ev: &mut Evaluator) -> Result<EvaluatorCheck> {
-    let data = reduce(log, fit.task, fit.objective)?;
+    let data = reduce(log, fit.task, fit.objective, fit.estimator.unwrap_or_default())?;
     let start = paper_theta();
     let theta = theta_of(&fit.factors);
     let p = fit.factors.psi_power;

@@ -34,6 +34,9 @@ impl Fit {
             "log_likelihood": { "before": self.log_likelihood.0, "after": self.log_likelihood.1 },
             "held_out": { "log_likelihood_before": self.held_out_log_likelihood.0, "log_likelihood_after": self.held_out_log_likelihood.1 },
         });
+        if let Some(kind) = self.estimator {
+            fit["estimator"] = kind.name().into();
+        }
         if let Some((b, a, (lo, hi))) = self.held_out_nis {
             fit["held_out"]["average_nis_before"] = b.into();
             fit["held_out"]["average_nis_after"] = a.into();

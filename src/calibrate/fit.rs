@@ -10,6 +10,7 @@ use super::objective::Objective;
 use super::optimiser::{Training, maximise, maximise_all};
 use super::parameters::{BOUNDS, PARAMETERS, factors_with, paper_theta};
 use crate::error::{PermapError, Result};
+use crate::model::EstimatorKind;
 use crate::scene::FactorConfig;
 use crate::seeds::mix_seed;
 use crate::stats::{chi2_quantile, nees_interval};
@@ -30,6 +31,9 @@ pub struct Fitted {
 pub struct Fit {
     pub task: Task,
     pub objective: Objective,
+    /// The measurement update the objective replayed ([`Objective::MetricFilter`]; `None` for the
+    /// objectives that replay no filter).
+    pub estimator: Option<EstimatorKind>,
     pub factors: FactorConfig,
     pub parameters: Vec<Fitted>,
     /// The maximum log-likelihood (training part) for `p = 1` and `p = 2`.
@@ -91,11 +95,21 @@ pub struct FitOptions {
     pub intervals: bool,
     /// Which powers to try (both by default).
     pub powers: [bool; 2],
+    /// The measurement update [`Objective::MetricFilter`] replays (the experiment's default, the
+    /// iterated EKF; `Ekf` is the paper's filter); the other objectives do not read it.
+    pub estimator: EstimatorKind,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
-        FitOptions { level: 0.95, held_out: 0.2, seed: 0, intervals: true, powers: [true, true] }
+        FitOptions {
+            level: 0.95,
+            held_out: 0.2,
+            seed: 0,
+            intervals: true,
+            powers: [true, true],
+            estimator: EstimatorKind::default(),
+        }
     }
 }
 
@@ -146,7 +160,7 @@ pub fn fit_log_with(log: &MeasurementLog, task: Task, objective: Objective, opti
         )));
     }
     let like = log.measurements.iter().find(|m| m.task == task).map(|m| m.scene.factors).unwrap_or_default();
-    let data = reduce(log, task, objective)?;
+    let data = reduce(log, task, objective, options.estimator)?;
     fit_reduced(data, task, objective, &like, options)
 }
 
@@ -214,6 +228,7 @@ pub fn fit_reduced(
     Ok(Fit {
         task,
         objective,
+        estimator: (objective == Objective::MetricFilter).then_some(options.estimator),
         factors: factors_with(like, &theta, p),
         parameters,
         log_likelihood_by_power: by_power,

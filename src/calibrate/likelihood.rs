@@ -13,6 +13,7 @@ use super::objective::Objective;
 use super::terms::{Score, Terms, TermsOf};
 use crate::error::{PermapError, Result};
 use crate::geometry::wrap_angle;
+use crate::model::EstimatorKind;
 use crate::model::ekf;
 use crate::model::factors;
 use crate::scene::Profile;
@@ -44,9 +45,11 @@ pub(crate) enum Data {
     Innovation { nu: [f64; 3], hph: Matrix3<f64>, var: [f64; 3], dims: usize },
     /// `ln x_c` and `ln z_c` of every class, and the class scored.
     Classes { log_x: Vec<f64>, log_z: Vec<f64>, label: usize },
-    /// One update of a replayed filter: the prior on the group's first measurement.
+    /// One update of a replayed filter by `estimator`'s measurement update: the prior on the
+    /// group's first measurement.
     Replay {
         prior: Option<Box<ekf::Ekf>>,
+        estimator: EstimatorKind,
         view: crate::scene::Viewpoint,
         z: ekf::RangeBearing,
         truth: crate::scene::Vec3,
@@ -192,8 +195,9 @@ fn geometry(m: &LogMeasurement) -> Geometry {
 
 /// Reduces a log's measurements of `task` for `objective` (measurements without what the
 /// objective needs are left out; [`Objective::SemanticNext`] scores a measurement by the next one
-/// of its target in its run, in log order).
-pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<Vec<Reduced>> {
+/// of its target in its run, in log order). [`Objective::MetricFilter`] replays `estimator`'s
+/// update; the other objectives do not read it.
+pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective, estimator: EstimatorKind) -> Result<Vec<Reduced>> {
     let (sources, mine): (Vec<usize>, Vec<&LogMeasurement>) =
         log.measurements.iter().enumerate().filter(|(_, m)| m.task == task).unzip();
     let mut next_label: Vec<Option<usize>> = vec![None; mine.len()];
@@ -247,7 +251,7 @@ pub fn reduce(log: &MeasurementLog, task: Task, objective: Objective) -> Result<
                 let first = seen.insert((m.run.as_str(), m.target));
                 let prior = if first { Some(Box::new(ekf::Ekf::new(dims, *position, *covariance)?)) } else { None };
                 let z = ekf::RangeBearing { range: *range, azimuth: *bearing, elevation: *elevation };
-                Data::Replay { prior, view: m.view, z, truth: *x, sensor: *sensor }
+                Data::Replay { prior, estimator, view: m.view, z, truth: *x, sensor: *sensor }
             }
             (
                 Objective::SemanticTruth,
@@ -333,13 +337,13 @@ fn replay_with(data: &[Reduced], log_psi_p: impl Fn(usize, &Reduced) -> f64) -> 
     let (mut ll, mut nees, mut n) = (0.0, 0.0, 0usize);
     let mut filter: Option<ekf::Ekf> = None;
     for (i, r) in data.iter().enumerate() {
-        let Data::Replay { prior, view, z, truth, sensor } = &r.data else { continue };
+        let Data::Replay { prior, estimator, view, z, truth, sensor } = &r.data else { continue };
         if let Some(prior) = prior {
             filter = Some((**prior).clone());
         }
         let Some(f) = filter.as_mut() else { continue };
         let psi = log_psi_p(i, r).exp();
-        if f.update(view, z, sensor, psi).is_err() {
+        if f.update_with(*estimator, view, z, sensor, psi).is_err() {
             continue;
         }
         let d = f.dims;

@@ -9,7 +9,8 @@ pub enum Objective {
     /// Metric, without: the innovations `z − h(x̂)` under `N(0, H P Hᵀ + R·Ψ^p)`, with the logged
     /// estimates `x̂, P` (the one-step predictive likelihood, given the filter the robot ran).
     MetricInnovations,
-    /// Metric, with ground truth: the EKF replayed through each `(run, target)` sequence with
+    /// Metric, with ground truth: the estimator (the fit's `FitOptions::estimator`: the EKF, the
+    /// iterated EKF or the unscented update) replayed through each `(run, target)` sequence with
     /// `R·Ψ^p`, from its logged prior; the truth under `N(x̂, P)` after every update (the filter's
     /// own consistency, which the other objectives reach only through the measurement model).
     MetricFilter,
@@ -27,7 +28,7 @@ impl Objective {
             Objective::MetricErrors => "Gaussian log-likelihood of the measurement errors z - h(x) under R·Ψ^p (ground truth)",
             Objective::MetricInnovations => "Gaussian log-likelihood of the innovations under H P Hᵀ + R·Ψ^p (logged estimates)",
             Objective::MetricFilter => {
-                "Gaussian log-likelihood of the truth under the EKF posteriors, the filter replayed with R·Ψ^p (ground truth)"
+                "Gaussian log-likelihood of the truth under the posteriors of the estimator replayed with R·Ψ^p (ground truth)"
             }
             Objective::SemanticTruth => "log-probability of the true class after the fusion x·z^(1/Ψ^p) (ground truth)",
             Objective::SemanticNext => {

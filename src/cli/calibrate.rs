@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use clap::Args;
 use permap::calibrate::{FitOptions, MeasurementLog, fit_log};
+use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, WorldKind};
 use permap::{BackendChoice, Task};
 
@@ -34,7 +35,8 @@ pub enum ObjectiveChoice {
     Errors,
     /// Metric: the innovations under H P Hᵀ + R·Ψ^p (the logged estimates).
     Innovations,
-    /// Metric: the truth under the posteriors of the EKF replayed with R·Ψ^p (ground truth).
+    /// Metric: the truth under the posteriors of the estimator (--estimator) replayed with R·Ψ^p
+    /// (ground truth).
     Filter,
     /// Semantic: the true class after the tempered fusion (ground truth).
     Truth,
@@ -69,6 +71,11 @@ pub struct CalibrateArgs {
     /// What the fit maximises.
     #[arg(long, value_enum, default_value_t = ObjectiveChoice::Auto)]
     pub objective: ObjectiveChoice,
+    /// The metric task's measurement update: the one the simulated runs (without --log) fuse with,
+    /// and the one --objective filter replays: iekf (the iterated EKF, the experiment's default),
+    /// ekf (the paper's filter) or ukf (the unscented update).
+    #[arg(long, default_value_t = EstimatorKind::default())]
+    pub estimator: EstimatorKind,
     /// Whether Ψ scales the variance (1), the standard deviation (2), or the fit chooses (auto).
     #[arg(long, value_enum, default_value_t = PowerChoice::Auto)]
     pub psi_power: PowerChoice,
@@ -119,8 +126,13 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut log = match &args.log {
         Some(path) => MeasurementLog::load(path)?,
         None => {
-            let config =
-                ExperimentConfig { steps: args.steps, world_kind: args.world, plots: false, ..ExperimentConfig::default() };
+            let config = ExperimentConfig {
+                steps: args.steps,
+                world_kind: args.world,
+                plots: false,
+                estimator: args.estimator,
+                ..ExperimentConfig::default()
+            };
             config.check()?;
             permap::sim::training_log(&config, args.task, args.envs, args.seed)?
         }
@@ -133,7 +145,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         PowerChoice::One => [true, false],
         PowerChoice::Two => [false, true],
     };
-    let options = FitOptions { level: args.level, held_out: args.held_out, seed: args.seed, intervals: true, powers };
+    let options = FitOptions {
+        level: args.level,
+        held_out: args.held_out,
+        seed: args.seed,
+        intervals: true,
+        powers,
+        estimator: args.estimator,
+    };
     use permap::calibrate::Objective;
     let objective = match args.objective {
         ObjectiveChoice::Auto => None,
@@ -154,13 +173,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let text = serde_json::to_string_pretty(&fit.to_json())? + "\n";
     output::write_text(&args.out, &text)?;
     println!(
-        "calibrate: {} task, {} measurements ({} held out), psi_power {} ({:.1} s)\n  objective: {}",
+        "calibrate: {} task, {} measurements ({} held out), psi_power {} ({:.1} s)\n  objective: {}{}",
         args.task,
         fit.train + fit.held_out,
         fit.held_out,
         fit.factors.psi_power,
         start.elapsed().as_secs_f64(),
-        fit.objective.describe()
+        fit.objective.describe(),
+        fit.estimator.map(|k| format!(" (estimator {k})")).unwrap_or_default()
     );
     for p in &fit.parameters {
         let end = |v: f64, b: bool| if b { format!("{v:.3} (bound)") } else { format!("{v:.3}") };

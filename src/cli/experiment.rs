@@ -63,7 +63,7 @@ pub struct ExperimentArgs {
     #[arg(long, default_value_t = 20)]
     pub train_envs: usize,
     /// The objective the Calibrated method's metric factors are fitted by: errors (the default:
-    /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
+    /// the measurement errors, with ground truth), innovations or filter (the run's --estimator replayed).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
     /// The metric task's measurement update: iekf (the iterated EKF, the default), ekf (the

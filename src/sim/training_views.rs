@@ -58,7 +58,13 @@ fn training_runs(
 /// The factors the `Calibrated` method runs `task` with when none are given: fitted (by the
 /// calibration's objective, without intervals) on the training runs its [`TrainingViews`] name.
 pub(crate) fn fitted_factors(run_logged: RunLogged<'_>, config: &ExperimentConfig, task: Task) -> Result<FactorConfig> {
-    let options = FitOptions { intervals: false, seed: Calibration::training_seed(config.seed), ..FitOptions::default() };
+    // The filter objective replays the run's own estimator (the training runs fuse with it too).
+    let options = FitOptions {
+        intervals: false,
+        seed: Calibration::training_seed(config.seed),
+        estimator: config.estimator,
+        ..FitOptions::default()
+    };
     let objective = match task {
         Task::Metric => config.calibration.metric_objective,
         Task::Semantic => config.calibration.semantic_objective,
