@@ -533,11 +533,11 @@ class Ekf:
     """The metric task's EKF with the measurement covariance inflated by Psi."""
 
     def __init__(
-        self, mean: ArrayLike, covariance: ArrayLike, sigma_range: float = 0.3, sigma_bearing: float = 0.1, update: str = "ekf"
+        self, mean: ArrayLike, covariance: ArrayLike, sigma_range: float = 0.3, sigma_bearing: float = 0.1, update: str = "iekf"
     ) -> None:
-        """update: "ekf" (the paper's filter), "iekf" (iterated EKF) or "ukf" (unscented update)."""
+        """update: "iekf" (iterated EKF, the default, as permap experiment's), "ekf" (the paper's filter) or "ukf" (unscented update)."""
     @staticmethod
-    def from_target(scene: Scene, target: int, update: str = "ekf") -> Ekf:
+    def from_target(scene: Scene, target: int, update: str = "iekf") -> Ekf:
         """The EKF of a scene's target (its position and covariance as the prior, the scene's sensor)."""
     @property
     def update_kind(self) -> str:
@@ -659,8 +659,10 @@ def calibrate(
     level: float = 0.95,
     held_out: float = 0.2,
     backend: Optional[Literal["auto", "gpu", "cpu", "reference", "none"]] = "auto",
+    estimator: Literal["ekf", "iekf", "ukf"] = "iekf",
 ) -> CalibrateResult:
     """The fit of permap calibrate: the factors' parameters fitted to the log ``log`` (a file),
     ``log_text`` (its content) or, with neither, to one simulated from ``envs`` (20) training
     environments of ``steps`` (50) steps in ``world`` ("circles"). ``psi_power`` None: "auto";
-    ``backend`` None: no evaluator check. A bad log raises LogError."""
+    ``backend`` None: no evaluator check; ``estimator``: the update the simulated runs fuse with
+    and "filter" replays. A bad log raises LogError."""

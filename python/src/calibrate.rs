@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use permap::calibrate::{FitOptions, Objective, fit_log};
+use permap::model::EstimatorKind;
 use permap::sim::{ExperimentConfig, WorldKind};
 use permap::{BackendChoice, Evaluator, Task};
 use pyo3::prelude::*;
@@ -70,11 +71,13 @@ fn check_backend(name: Option<&str>) -> PyResult<Option<BackendChoice>> {
 /// share of (run, target) groups held out). ``no_truth`` fits without the log's ground truth;
 /// ``objective`` is ``"auto"`` (errors or truth with ground truth, else innovations or next),
 /// ``"errors"``, ``"innovations"``, ``"filter"`` (metric) or ``"truth"``, ``"next"`` (semantic);
-/// ``psi_power`` is ``"auto"`` (the more likely of 1 and 2), 1 or 2.
+/// ``psi_power`` is ``"auto"`` (the more likely of 1 and 2), 1 or 2. ``estimator`` is the metric
+/// update the simulated runs fuse with and ``"filter"`` replays: ``"iekf"`` (the default, the
+/// experiment's), ``"ekf"`` (the paper's filter) or ``"ukf"``.
 ///
 /// A bad log raises ``permap.LogError`` naming the file (or ``<log>``), the line and the field.
 #[pyfunction]
-#[pyo3(signature = (task, log = None, *, log_text = None, envs = None, steps = None, world = None, seed = 0, no_truth = false, objective = "auto", psi_power = None, level = 0.95, held_out = 0.2, backend = Some("auto")))]
+#[pyo3(signature = (task, log = None, *, log_text = None, envs = None, steps = None, world = None, seed = 0, no_truth = false, objective = "auto", psi_power = None, level = 0.95, held_out = 0.2, backend = Some("auto"), estimator = "iekf"))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate<'py>(
     py: Python<'py>,
@@ -91,8 +94,10 @@ pub fn calibrate<'py>(
     level: f64,
     held_out: f64,
     backend: Option<&str>,
+    estimator: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let task: Task = parse(task, "task")?;
+    let estimator: EstimatorKind = estimator.parse().map_err(|e| value_error(format!("estimator: {e}")))?;
     let objective = self::objective(objective)?;
     let powers = psi_power.map(powers).transpose()?.unwrap_or([true, true]);
     let check = check_backend(backend)?;
@@ -117,7 +122,13 @@ pub fn calibrate<'py>(
         }
         None => {
             let world_kind: WorldKind = parse(world.unwrap_or("circles"), "world")?;
-            let config = ExperimentConfig { steps: steps.unwrap_or(50), world_kind, plots: false, ..ExperimentConfig::default() };
+            let config = ExperimentConfig {
+                steps: steps.unwrap_or(50),
+                world_kind,
+                plots: false,
+                estimator,
+                ..ExperimentConfig::default()
+            };
             config.check().map_err(|e| match e {
                 permap::PermapError::InvalidRequest(m) => value_error(m),
                 other => to_py(other),
@@ -129,7 +140,7 @@ pub fn calibrate<'py>(
             Some((config, envs))
         }
     };
-    let options = FitOptions { level, held_out, seed, intervals: true, powers, ..FitOptions::default() };
+    let options = FitOptions { level, held_out, seed, intervals: true, powers, estimator };
     let json = detached(py, || {
         let mut log = match (&source, &simulated) {
             (Some(source), _) => source.read()?,

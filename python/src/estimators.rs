@@ -32,8 +32,8 @@ fn measurement(obj: &Bound<'_, PyAny>, dims: usize) -> PyResult<RangeBearing> {
 /// ``mean`` has 2 or 3 numbers (the dimension), ``covariance`` is ``(d, d)`` symmetric positive
 /// definite; ``sigma_range`` (m) and ``sigma_bearing`` (rad) are the sensor's noise (defaults: the
 /// paper's 0.3 and 0.1). ``update`` is the measurement update every ``update()`` call makes:
-/// ``"ekf"`` (the default, the paper's filter), ``"iekf"`` (the iterated EKF) or ``"ukf"`` (the
-/// unscented update). ``mean`` and ``covariance`` read as new NumPy arrays.
+/// ``"iekf"`` (the iterated EKF, the default, as ``permap experiment``'s), ``"ekf"`` (the paper's
+/// filter) or ``"ukf"`` (the unscented update). ``mean`` and ``covariance`` read as new NumPy arrays.
 #[pyclass(module = "permap", name = "Ekf")]
 pub struct PyEkf {
     ekf: Ekf,
@@ -49,7 +49,7 @@ fn update_kind(update: &str) -> PyResult<EstimatorKind> {
 #[pymethods]
 impl PyEkf {
     #[new]
-    #[pyo3(signature = (mean, covariance, sigma_range = 0.3, sigma_bearing = 0.1, update = "ekf"))]
+    #[pyo3(signature = (mean, covariance, sigma_range = 0.3, sigma_bearing = 0.1, update = "iekf"))]
     fn new(
         mean: &Bound<'_, PyAny>,
         covariance: &Bound<'_, PyAny>,
@@ -86,7 +86,7 @@ impl PyEkf {
     /// The EKF of target ``target`` of ``scene``: its position and covariance as the prior, the
     /// scene's sensor noise; ``update`` as in the constructor.
     #[staticmethod]
-    #[pyo3(signature = (scene, target, update = "ekf"))]
+    #[pyo3(signature = (scene, target, update = "iekf"))]
     fn from_target(scene: &PyScene, target: usize, update: &str) -> PyResult<PyEkf> {
         let kind = update_kind(update)?;
         let t = target_of(scene, target)?;

@@ -32,6 +32,7 @@ def cli_fit(cli, tmp_path, *args):
         ("semantic", [], {}),
         ("metric", ["--objective", "filter", "--psi-power", "2", "--level", "0.9", "--held-out", "0.3", "--seed", "5"],
          {"objective": "filter", "psi_power": 2, "level": 0.9, "held_out": 0.3, "seed": 5}),
+        ("metric", ["--objective", "filter", "--estimator", "ekf"], {"objective": "filter", "estimator": "ekf"}),
         ("metric", ["--no-truth"], {"no_truth": True}),
         ("semantic", ["--objective", "next", "--psi-power", "1"], {"objective": "next", "psi_power": "1"}),
     ],
@@ -92,6 +93,8 @@ def test_calibrate_errors_name_the_argument(tmp_path, experiment_log):
         permap.calibrate("metric", log, objective="truth", backend=None)
     with pytest.raises(ValueError, match=r"^psi_power: 3; expected \"auto\", 1 or 2"):
         permap.calibrate("metric", log, psi_power=3)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^estimator: .*unknown estimator \"kalman\"; expected ekf, iekf or ukf"):
+        permap.calibrate("metric", log, objective="filter", estimator="kalman")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"^task: unknown task \"both\""):
         permap.calibrate("both", log)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"^world: unknown world"):

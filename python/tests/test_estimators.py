@@ -32,7 +32,7 @@ def ekf_step(x, P, pose, z, psi, sr=0.3, sb=0.1):
 def test_ekf_update_follows_the_model():
     rng = np.random.default_rng(3)
     x, P = np.array([2.0, 3.0]), np.array([[0.5, 0.1], [0.1, 0.4]])
-    ekf = permap.Ekf(x, P)
+    ekf = permap.Ekf(x, P, update="ekf")
     assert ekf.dims == 2
     np.testing.assert_array_equal(ekf.mean, x)
     np.testing.assert_array_equal(ekf.covariance, P)
@@ -189,7 +189,9 @@ def test_iterated_and_unscented_updates_follow_the_model(update, step):
         ekf.update(z, pose, psi=psi)
         np.testing.assert_allclose(ekf.mean, want_x, rtol=1e-7, atol=1e-9)
         np.testing.assert_allclose(ekf.covariance, want_P, rtol=1e-7, atol=1e-12)
-    assert permap.Ekf(x, P).update_kind == "ekf"
+    # The default is the experiment's default estimator, the iterated EKF.
+    assert permap.Ekf(x, P).update_kind == "iekf"
+    assert permap.Ekf.from_target(permap.Scene.load(scene_path("multi.json")), 1).update_kind == "iekf"
 
 
 def test_unknown_update_is_a_value_error_listing_the_names():

@@ -74,10 +74,11 @@ pub struct ExperimentArgs {
     /// times gamma squared) instead of R·Psi, leaving only the estimator's own error.
     #[arg(long)]
     pub exact_noise: bool,
-    /// The training runs the Calibrated method is fitted on: complete (Complete's), methods (the
-    /// paper's five methods') or refit (Complete's, then rounds of Calibrated with the current fit,
-    /// refitted on all; --refit-rounds).
-    #[arg(long, value_enum, default_value_t = CalibrationViews::Complete)]
+    /// The training runs the Calibrated method is fitted on: methods (the paper's five methods',
+    /// the default: measured best of the three, docs/experiments.md), complete (Complete's) or
+    /// refit (Complete's, then rounds of Calibrated with the current fit, refitted on all;
+    /// --refit-rounds).
+    #[arg(long, value_enum, default_value_t = CalibrationViews::Methods)]
     pub calibration_views: CalibrationViews,
     /// Rounds of plan-and-refit with --calibration-views refit.
     #[arg(long, default_value_t = 2)]

@@ -207,8 +207,8 @@ fn planner_description(backend: BackendChoice) -> &'static str {
 }
 
 /// How the `Calibrated` method gets its factors: given (`permap experiment --factors`), or fitted
-/// by maximum likelihood (`crate::calibrate`) to the ground-truth log of Complete's runs in
-/// `train_envs` training environments. Those are drawn like the evaluated ones but from the seed
+/// by maximum likelihood (`crate::calibrate`) to the ground-truth log of the runs `views` names
+/// (the paper's five methods' by default) in `train_envs` training environments. Those are drawn like the evaluated ones but from the seed
 /// [`Calibration::training_seed`] of the run's seed, a stream of its own, so that no evaluated
 /// environment is trained on.
 #[derive(Clone, Debug, PartialEq)]
@@ -223,7 +223,7 @@ pub struct Calibration {
     pub metric: Option<FactorConfig>,
     /// The semantic task's factors, if given.
     pub semantic: Option<FactorConfig>,
-    /// The training runs a fit is made on.
+    /// The training runs a fit is made on (default [`TrainingViews::Methods`]).
     pub views: TrainingViews,
 }
 
@@ -235,7 +235,7 @@ impl Default for Calibration {
             semantic_objective: crate::calibrate::Objective::SemanticTruth,
             metric: None,
             semantic: None,
-            views: TrainingViews::Complete,
+            views: TrainingViews::Methods,
         }
     }
 }
@@ -407,7 +407,10 @@ pub enum TrainingViews {
     Complete,
     /// The paper's five methods' (Basic, Occlusions, Light, PreviousPoses, Complete): views that
     /// ignore each factor or weigh it, Basic's among them close to previous poses and inside the
-    /// parabolas.
+    /// parabolas. The default: at 50 environments × 50 steps over seeds 0-3, 101 and 202 its
+    /// Calibrated had the lowest median final NEES of the three (2.25, Complete's views 2.43,
+    /// two refit rounds 2.70) and a confidence and accuracy no lower than Complete's on every seed
+    /// (docs/experiments.md).
     Methods,
     /// Complete's, then this many rounds of: plan with the current fit (the `Calibrated` method)
     /// in the training environments, add its runs to the log, and fit again.
