@@ -10,7 +10,7 @@ use common::s;
 use permap::calibrate::{FitOptions, MeasurementLog, Objective, Observation, Truth, fit_log_with};
 use permap::model::EstimatorKind;
 use permap::model::ekf::{Ekf, RangeBearing};
-use permap::sim::{ExperimentConfig, Method, TaskSelection};
+use permap::sim::{ExperimentConfig, Method, TaskSelection, TrainingViews};
 use permap::testkit::calibrate::{factors_with, log_likelihood, paper_theta, reduce};
 use permap::{BackendChoice, Task};
 
@@ -95,6 +95,8 @@ fn the_calibrated_methods_filter_fit_replays_the_runs_estimator() {
         config.estimator = kind;
         config.calibration.train_envs = 2;
         config.calibration.metric_objective = Objective::MetricFilter;
+        // Complete's views: the runs `training_log` logs.
+        config.calibration.views = TrainingViews::Complete;
         let fitted = permap::sim::calibrate_config(&config).unwrap().calibration.metric.unwrap();
         let seed = permap::sim::Calibration::training_seed(config.seed);
         let log = permap::sim::training_log(&config, Task::Metric, 2, seed).unwrap();
