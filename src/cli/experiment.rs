@@ -63,7 +63,7 @@ pub struct ExperimentArgs {
     #[arg(long, default_value_t = 20)]
     pub train_envs: usize,
     /// The objective the Calibrated method's metric factors are fitted by: errors (the default:
-    /// the measurement errors, with ground truth), innovations or filter (the replayed EKF).
+    /// the measurement errors, with ground truth), innovations or filter (the run's --estimator replayed).
     #[arg(long, value_enum, default_value_t = MetricObjective::Errors)]
     pub calibrate_metric: MetricObjective,
     /// The metric task's measurement update: iekf (the iterated EKF, the default), ekf (the
@@ -77,10 +77,11 @@ pub struct ExperimentArgs {
     /// The planner's horizon and search (the rollouts' seeds come from --seed).
     #[command(flatten)]
     pub horizon: crate::cli::plan_horizon::HorizonArgs,
-    /// The training runs the Calibrated method is fitted on: complete (Complete's), methods (the
-    /// paper's five methods') or refit (Complete's, then rounds of Calibrated with the current fit,
-    /// refitted on all; --refit-rounds).
-    #[arg(long, value_enum, default_value_t = CalibrationViews::Complete)]
+    /// The training runs the Calibrated method is fitted on: methods (the paper's five methods',
+    /// the default: measured best of the three, docs/experiments.md), complete (Complete's) or
+    /// refit (Complete's, then rounds of Calibrated with the current fit, refitted on all;
+    /// --refit-rounds).
+    #[arg(long, value_enum, default_value_t = CalibrationViews::Methods)]
     pub calibration_views: CalibrationViews,
     /// Rounds of plan-and-refit with --calibration-views refit.
     #[arg(long, default_value_t = 2)]
