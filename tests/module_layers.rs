@@ -500,7 +500,7 @@ fn the_reader_sees_the_imports_it_must() {
         edges.get(&m(from)).is_some_and(|t| t.contains(&m(to)))
     };
     assert!(has(&["eval", "cpu", "factors"], &["eval", "cpu", "lanes"]), "a `use super::…` import");
-    assert!(has(&["sim", "experiment"], &["planner"]), "a `use crate::…` import");
+    assert!(has(&["sim", "moves"], &["planner"]), "a `use crate::…` import");
     assert!(has(&["sim", "experiment"], &["sim", "world"]), "a `use crate::sim::world::{{…}}` import");
     assert!(has(&["cli", "experiment"], &["sim", "config"]), "a `permap::sim::…` path through a re-export");
     assert!(has(&["eval"], &["eval", "bigvec"]), "a child module's path in code");
