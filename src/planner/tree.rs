@@ -22,9 +22,10 @@ pub use crate::planner::horizon_options::{
 };
 pub use crate::planner::search_tree::{Reachable, ViewSource};
 
-/// The paper's candidates ([`crate::planner::sample_candidates`] with the plan options), reached
-/// in a straight line: the root draws exactly the candidates of the horizon-1 plan, the other
-/// nodes from the seed mixed with their number.
+/// The plan's candidates with the plan options ([`crate::planner::reach`]: with a map the views
+/// reachable within the budget along the geodesic field of the node's pose, otherwise the paper's
+/// disc): the root draws exactly the candidates of the horizon-1 plan, the other nodes from the
+/// seed mixed with their number.
 #[derive(Clone, Copy, Debug)]
 pub struct DiscViews {
     pub options: PlanOptions,
