@@ -7,7 +7,7 @@ import json
 import os
 import pathlib
 import typing
-from typing import Any, Dict
+from typing import Any, Dict, List, Literal, Tuple
 
 import numpy as np
 import pytest
@@ -156,7 +156,9 @@ def test_plan_results(stub):
     for name, pose in [("multi.json", (5.0, 5.0, 0.0)), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0)), ("office.json", (10.0, 6.0, 0.0))]:
         check.check(permap.plan(permap.Scene.load(scene_path(name)), pose, samples=50, backend="cpu"), hint, name)
     # The horizon planner's sequences, both searches, 2D and 3D.
-    for name, pose, planner in [("multi.json", (5.0, 5.0, 0.0), "mcts"), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0), "greedy")]:
+    searches: List[Tuple[str, Tuple[float, ...], Literal["greedy", "mcts"]]] = [
+        ("multi.json", (5.0, 5.0, 0.0), "mcts"), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0), "greedy")]
+    for name, pose, planner in searches:
         result = permap.plan(permap.Scene.load(scene_path(name)), pose, samples=8, backend="cpu", horizon=2, planner=planner, iterations=10)
         check.check(result, hint, f"{name} horizon 2")
     check.assert_all_met(hint)
