@@ -18,6 +18,9 @@ trap 'rm -rf "$venv"' EXIT
 export PATH="$venv/bin:$PATH"
 pip_install() { pip install --quiet --disable-pip-version-check "$@"; }
 pip_install "maturin==1.16.0" "numpy==2.4.6" "pytest==9.2.0" "dask[distributed]==2026.11.0" "mypy==2.5.0"
+# The viz extra's rerun-sdk (pyproject.toml), so that test_viz.py runs rather than skips.
+pip_install "rerun-sdk==0.41.0"
+export PERMAP_REQUIRE_VIZ=1
 start=$(date +%s)
 # Builds the wheel with maturin (release; the target/ folder of the Rust tests is reused).
 pip_install --no-build-isolation "$root"

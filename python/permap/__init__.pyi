@@ -93,11 +93,24 @@ class SceneSensor(TypedDict):
     confidence_far: float
 
 class SceneMap(TypedDict, total=False):
-    """One of ``occupancy``, ``voxels`` or ``points`` (a file), and its settings (MAPS.md)."""
+    """One of ``occupancy``, ``voxels``, ``points`` or ``octomap`` (a file), and its settings (MAPS.md)."""
 
     occupancy: str
     voxels: str
     points: str
+    octomap: str
+    occupied_thresh: float
+    origin: List[float]
+    resolution: float
+    unknown: Literal["occupied", "free"]
+
+class Occupancy(TypedDict):
+    """``Scene.occupancy()``: ``cells`` (``uint8``, shape ``(nz, ny, nx)`` in 3D and ``(ny, nx)`` in
+    2D, x fastest, row 0 at the smallest y; 0 free, 1 occupied, 255 unknown, as a ``.npy`` voxel map
+    reads them), ``origin`` (the min corner of cell 0, ``dims`` numbers), ``resolution`` (metres per
+    cell) and ``unknown`` (how unknown cells count)."""
+
+    cells: npt.NDArray[np.uint8]
     origin: List[float]
     resolution: float
     unknown: Literal["occupied", "free"]
@@ -491,6 +504,8 @@ class Scene:
     @property
     def has_map(self) -> bool:
         """Whether the scene has a map."""
+    def occupancy(self) -> Optional[Occupancy]:
+        """The map's cells and geometry, for every kind of map (``None`` without a map)."""
 
 class Evaluator:
     """Computes perceptual maps and utilities on one path, keeping its device and buffers across calls."""

@@ -3,11 +3,14 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use numpy::IntoPyArray;
+use numpy::ndarray::ArrayD;
 use permap::Scene;
+use permap::scene::{Cell, UnknownAs};
 use pyo3::prelude::*;
-use pyo3::types::PyTuple;
+use pyo3::types::{PyDict, PyTuple};
 
-use crate::errors::{SceneError, library};
+use crate::errors::{InternalError, SceneError, library};
 
 /// A validated scene: targets (with their beliefs), occluders, lights, previous poses, factor
 /// settings, the sensor and, when its JSON has one, a map. Immutable; one scene may be used by
@@ -85,6 +88,35 @@ impl PyScene {
     #[getter]
     fn has_map(&self) -> bool {
         self.inner.map.is_some()
+    }
+
+    /// The map's cells and geometry, for every kind of map (``None`` without one): a dict with
+    /// ``cells`` (``uint8``, shape ``(nz, ny, nx)`` in 3D and ``(ny, nx)`` in 2D, x fastest, row 0 at
+    /// the smallest y; 0 free, 1 occupied, 255 unknown, the codes of a ``.npy`` voxel map),
+    /// ``origin`` (the min corner of cell 0, ``dims`` numbers), ``resolution`` (metres per cell)
+    /// and ``unknown`` (``"occupied"`` or ``"free"``: how unknown cells count). A map kept in
+    /// blocks (an octomap) comes back dense: a byte per cell of its box.
+    fn occupancy<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(map) = &self.inner.map else { return Ok(None) };
+        let [nx, ny, nz] = map.size;
+        let codes: Vec<u8> = py.detach(|| {
+            map.cells
+                .iter()
+                .map(|c| match c {
+                    Cell::Free => 0,
+                    Cell::Occupied => 1,
+                    Cell::Unknown => 255,
+                })
+                .collect()
+        });
+        let shape = if map.dims == 3 { vec![nz, ny, nx] } else { vec![ny, nx] };
+        let cells = ArrayD::from_shape_vec(shape, codes).map_err(|e| InternalError::new_err(format!("occupancy: {e}")))?;
+        let d = PyDict::new(py);
+        d.set_item("cells", cells.into_pyarray(py))?;
+        d.set_item("origin", map.origin.iter().take(map.dims).copied().collect::<Vec<f64>>())?;
+        d.set_item("resolution", map.resolution)?;
+        d.set_item("unknown", if map.unknown == UnknownAs::Occupied { "occupied" } else { "free" })?;
+        Ok(Some(d))
     }
 
     fn __repr__(&self) -> String {

@@ -77,6 +77,9 @@ class Checker:
             assert isinstance(value, (int, float)) and not isinstance(value, bool), f"{where}: {value!r} is not a float"
         elif tp in (int, str, bool):
             assert type(value) is tp, f"{where}: {value!r} is not a {tp.__name__}"
+        elif origin is np.ndarray:
+            dtype = typing.get_args(args[1])[0]
+            assert isinstance(value, np.ndarray) and value.dtype == dtype, f"{where}: {value!r} is not an array of {dtype}"
         elif tp is type(None):
             assert value is None, f"{where}: {value!r} is not None"
         else:
@@ -140,9 +143,21 @@ def test_scene_dicts(stub, tmp_path):
     squared["factors"] = {**squared["factors"], "psi_power": 2}
     scenes = [permap.Scene.load(scene_path(n)) for n in ["teaser.json", "multi.json", "room3d.json", "office.json"]]
     scenes += [permap.Scene.load(tmp_path / "voxels.json"), permap.Scene.load(tmp_path / "points.json"), permap.Scene.from_dict(squared)]
+    scenes += [permap.Scene.load(scene_path("office3d.json")), octomap_ot_scene(tmp_path)]
     for s in scenes:
         check.check(s.to_dict(), check.returns(permap_stub_method(stub, "Scene", "to_dict")), repr(s))
     check.assert_all_met(stub["SceneDict"])
+    occupancy = check.returns(permap_stub_method(stub, "Scene", "occupancy"))
+    for s in scenes:
+        check.check(s.occupancy(), occupancy, f"{s!r}.occupancy()")
+    check.assert_all_met(occupancy)
+
+
+def octomap_ot_scene(tmp_path):
+    from test_maps import chain_scene, one_chain_ot
+
+    (tmp_path / "chain.ot").write_bytes(one_chain_ot(0.5, [1.0, -0.5]))
+    return chain_scene(tmp_path, "ot.json", {"octomap": "chain.ot", "occupied_thresh": 0.7})
 
 
 def permap_stub_method(stub, cls, name):

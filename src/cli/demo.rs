@@ -152,6 +152,14 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     demo.map(&office, "office.json", "office_utility.png", req)?;
 
+    // The office extruded into a 3D building (an OctoMap .bt file): ln Ψ with the visibility
+    // factor, as a slice at the ground floor's targets' height and a max projection.
+    let office3d = office3d_example(&args.out)?;
+    demo.written.push(Written { path: args.out.join("office3d"), what: "the 3D office's scene and its OctoMap".into() });
+    for (file, view) in [("office3d_log_psi_slice.png", View3d::Slice(Some(1.1))), ("office3d_log_psi_max.png", View3d::MaxProjection)] {
+        demo.map(&office3d, "office3d.json", file, psi(sel, true, res3, view))?;
+    }
+
     // The paper's experiment at its full size (50 environments × 50 steps, both tasks, all five
     // methods): smaller runs leave the methods' order to chance.
     let exp_dir = args.out.join("experiment");
@@ -190,6 +198,21 @@ fn office_example(out: &Path) -> Result<Scene> {
         output::write_atomic(&dir.join(file), bytes)?;
     }
     Ok(Scene::load(dir.join("scenes/office.json"))?)
+}
+
+/// The 3D office example's scene and OctoMap (`cargo run --example office3d` writes the map).
+const OFFICE3D: [(&str, &[u8]); 2] = [
+    ("scenes/office3d.json", include_bytes!("../../examples/scenes/office3d.json")),
+    ("maps/office3d.bt", include_bytes!("../../examples/maps/office3d.bt")),
+];
+
+/// Writes the 3D office example under `out/office3d/` and reads its scene from there.
+fn office3d_example(out: &Path) -> Result<Scene> {
+    let dir = out.join("office3d");
+    for (file, bytes) in OFFICE3D {
+        output::write_atomic(&dir.join(file), bytes)?;
+    }
+    Ok(Scene::load(dir.join("scenes/office3d.json"))?)
 }
 
 /// The free cell (with 0.3 m of free space around it) nearest the centre of a scene's map.

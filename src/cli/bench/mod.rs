@@ -1,5 +1,6 @@
 //! `permap bench`: the standard workload on every available path, as a table and optionally JSON.
 
+mod maps3d;
 mod runner;
 
 use std::path::PathBuf;
@@ -29,7 +30,7 @@ pub struct BenchArgs {
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [BackendChoice::Reference, BackendChoice::Cpu, BackendChoice::Gpu])]
     paths: Vec<BackendChoice>,
     /// Workloads to run (comma-separated).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d, Workload::MapsPsi, Workload::MapsUtility])]
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Workload::Psi, Workload::Utility, Workload::Grid2d, Workload::Grid3d, Workload::MapsPsi, Workload::MapsUtility, Workload::Maps3dRead, Workload::Maps3dPsi, Workload::Maps3dUtility])]
     workloads: Vec<Workload>,
     /// Timed runs per measurement (the median is reported), after one warm-up run.
     #[arg(long, default_value_t = 5)]

@@ -36,6 +36,12 @@ pub enum Workload {
     MapsPsi,
     /// The maps workload: the metric utility with the visibility factor and the argmax.
     MapsUtility,
+    /// The 3D maps workload (`maps3d`): reading its OctoMap `.bt` file (`size` its bytes).
+    Maps3dRead,
+    /// The 3D maps workload: `ln Ψ` with the visibility factor over an octree.
+    Maps3dPsi,
+    /// The 3D maps workload: the metric utility with the visibility factor and the argmax.
+    Maps3dUtility,
 }
 
 impl Workload {
@@ -105,6 +111,9 @@ impl Default for BenchConfig {
                 Workload::Grid3d,
                 Workload::MapsPsi,
                 Workload::MapsUtility,
+                Workload::Maps3dRead,
+                Workload::Maps3dPsi,
+                Workload::Maps3dUtility,
             ],
             repeats: 5,
             reference_limit: 1_000_000,
@@ -125,7 +134,7 @@ pub fn machine_description() -> String {
 }
 
 /// The median of `repeats` runs of `f` after one warm-up run.
-fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+pub(super) fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     f()?;
     let mut times = Vec::with_capacity(repeats);
     for _ in 0..repeats.max(1) {
@@ -274,6 +283,9 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     if config.workloads.contains(&Workload::MapsPsi) || config.workloads.contains(&Workload::MapsUtility) {
         maps_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
     }
+    if [Workload::Maps3dRead, Workload::Maps3dPsi, Workload::Maps3dUtility].iter().any(|w| config.workloads.contains(w)) {
+        super::maps3d::maps3d_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
+    }
 
     let grids: Vec<(Workload, &Scene, Grid)> = config
         .grid2d_sides
@@ -309,7 +321,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 }
 
 /// The row pusher of [`run`].
-type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
+pub(super) type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
 
 /// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
 /// and cell steps each call takes.
