@@ -1,5 +1,6 @@
-//! The 3D maps workload of `permap bench`: an OctoMap of about a million known leaves (the test
-//! kit's block of buildings, 60 m × 60 m × 6 m at 0.05 m) read from its `.bt` bytes, then ln Ψ with
+//! The 3D maps workload of `permap bench`: an OctoMap of some 10^7 known leaves (the test kit's
+//! block of buildings, 60 m × 60 m × 6 m at 0.05 m; the log line gives the count) read from its
+//! `.bt` bytes, then ln Ψ with
 //! the visibility factor and the metric utility with its argmax for candidates in its free space
 //! and 10 targets; only the visibility factor is on.
 
@@ -12,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use super::runner::{BenchConfig, Push, Row, Workload, median_seconds};
 use permap::scene::map_files::octomap::{Format, octomap_from_bytes};
 use permap::testkit::octree_worlds::benchmark_block;
-use permap::{BackendChoice, Evaluator, Result, Scene, Task, Vec3, Viewpoint};
+use permap::{BackendChoice, Evaluator, PermapError, Result, Scene, Task, Vec3, Viewpoint};
 
 /// The workload's seed.
 pub const MAPS3D_SEED: u64 = 2027;
@@ -110,8 +111,16 @@ pub fn maps3d_rows(
                     }
                     Ok(())
                 };
-                let s = median_seconds(config.repeats, || call(ev))?;
-                push(rows, log, path, workload, n, s, (n * nt) as f64, None);
+                // A path that cannot take the request (a software adapter's loop limit, a map
+                // larger than the device's buffers) is skipped with its reason, as an absent
+                // adapter is.
+                match median_seconds(config.repeats, || call(ev)) {
+                    Ok(s) => push(rows, log, path, workload, n, s, (n * nt) as f64, None),
+                    Err(e @ (PermapError::DoesNotFit(_) | PermapError::Gpu(_))) => {
+                        log(&format!("{} {} {n}: skipped: {e}", path.name(), workload.name()));
+                    }
+                    Err(e) => return Err(e),
+                }
             }
         }
     }
