@@ -448,3 +448,26 @@ fn the_3d_office_example_loads_and_the_fast_cpu_path_matches_the_reference_over_
     println!("office3d, {} candidates: {}", cands.len(), c.summary());
     assert!(c.passed(), "{}", c.summary());
 }
+
+/// Where the GPU cannot hold a map (a storage-binding limit below the map's clearance field, the
+/// field kept in a buffer), `gpu` refuses the request naming the limit and `auto` gives the fast
+/// CPU path's values and records why; the same limit holds the scene without its map.
+#[test]
+fn a_map_the_gpu_cannot_hold_runs_on_the_fast_cpu_path_under_auto() {
+    let (tree, _) = octree_scene(17);
+    let cands = workloads::random_candidates(&tree, 300, 17);
+    let want = common::gpu::cpu_evaluator().log_psi_candidates(&tree, &cands).unwrap();
+    let mut options = common::gpu::test_options().max_binding_bytes(2048);
+    options.map_in_buffer = true;
+    let test = "a_map_the_gpu_cannot_hold";
+    let Some(mut gpu) = common::gpu::gpu_evaluator_with(test, options) else { return };
+    let mut no_map = tree.clone();
+    no_map.map = None;
+    gpu.log_psi_candidates(&no_map, &cands).expect("the scene without its map fits the limit");
+    let err = gpu.log_psi_candidates(&tree, &cands).unwrap_err();
+    assert!(matches!(err, permap::PermapError::DoesNotFit(_)) && err.to_string().contains("the map's cells"), "{err}");
+    let mut auto = Evaluator::with_options(permap::BackendChoice::Auto, options).unwrap();
+    assert_eq!(auto.log_psi_candidates(&tree, &cands).unwrap(), want, "auto gives the fast CPU path's values");
+    assert!(auto.fallbacks().iter().any(|f| f.contains("the map's cells")), "{:?}", auto.fallbacks());
+    assert!(auto.uses_gpu(), "a map too large for the device does not give the device up");
+}
