@@ -68,8 +68,7 @@ pub fn city() -> BoxWorld {
 
 /// The 3D maps benchmark's world: a 60 m × 60 m × 6 m block at 0.05 m (1200 × 1200 × 120 cells)
 /// of buildings 6 m a side on a grid with 2 m of known free street between them, boxes of
-/// furniture inside (`seed` places them); some 10^7 known leaves (10 748 012 for the benchmark's seed), the
-/// walls and furniture not falling on the octree's power-of-two cells.
+/// furniture inside (`seed` places them); about a million known leaves.
 pub fn benchmark_block(seed: u64) -> BoxWorld {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut w = BoxWorld::default();
