@@ -23,7 +23,7 @@ never depends on it.
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -100,6 +100,7 @@ def _quaternion(r: np.ndarray) -> np.ndarray:
     """The unit quaternion (x, y, z, w) of a rotation matrix."""
     m = r
     t = np.trace(m)
+    q: Any
     if t > 0:
         s = 2.0 * np.sqrt(1.0 + t)
         q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
@@ -211,7 +212,7 @@ def log_scene(
     if d["lights"]:
         rec.log(f"{path}/lights", rr.Points3D(_xyz(np.array([li["position"] for li in d["lights"]])), colors=[255, 220, 0]), static=True)
     if d["occluders"]:
-        centres = _xyz(np.array([o["center"] for o in d["occluders"]]))
+        centres = _xyz(np.array([o["position"] for o in d["occluders"]]))
         radii = np.array([o["radius"] for o in d["occluders"]])
         half = np.stack([radii, radii, radii if scene.dims == 3 else np.full(len(radii), 0.01)], axis=1)
         rec.log(f"{path}/occluders", rr.Ellipsoids3D(centers=centres, half_sizes=half, colors=[200, 60, 60]), static=True)
@@ -295,7 +296,7 @@ def log_utility(
     scene: permap.Scene,
     evaluator: permap.Evaluator,
     resolution: int = 60,
-    task: str = "metric",
+    task: Literal["metric", "semantic"] = "metric",
     headings: int = 8,
     z: Optional[float] = None,
     path: str = "world/utility",

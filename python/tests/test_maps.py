@@ -3,6 +3,7 @@ any other scene, and `Scene.occupancy()` gives their cells as a NumPy array with
 and resolution, checked against maps whose cells the test wrote itself."""
 import json
 import struct
+from typing import List
 
 import numpy as np
 import pytest
@@ -140,7 +141,8 @@ def test_occupancy_of_a_ros_map():
 def read_pgm(path):
     """A binary 8-bit PGM (P5): width, height and the rows, top first (comments skipped)."""
     data = path.read_bytes()
-    fields, pos = [], 0
+    fields: List[bytes] = []
+    pos = 0
     while len(fields) < 4:
         while data[pos:pos + 1].isspace():
             pos += 1

@@ -5,6 +5,7 @@ under PERMAP_REQUIRE_VIZ=1 (scripts/test.sh installs the extra and sets it), whe
 import os
 import subprocess
 import sys
+from typing import Any, Dict, List
 
 import numpy as np
 import pytest
@@ -26,7 +27,8 @@ import permap.viz as viz
 def read_back(path):
     """Entity path -> column name -> every row's value (a list per row), over all chunks; and the
     number of rows logged on the ``step`` timeline per entity."""
-    columns, steps = {}, {}
+    columns: Dict[str, Dict[str, List[Any]]] = {}
+    steps: Dict[str, int] = {}
     for chunk in RrdReader(path).stream():
         batch = chunk.to_record_batch()
         entity = columns.setdefault(chunk.entity_path, {})

@@ -156,7 +156,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     // factor, as a slice at the ground floor's targets' height and a max projection.
     let office3d = office3d_example(&args.out)?;
     demo.written.push(Written { path: args.out.join("office3d"), what: "the 3D office's scene and its OctoMap".into() });
-    for (file, view) in [("office3d_log_psi_slice.png", View3d::Slice(Some(1.1))), ("office3d_log_psi_max.png", View3d::MaxProjection)] {
+    for (file, view) in
+        [("office3d_log_psi_slice.png", View3d::Slice(Some(1.1))), ("office3d_log_psi_max.png", View3d::MaxProjection)]
+    {
         demo.map(&office3d, "office3d.json", file, psi(sel, true, res3, view))?;
     }
 

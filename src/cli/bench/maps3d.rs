@@ -90,7 +90,11 @@ pub fn maps3d_rows(
     for &n in &config.candidate_sizes {
         let mut rng = ChaCha8Rng::seed_from_u64(MAPS3D_SEED ^ n as u64);
         let cands: Vec<Viewpoint> = (0..n)
-            .map(|_| Viewpoint { position: free_point(map, &e, &mut rng), yaw: rng.random_range(0.0..std::f64::consts::TAU), pitch: 0.0 })
+            .map(|_| Viewpoint {
+                position: free_point(map, &e, &mut rng),
+                yaw: rng.random_range(0.0..std::f64::consts::TAU),
+                pitch: 0.0,
+            })
             .collect();
         for (path, ev) in evaluators.iter_mut() {
             let path = *path;

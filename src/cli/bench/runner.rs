@@ -321,7 +321,8 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 }
 
 /// The row pusher of [`run`].
-pub(super) type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
+pub(super) type Push<'a> =
+    dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
 
 /// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
 /// and cell steps each call takes.
