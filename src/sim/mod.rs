@@ -5,7 +5,8 @@
 //! The order of the data, bottom up: the floor plans' geometry (`building`) and the worlds
 //! (`world`, drawn from circles or, by `floorplan`, from floor plans); the ground truth of a
 //! measurement (`truth`); the configuration (`config`); the records and their summary (`records`);
-//! the merge of runs split by environment (`sweep`); the runs (`experiment`); and the outputs
+//! the merge of runs split by environment (`sweep`); the runs (`experiment`) and the Calibrated
+//! method's training runs (`training_views`); and the outputs
 //! (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
 //! memory; [`simulate_envs`] and [`merge`] split one experiment by environment).
 
@@ -24,11 +25,13 @@ mod plot_style;
 mod plots;
 mod records;
 mod sweep;
+mod training_views;
 mod truth;
 mod world;
 
 pub use crate::geometry::Rect;
 pub use building::{FloorPlan, FloorPlanConfig};
+pub use config::TrainingViews;
 pub use config::{Calibration, ExperimentConfig, Method, TaskSelection, WorldKind};
 pub use experiment::{Progress, calibrate_config, run_experiment, simulate, simulate_envs, simulate_envs_logged, training_log};
 pub use output::write_all;
