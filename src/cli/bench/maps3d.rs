@@ -10,7 +10,7 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::runner::{BenchConfig, Push, Row, Workload, median_seconds};
+use super::measure::{BenchConfig, Push, Row, Workload, median_seconds};
 use permap::scene::map_files::octomap::{Format, octomap_from_bytes};
 use permap::testkit::octree_worlds::benchmark_block;
 use permap::{BackendChoice, Evaluator, PermapError, Result, Scene, Task, Vec3, Viewpoint};

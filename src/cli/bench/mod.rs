@@ -1,6 +1,7 @@
 //! `permap bench`: the standard workload on every available path, as a table and optionally JSON.
 
 mod maps3d;
+mod measure;
 mod runner;
 
 use std::path::PathBuf;
@@ -8,7 +9,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use permap::BackendChoice;
-use runner::{BenchConfig, Report, Workload, ratios, run};
+use measure::{BenchConfig, Workload};
+use runner::{Report, ratios, run};
 
 use crate::cli::output::{check_output_file, write_text};
 

@@ -7,73 +7,14 @@
 //! result. Every path writes ln Ψ (of candidate sets and of grids) into one output vector kept
 //! across the timed calls, as a planning loop would.
 
-use std::time::Instant;
-
 use serde::Serialize;
 
+use super::measure::{BenchConfig, Push, Row, Workload, median_seconds};
 use permap::testkit::Phases;
 use permap::testkit::workloads::{
     MAPS_SEED, STANDARD_SEED, factors_per_pair, maps_candidates, maps_scene, standard_candidates, standard_scene, visibility_work,
 };
 use permap::{BackendChoice, Evaluator, Grid, Result, Scene, TargetSelection, Task};
-
-/// A benchmark workload.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Workload {
-    /// `ln Ψ` for every (candidate, target) pair, left in memory.
-    Psi,
-    /// The full metric utility of every candidate and the argmax (only the best comes back).
-    Utility,
-    /// The metric utility of every candidate, every value back in host memory (what Python's
-    /// `ev.utility` returns); not in the default set.
-    Utilities,
-    /// `ln Ψ` of one target on a 2D grid of `size` cells.
-    Grid2d,
-    /// `ln Ψ` of one target on a 3D grid of `size` cells.
-    Grid3d,
-    /// The maps workload: `ln Ψ` with the visibility factor for every (candidate, target) pair.
-    MapsPsi,
-    /// The maps workload: the metric utility with the visibility factor and the argmax.
-    MapsUtility,
-    /// The 3D maps workload (`maps3d`): reading its OctoMap `.bt` file (`size` its bytes).
-    Maps3dRead,
-    /// The 3D maps workload: `ln Ψ` with the visibility factor over an octree.
-    Maps3dPsi,
-    /// The 3D maps workload: the metric utility with the visibility factor and the argmax.
-    Maps3dUtility,
-}
-
-impl Workload {
-    /// The name the command line and the JSON use (`maps-psi`).
-    pub fn name(self) -> String {
-        clap::ValueEnum::to_possible_value(&self).map_or_else(String::new, |v| v.get_name().to_string())
-    }
-}
-
-/// One measurement: the median of `repeats` timed runs after a warm-up.
-#[derive(Clone, Debug, Serialize)]
-pub struct Row {
-    /// The backend of the evaluator (`reference`, `cpu` or `gpu`).
-    pub path: BackendChoice,
-    pub workload: Workload,
-    pub size: usize,
-    pub seconds: f64,
-    pub factor_evals_per_s: f64,
-    pub items_per_s: f64,
-    pub repeats: usize,
-    /// Maps rows: rays cast and grid cells a plain traversal visits, per second (counted on every
-    /// 100th candidate with the reference traversal and scaled).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rays_per_s: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub cell_steps_per_s: Option<f64>,
-    /// GPU rows: the median of each phase over `repeats` further calls with phase timing on
-    /// (those calls wait for the device between phases, so the phases may sum to more than
-    /// `seconds`).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub phases: Option<Phases>,
-}
 
 /// The whole report, as written by `permap bench --json`.
 #[derive(Clone, Debug, Serialize)]
@@ -82,43 +23,6 @@ pub struct Report {
     pub adapter: String,
     pub date: String,
     pub rows: Vec<Row>,
-}
-
-/// What to run.
-#[derive(Clone, Debug)]
-pub struct BenchConfig {
-    pub candidate_sizes: Vec<usize>,
-    pub grid2d_sides: Vec<usize>,
-    pub grid3d_sides: Vec<usize>,
-    pub paths: Vec<BackendChoice>,
-    pub workloads: Vec<Workload>,
-    pub repeats: usize,
-    /// The reference is slow: it runs only up to this many (candidate, target) pairs or cells.
-    pub reference_limit: usize,
-}
-
-impl Default for BenchConfig {
-    fn default() -> Self {
-        BenchConfig {
-            candidate_sizes: vec![1_000, 10_000, 100_000, 1_000_000],
-            grid2d_sides: vec![512, 2048],
-            grid3d_sides: vec![128, 256],
-            paths: vec![BackendChoice::Reference, BackendChoice::Cpu, BackendChoice::Gpu],
-            workloads: vec![
-                Workload::Psi,
-                Workload::Utility,
-                Workload::Grid2d,
-                Workload::Grid3d,
-                Workload::MapsPsi,
-                Workload::MapsUtility,
-                Workload::Maps3dRead,
-                Workload::Maps3dPsi,
-                Workload::Maps3dUtility,
-            ],
-            repeats: 5,
-            reference_limit: 1_000_000,
-        }
-    }
 }
 
 /// A short description of this machine: CPU model and core count.
@@ -131,19 +35,6 @@ pub fn machine_description() -> String {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     format!("{model}, {cores} cores")
-}
-
-/// The median of `repeats` runs of `f` after one warm-up run.
-pub(super) fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
-    f()?;
-    let mut times = Vec::with_capacity(repeats);
-    for _ in 0..repeats.max(1) {
-        let start = Instant::now();
-        f()?;
-        times.push(start.elapsed().as_secs_f64());
-    }
-    times.sort_by(|a, b| a.total_cmp(b));
-    Ok(times[times.len() / 2])
 }
 
 /// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
@@ -319,10 +210,6 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
 
     Ok(Report { machine: machine_description(), adapter, date: today(), rows })
 }
-
-/// The row pusher of [`run`].
-pub(super) type Push<'a> =
-    dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
 
 /// The maps workload on every path: ln Ψ and the utility with the visibility factor, with the rays
 /// and cell steps each call takes.
