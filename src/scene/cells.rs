@@ -180,6 +180,35 @@ impl BlockCells {
         }
     }
 
+    /// Sets the blocks `b_lo..b_hi` (block grid coordinates, `b_hi` exclusive and clipped to the
+    /// grid) to the uniform `state`.
+    pub fn fill_blocks(&mut self, b_lo: [usize; 3], b_hi: [usize; 3], state: Cell) {
+        let b_hi: [usize; 3] = std::array::from_fn(|a| b_hi[a].min(self.blocks[a]));
+        for bk in b_lo[2]..b_hi[2] {
+            for bj in b_lo[1]..b_hi[1] {
+                let row = (bk * self.blocks[1] + bj) * self.blocks[0];
+                if b_lo[0] < b_hi[0] {
+                    self.table[row + b_lo[0]..row + b_hi[0]].fill(UNIFORM | state as u32);
+                }
+            }
+        }
+    }
+
+    /// Sets block `bc` (block grid coordinates) to `cells` (in-block index `(k·8 + j)·8 + i`): one
+    /// entry when its stored cells hold one state, else a new block of the pool.
+    pub fn set_block(&mut self, bc: [usize; 3], cells: &[Cell; BLOCK_CELLS]) {
+        let b = (bc[2] * self.blocks[1] + bc[1]) * self.blocks[0] + bc[0];
+        let inner = (0..3).all(|a| (bc[a] + 1) * BLOCK <= self.size[a] + self.offset[a]);
+        let first = cells[0];
+        let uniform = if inner { cells.iter().all(|&c| c == first) } else { self.stored_cells(b).all(|l| cells[l] == first) };
+        if uniform {
+            self.table[b] = UNIFORM | first as u32;
+        } else {
+            self.table[b] = (self.pool.len() / BLOCK_CELLS) as u32;
+            self.pool.extend_from_slice(cells);
+        }
+    }
+
     /// Turns allocated blocks whose stored cells all hold one state into uniform ones and drops
     /// their cells from the pool.
     pub fn compact(&mut self) {

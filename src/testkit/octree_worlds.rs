@@ -66,22 +66,26 @@ pub fn city() -> BoxWorld {
     w
 }
 
-/// The 3D maps benchmark's world: a 60 m × 60 m × 6 m block at 0.05 m (1200 × 1200 × 120 cells)
-/// of buildings 6 m a side on a grid with 2 m of known free street between them, boxes of
-/// furniture inside (`seed` places them); about a million known leaves.
+/// The resolution the 3D maps benchmark encodes its world at (m).
+pub const BENCHMARK_RESOLUTION: f64 = 0.1;
+
+/// The 3D maps benchmark's world: a 60 m × 60 m × 6 m block at 0.1 m (600 × 600 × 60 cells) of 49
+/// buildings 6 m a side (walls, floor and roof 0.2 m thick, a door 1 m wide in the inner wall) on
+/// a grid with 2.4 m of known free street between them, ten boxes of furniture inside each
+/// (`seed` places them); some 0.9 million known leaves (`permap bench` logs the count).
 pub fn benchmark_block(seed: u64) -> BoxWorld {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut w = BoxWorld::default();
-    w.add([0, 0, 0], [1200, 1200, 120], Cell::Free);
+    w.add([0, 0, 0], [600, 600, 60], Cell::Free);
     for bx in 0..7 {
         for by in 0..7 {
-            let (x, y) = (20 + bx * 168, 20 + by * 168);
-            w.building([x, y, 0], [x + 120, y + 120, 120], 3, 20);
-            for _ in 0..6 {
-                let fx = x + rng.random_range(5..100);
-                let fy = y + rng.random_range(5..100);
-                let (sx, sy, h) = (rng.random_range(4..15), rng.random_range(4..15), rng.random_range(6..40));
-                w.add([fx, fy, 3], [fx + sx, fy + sy, 3 + h], Cell::Occupied);
+            let (x, y) = (10 + bx * 84, 10 + by * 84);
+            w.building([x, y, 0], [x + 60, y + 60, 60], 2, 10);
+            for _ in 0..10 {
+                let fx = x + rng.random_range(3..50);
+                let fy = y + rng.random_range(3..50);
+                let (sx, sy, h) = (rng.random_range(2..8), rng.random_range(2..8), rng.random_range(3..20));
+                w.add([fx, fy, 2], [fx + sx, fy + sy, 2 + h], Cell::Occupied);
             }
         }
     }

@@ -1,7 +1,6 @@
-//! The 3D maps workload of `permap bench`: an OctoMap of some 10^7 known leaves (the test kit's
-//! block of buildings, 60 m × 60 m × 6 m at 0.05 m; the log line gives the count) read from its
-//! `.bt` bytes, then ln Ψ with
-//! the visibility factor and the metric utility with its argmax for candidates in its free space
+//! The 3D maps workload of `permap bench`: an OctoMap of some 10^6 known leaves (the test kit's
+//! block of buildings, 60 m × 60 m × 6 m at 0.1 m; the log line gives the count) read from its
+//! `.bt` bytes, then ln Ψ with the visibility factor and the metric utility with its argmax for candidates in its free space
 //! and 10 targets; only the visibility factor is on.
 
 use std::path::Path;
@@ -12,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::measure::{BenchConfig, Push, Row, Workload, median_seconds};
 use permap::scene::map_files::octomap::{Format, octomap_from_bytes};
-use permap::testkit::octree_worlds::benchmark_block;
+use permap::testkit::octree_worlds::{BENCHMARK_RESOLUTION, benchmark_block};
 use permap::{BackendChoice, Evaluator, PermapError, Result, Scene, Task, Vec3, Viewpoint};
 
 /// The workload's seed.
@@ -66,7 +65,7 @@ pub fn maps3d_rows(
     push: &Push<'_>,
 ) -> Result<()> {
     let start = Instant::now();
-    let bytes = benchmark_block(MAPS3D_SEED).encode(Format::Binary, 0.05)?;
+    let bytes = benchmark_block(MAPS3D_SEED).encode(Format::Binary, BENCHMARK_RESOLUTION)?;
     let scene = scene_of(&bytes, MAPS3D_SEED)?;
     let map = scene.map.as_ref().expect("the scene has its map");
     let leaves = leaf_count(&bytes);

@@ -12,6 +12,7 @@ use crate::memory;
 
 pub mod octomap;
 pub mod octomap_encode;
+pub mod octree_leaves;
 pub mod points;
 pub mod ros;
 pub mod voxels;

@@ -9,6 +9,7 @@ use std::path::Path;
 
 use super::{cell_count, check_memory, read_file};
 use crate::error::{PermapError, Result};
+use super::octree_leaves::{LeafBlocks, fill_cube};
 use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
 use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
 
@@ -93,14 +94,10 @@ pub fn octomap_from_bytes(bytes: &[u8], file: &Path, occupied_thresh: Option<f64
     let blocks = BlockCells::blocks_for(size, offset);
     let worst = blocks * 4 + (small as u128).min(blocks) * BLOCK_CELLS as u128;
     check_memory(worst, file, "data", &format!("a {size:?} map in blocks of {BLOCK}^3 cells"))?;
-    // Second pass: the leaves into the blocks.
-    let mut cells = BlockCells::uniform(size, offset, Cell::Unknown);
-    stream.walk(|key, span, state| {
-        let c_lo: [usize; 3] = std::array::from_fn(|a| (key[a] - lo[a]) as usize);
-        let c_hi: [usize; 3] = std::array::from_fn(|a| c_lo[a] + span as usize);
-        cells.fill_box(c_lo, c_hi, state);
-    })?;
-    cells.compact();
+    // Second pass: the leaves straight into the blocks.
+    let mut cells = LeafBlocks::new(size, lo);
+    stream.walk_into(&mut cells)?;
+    let cells = cells.finish();
     let res = header.resolution;
     let origin = Vec3::new(
         (lo[0] as i64 - KEY_CENTRE) as f64 * res,
@@ -219,6 +216,19 @@ impl Stream<'_> {
         Ok(())
     }
 
+    /// [`Stream::walk`] into `blocks`: a `.bt` node that spans one block has its subtree decoded
+    /// straight into the block's cells.
+    fn walk_into(&self, blocks: &mut LeafBlocks) -> Result<()> {
+        if self.header.format == Format::Full {
+            return self.walk(|key, span, state| blocks.leaf(key, span, state));
+        }
+        let mut cur = Cursor { at: self.header.data_at, nodes: 1 };
+        if self.header.size == 0 && cur.at == self.bytes.len() {
+            return Ok(());
+        }
+        self.bt_node_into(&mut cur, [0; 3], 0, blocks)
+    }
+
     fn truncated(&self, cur: &Cursor) -> PermapError {
         PermapError::map(self.file, "data", format!("node stream ends after {} of {} nodes", cur.nodes, self.header.size))
     }
@@ -254,6 +264,65 @@ impl Stream<'_> {
         for i in 0..8 {
             if code(i) == 3 {
                 self.bt_node(cur, Self::child_key(key, i, half), depth + 1, leaf)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Stream::bt_node`] into `blocks`, down to the nodes that span one block.
+    fn bt_node_into(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, blocks: &mut LeafBlocks) -> Result<()> {
+        if 1 << (TREE_DEPTH - depth) == BLOCK {
+            return self.bt_in_block(cur, [0; 3], depth, blocks.block_at(key));
+        }
+        let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
+            return Err(self.truncated(cur));
+        };
+        cur.at += 2;
+        let half = 1u32 << (TREE_DEPTH - depth - 1);
+        let code = |i: usize| ((if i < 4 { b0 } else { b1 }) >> (2 * (i % 4))) & 3;
+        for i in 0..8 {
+            match code(i) {
+                0 => continue,
+                1 => blocks.leaf(Self::child_key(key, i, half), half, Cell::Free),
+                2 => blocks.leaf(Self::child_key(key, i, half), half, Cell::Occupied),
+                _ => {}
+            }
+            cur.nodes += 1;
+        }
+        for i in 0..8 {
+            if code(i) == 3 {
+                self.bt_node_into(cur, Self::child_key(key, i, half), depth + 1, blocks)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A `.bt` inner node within one block (`l`: its first cell in the block) into the block's
+    /// cells.
+    fn bt_in_block(&self, cur: &mut Cursor, l: [u32; 3], depth: u32, block: &mut [Cell; BLOCK_CELLS]) -> Result<()> {
+        let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
+            return Err(self.truncated(cur));
+        };
+        cur.at += 2;
+        let half = 1u32 << (TREE_DEPTH - depth - 1);
+        let code = |i: usize| ((if i < 4 { b0 } else { b1 }) >> (2 * (i % 4))) & 3;
+        for i in 0..8 {
+            let state = match code(i) {
+                0 => continue,
+                1 => Cell::Free,
+                2 => Cell::Occupied,
+                _ if depth + 1 >= TREE_DEPTH => return Err(self.too_deep()),
+                _ => {
+                    cur.nodes += 1;
+                    continue;
+                }
+            };
+            cur.nodes += 1;
+            fill_cube(block, Self::child_key(l, i, half).map(|x| x as usize), half as usize, state);
+        }
+        for i in 0..8 {
+            if code(i) == 3 {
+                self.bt_in_block(cur, Self::child_key(l, i, half), depth + 1, block)?;
             }
         }
         Ok(())
