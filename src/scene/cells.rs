@@ -6,7 +6,7 @@ use std::hash::{Hash, Hasher};
 use std::ops::Index;
 
 /// What one cell of a map holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, bytemuck::NoUninit)]
 #[repr(u8)]
 pub enum Cell {
     Free = 0,
@@ -317,12 +317,19 @@ impl PartialEq<Vec<Cell>> for CellStore {
     }
 }
 
-/// Hashes what the store keeps (the same cells kept densely and in blocks hash differently).
+/// Hashes what the store keeps (the same cells kept densely and in blocks hash differently); the
+/// cells go to the hasher as one run of bytes, not one call per cell (a map's packing cache hashes
+/// its map at every evaluation).
 impl Hash for CellStore {
     fn hash<H: Hasher>(&self, h: &mut H) {
         match self {
-            CellStore::Dense(v) => v.hash(h),
-            CellStore::Blocks(b) => (b.size, b.offset, &b.table, &b.pool).hash(h),
+            CellStore::Dense(v) => cell_bytes(v).hash(h),
+            CellStore::Blocks(b) => (b.size, b.offset, &b.table, cell_bytes(&b.pool)).hash(h),
         }
     }
+}
+
+/// The cells as their bytes (`Cell` is one byte).
+fn cell_bytes(v: &[Cell]) -> &[u8] {
+    bytemuck::cast_slice(v)
 }
