@@ -33,7 +33,12 @@ def read_back(path):
         batch = chunk.to_record_batch()
         entity = columns.setdefault(chunk.entity_path, {})
         for name in batch.schema.names:
-            entity.setdefault(name, []).extend(batch.column(name).to_pylist())
+            column = batch.column(name)
+            # Timestamps (the log time) as integer nanoseconds: a nanosecond value does not fit
+            # a datetime, and the tests do not read them.
+            if str(column.type).startswith("timestamp"):
+                column = column.cast("int64")
+            entity.setdefault(name, []).extend(column.to_pylist())
         if "step" in chunk.timeline_names:
             steps[chunk.entity_path] = steps.get(chunk.entity_path, 0) + chunk.num_rows
     return columns, steps
@@ -88,7 +93,10 @@ def test_a_3d_octomap_scene_its_psi_utility_and_plan(tmp_path):
     u = np.array(instances(columns, "/world/utility", "utility"))
     assert len(u) == len(u_pos) > 0 and np.allclose(u_pos[:, 2], np.mean([t["position"][2] for t in targets]))
     cands = np.column_stack([u_pos, np.zeros(len(u)), np.zeros(len(u))])
-    assert np.all(u >= ev.utility(scene, cands) - 1e-9), "the best heading is at least heading 0"
+    # The recording keeps positions in f32, so these candidates lie up to a rounding away from the
+    # evaluated ones: a few f32 ulps of the utility.
+    at_zero = ev.utility(scene, cands)
+    assert np.all(u >= at_zero - 1e-6 * np.maximum(1.0, np.abs(at_zero))), "the best heading is at least heading 0"
     # The plan: its best view where permap.plan put it.
     best = instances(columns, "/world/plan/best", "Arrows3D:origins")
     np.testing.assert_allclose(best, [plan["best"]["position"]], rtol=1e-6)
