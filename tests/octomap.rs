@@ -257,6 +257,23 @@ fn bad_files_get_one_line_errors_that_name_the_file() {
     assert!(error_of(&root, "lab.ot", None).contains("cells"));
 }
 
+/// A node of one block's size with no known leaf (OctoMap never writes one; a file may) whose keys
+/// lie before the map's first known leaf: the block stays unknown, the map is the leaf's.
+#[test]
+fn an_empty_block_sized_node_outside_the_known_leaves_is_skipped() {
+    let mut bytes = header("# Octomap OcTree binary file", "id OcTree\nsize 15\nres 0.1\n");
+    bytes.extend_from_slice(&[0x00, 0xC0]); // root: child 7 inner
+    for _ in 1..12 {
+        bytes.extend_from_slice(&[0x03, 0x00]); // depths 1-11: child 0 inner
+    }
+    bytes.extend_from_slice(&[0x03, 0x40]); // depth 12: child 0 inner, child 7 a free leaf of 8^3 keys
+    bytes.extend_from_slice(&[0x00, 0x00]); // depth 13: no known child
+    let map = octomap_from_bytes(&bytes, Path::new("empty.bt"), None).expect("the free leaf is a map");
+    assert_eq!(map.size, [8, 8, 8]);
+    assert!(map.cells.iter().all(|&c| c == F));
+    assert!((map.origin.x - 0.8).abs() < 1e-12, "{:?}", map.origin);
+}
+
 #[test]
 fn random_bytes_after_a_header_never_panic() {
     use rand::{Rng, SeedableRng};

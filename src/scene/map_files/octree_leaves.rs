@@ -43,11 +43,12 @@ impl LeafBlocks {
         fill_cube(self.block_at(key), l, span, state);
     }
 
-    /// The cells of the block holding `key` (inside the map), to fill with the leaves of its
-    /// subtree; the block gathered before is stored.
+    /// The cells of the block holding `key`, to fill with the leaves of its subtree; the block
+    /// gathered before is stored. A subtree without known leaves (a file may hold one) may lie
+    /// outside the map: its block stays unknown and is never stored.
     #[inline]
     pub fn block_at(&mut self, key: [u32; 3]) -> &mut [Cell; BLOCK_CELLS] {
-        let bc: [usize; 3] = std::array::from_fn(|a| (key[a] - self.base[a]) as usize / BLOCK);
+        let bc: [usize; 3] = std::array::from_fn(|a| key[a].wrapping_sub(self.base[a]) as usize / BLOCK);
         if self.current != Some(bc) {
             self.flush();
             self.current = Some(bc);
@@ -58,8 +59,10 @@ impl LeafBlocks {
     /// Stores the gathered block, if any, and starts the next one unknown.
     fn flush(&mut self) {
         if let Some(bc) = self.current.take() {
-            self.cells.set_block(bc, &self.block);
-            self.block.fill(Cell::Unknown);
+            if self.block.iter().any(|&c| c != Cell::Unknown) {
+                self.cells.set_block(bc, &self.block);
+                self.block.fill(Cell::Unknown);
+            }
         }
     }
 
