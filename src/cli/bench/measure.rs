@@ -117,6 +117,4 @@ pub fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Resu
 }
 
 /// The row pusher of `permap bench`'s runner.
-pub type Push<'a> =
-    dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;
-
+pub type Push<'a> = dyn Fn(&mut Vec<Row>, &mut dyn FnMut(&str), BackendChoice, Workload, usize, f64, f64, Option<Phases>) + 'a;

@@ -8,8 +8,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use permap::BackendChoice;
 use measure::{BenchConfig, Workload};
+use permap::BackendChoice;
 use runner::{Report, ratios, run};
 
 use crate::cli::output::{check_output_file, write_text};

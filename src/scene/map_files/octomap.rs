@@ -7,9 +7,9 @@
 
 use std::path::Path;
 
+use super::octree_leaves::{LeafBlocks, fill_cube};
 use super::{cell_count, check_memory, read_file};
 use crate::error::{PermapError, Result};
-use super::octree_leaves::{LeafBlocks, fill_cube};
 use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
 use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
 
