@@ -38,12 +38,15 @@ fn bench_measures_every_requested_row_and_writes_json() {
     assert!(report["machine"].as_str().is_some_and(|m| !m.is_empty()));
     assert!(report["adapter"].is_string());
     let rows = report["rows"].as_array().unwrap();
-    // 2 paths × (psi, utility, maps-psi, maps-utility at 200 candidates, grid2d, grid3d).
-    assert_eq!(rows.len(), 12, "{rows:?}");
+    // 2 paths × (psi, utility, maps-psi, maps-utility, maps3d-psi, maps3d-utility at 200
+    // candidates, grid2d, grid3d), and maps3d-read once (the reader runs on the CPU).
+    assert_eq!(rows.len(), 17, "{rows:?}");
     for row in rows {
         assert!(["reference", "cpu"].contains(&row["path"].as_str().unwrap()));
         let workload = row["workload"].as_str().unwrap();
-        assert!(["psi", "utility", "grid2d", "grid3d", "maps-psi", "maps-utility"].contains(&workload), "{workload}");
+        let known =
+            ["psi", "utility", "grid2d", "grid3d", "maps-psi", "maps-utility", "maps3d-read", "maps3d-psi", "maps3d-utility"];
+        assert!(known.contains(&workload), "{workload}");
         assert!(row["seconds"].as_f64().unwrap() > 0.0);
         assert!(row["factor_evals_per_s"].as_f64().unwrap() > 0.0);
         // The maps ln Ψ rows say how many rays and cell steps a second they took.
