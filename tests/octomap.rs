@@ -257,6 +257,23 @@ fn bad_files_get_one_line_errors_that_name_the_file() {
     assert!(error_of(&root, "lab.ot", None).contains("cells"));
 }
 
+/// A node of one block's size with no known leaf (OctoMap never writes one; a file may) whose keys
+/// lie before the map's first known leaf: the block stays unknown, the map is the leaf's.
+#[test]
+fn an_empty_block_sized_node_outside_the_known_leaves_is_skipped() {
+    let mut bytes = header("# Octomap OcTree binary file", "id OcTree\nsize 15\nres 0.1\n");
+    bytes.extend_from_slice(&[0x00, 0xC0]); // root: child 7 inner
+    for _ in 1..12 {
+        bytes.extend_from_slice(&[0x03, 0x00]); // depths 1-11: child 0 inner
+    }
+    bytes.extend_from_slice(&[0x03, 0x40]); // depth 12: child 0 inner, child 7 a free leaf of 8^3 keys
+    bytes.extend_from_slice(&[0x00, 0x00]); // depth 13: no known child
+    let map = octomap_from_bytes(&bytes, Path::new("empty.bt"), None).expect("the free leaf is a map");
+    assert_eq!(map.size, [8, 8, 8]);
+    assert!(map.cells.iter().all(|&c| c == F));
+    assert!((map.origin.x - 0.8).abs() < 1e-12, "{:?}", map.origin);
+}
+
 #[test]
 fn random_bytes_after_a_header_never_panic() {
     use rand::{Rng, SeedableRng};
@@ -447,4 +464,27 @@ fn the_3d_office_example_loads_and_the_fast_cpu_path_matches_the_reference_over_
     let c = verify::check_candidates(&mut common::gpu::cpu_evaluator(), &scene, &cands).unwrap();
     println!("office3d, {} candidates: {}", cands.len(), c.summary());
     assert!(c.passed(), "{}", c.summary());
+}
+
+/// Where the GPU cannot hold a map (a storage-binding limit below the map's clearance field, the
+/// field kept in a buffer), `gpu` refuses the request naming the limit and `auto` gives the fast
+/// CPU path's values and records why; the same limit holds the scene without its map.
+#[test]
+fn a_map_the_gpu_cannot_hold_runs_on_the_fast_cpu_path_under_auto() {
+    let (tree, _) = octree_scene(17);
+    let cands = workloads::random_candidates(&tree, 300, 17);
+    let want = common::gpu::cpu_evaluator().log_psi_candidates(&tree, &cands).unwrap();
+    let mut options = common::gpu::test_options().max_binding_bytes(2048);
+    options.map_in_buffer = true;
+    let test = "a_map_the_gpu_cannot_hold";
+    let Some(mut gpu) = common::gpu::gpu_evaluator_with(test, options) else { return };
+    let mut no_map = tree.clone();
+    no_map.map = None;
+    gpu.log_psi_candidates(&no_map, &cands).expect("the scene without its map fits the limit");
+    let err = gpu.log_psi_candidates(&tree, &cands).unwrap_err();
+    assert!(matches!(err, permap::PermapError::DoesNotFit(_)) && err.to_string().contains("the map's cells"), "{err}");
+    let mut auto = Evaluator::with_options(permap::BackendChoice::Auto, options).unwrap();
+    assert_eq!(auto.log_psi_candidates(&tree, &cands).unwrap(), want, "auto gives the fast CPU path's values");
+    assert!(auto.fallbacks().iter().any(|f| f.contains("the map's cells")), "{:?}", auto.fallbacks());
+    assert!(auto.uses_gpu(), "a map too large for the device does not give the device up");
 }

@@ -6,7 +6,7 @@ use std::hash::{Hash, Hasher};
 use std::ops::Index;
 
 /// What one cell of a map holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, bytemuck::NoUninit)]
 #[repr(u8)]
 pub enum Cell {
     Free = 0,
@@ -180,6 +180,35 @@ impl BlockCells {
         }
     }
 
+    /// Sets the blocks `b_lo..b_hi` (block grid coordinates, `b_hi` exclusive and clipped to the
+    /// grid) to the uniform `state`.
+    pub fn fill_blocks(&mut self, b_lo: [usize; 3], b_hi: [usize; 3], state: Cell) {
+        let b_hi: [usize; 3] = std::array::from_fn(|a| b_hi[a].min(self.blocks[a]));
+        for bk in b_lo[2]..b_hi[2] {
+            for bj in b_lo[1]..b_hi[1] {
+                let row = (bk * self.blocks[1] + bj) * self.blocks[0];
+                if b_lo[0] < b_hi[0] {
+                    self.table[row + b_lo[0]..row + b_hi[0]].fill(UNIFORM | state as u32);
+                }
+            }
+        }
+    }
+
+    /// Sets block `bc` (block grid coordinates) to `cells` (in-block index `(k·8 + j)·8 + i`): one
+    /// entry when its stored cells hold one state, else a new block of the pool.
+    pub fn set_block(&mut self, bc: [usize; 3], cells: &[Cell; BLOCK_CELLS]) {
+        let b = (bc[2] * self.blocks[1] + bc[1]) * self.blocks[0] + bc[0];
+        let inner = (0..3).all(|a| (bc[a] + 1) * BLOCK <= self.size[a] + self.offset[a]);
+        let first = cells[0];
+        let uniform = if inner { cells.iter().all(|&c| c == first) } else { self.stored_cells(b).all(|l| cells[l] == first) };
+        if uniform {
+            self.table[b] = UNIFORM | first as u32;
+        } else {
+            self.table[b] = (self.pool.len() / BLOCK_CELLS) as u32;
+            self.pool.extend_from_slice(cells);
+        }
+    }
+
     /// Turns allocated blocks whose stored cells all hold one state into uniform ones and drops
     /// their cells from the pool.
     pub fn compact(&mut self) {
@@ -288,22 +317,19 @@ impl PartialEq<Vec<Cell>> for CellStore {
     }
 }
 
-/// Hashes what the store keeps (the same cells kept densely and in blocks hash differently).
+/// Hashes what the store keeps (the same cells kept densely and in blocks hash differently); the
+/// cells go to the hasher as one run of bytes, not one call per cell (a map's packing cache hashes
+/// its map at every evaluation).
 impl Hash for CellStore {
     fn hash<H: Hasher>(&self, h: &mut H) {
         match self {
-            // As bytes, 4 KiB at a time (one enum at a time took 1 ms for the office map).
-            CellStore::Dense(v) => {
-                v.len().hash(h);
-                let mut bytes = [0u8; 4096];
-                for chunk in v.chunks(bytes.len()) {
-                    for (b, &c) in bytes.iter_mut().zip(chunk) {
-                        *b = c as u8;
-                    }
-                    h.write(&bytes[..chunk.len()]);
-                }
-            }
-            CellStore::Blocks(b) => (b.size, b.offset, &b.table, &b.pool).hash(h),
+            CellStore::Dense(v) => cell_bytes(v).hash(h),
+            CellStore::Blocks(b) => (b.size, b.offset, &b.table, cell_bytes(&b.pool)).hash(h),
         }
     }
+}
+
+/// The cells as their bytes (`Cell` is one byte).
+fn cell_bytes(v: &[Cell]) -> &[u8] {
+    bytemuck::cast_slice(v)
 }

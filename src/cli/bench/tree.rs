@@ -10,7 +10,7 @@ use permap::planner::{PlanOptions, sample_candidates};
 use permap::scene::Viewpoint;
 use permap::{Evaluator, Result, Scene, Task};
 
-use super::timing::median_seconds;
+use super::measure::median_seconds;
 
 /// The scene and pose of the tree rows (the office example of the README).
 pub const TREE_SCENE: &str = "examples/scenes/office.json";
