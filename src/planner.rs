@@ -1,6 +1,7 @@
 //! The next-best-view selector: seeded candidate sampling around the current pose (with a map,
 //! among the places reachable within the budget: [`reach`]), and the choice of the candidate with
-//! the largest utility (MODEL.md, horizon 1).
+//! the largest utility (MODEL.md, horizon 1); [`tree`] plans sequences of views ahead (the
+//! horizon planner: [`belief`] the expected beliefs along a branch, [`mcts`] its UCT search).
 
 use crate::error::{PermapError, Result};
 use crate::eval::Evaluator;
@@ -9,10 +10,17 @@ use crate::scene::geodesic::{ReachField, path_length};
 use crate::scene::{Scene, Vec3, Viewpoint};
 use crate::vocab::Task;
 
+pub mod belief;
+mod horizon_options;
+pub mod mcts;
 pub mod reach;
 pub mod sampling;
+mod search_tree;
+pub mod tree;
+
 pub use reach::sample_reachable_candidates;
 pub use sampling::{MAX_REJECTIONS, SAMPLING_CHUNK, is_feasible, is_feasible_with, sample_candidates};
+pub use tree::{HorizonOptions, HorizonPlan, Reachable, Rollout, Search, ViewSource, plan_horizon};
 
 /// The paper's number of candidates per step.
 pub const DEFAULT_SAMPLES: usize = 100;

@@ -146,23 +146,62 @@ class BestView(_BestView, total=False):
     yaw: float
     pitch: float
 
-class PlanResult(TypedDict):
-    best: BestView
+class _PlannedView(_BestView):
+    reward: float
+
+class PlannedView(_PlannedView, total=False):
+    """A view of a planned sequence: 2D ``heading``; 3D ``yaw`` and ``pitch``."""
+
+    heading: float
+    yaw: float
+    pitch: float
+
+class _HorizonSearch(TypedDict):
+    planner: Literal["greedy", "mcts"]
+    horizon: int
+    discount: float
+    travel_cost: float
+
+class HorizonSearch(_HorizonSearch, total=False):
+    """``iterations``, ``exploration``, ``rollout`` and ``seed``: the mcts planner's."""
+
+    iterations: int
+    exploration: float
+    rollout: Literal["greedy", "random"]
+    seed: int
+
+class _PlanResult(TypedDict):
+    best: Union[PlannedView, BestView]
     candidates: int
     task: TaskName
     backend: str
+
+class PlanResult(_PlanResult, total=False):
+    """``horizon`` above 1: ``best`` is the first view of ``sequence`` (a PlannedView), with the
+    search's ``value`` (its discounted return), settings and counts."""
+
+    sequence: List[PlannedView]
+    value: float
+    search: HorizonSearch
+    views_evaluated: int
+    requests: int
+    nodes: int
 
 # permap.experiment and permap.merge: the content of summary.json.
 
 class MetricMethodSummary(TypedDict):
     final_nees: Optional[float]
     final_rmse: Optional[float]
+    targets_seen: float
+    path_length: float
     occlusion_hits: int
     light_hits: int
 
 class SemanticMethodSummary(TypedDict):
     final_confidence: Optional[float]
     final_accuracy: Optional[float]
+    targets_seen: float
+    path_length: float
     occlusion_hits: int
     light_hits: int
 
@@ -291,10 +330,12 @@ class _ExperimentConfig(TypedDict):
     estimator: Literal["ekf", "iekf", "ukf"]
 
 class ExperimentConfig(_ExperimentConfig, total=False):
-    """``calibration``: when the Calibrated method runs; ``floorplan``: the floor-plan worlds."""
+    """``calibration``: when the Calibrated method runs; ``floorplan``: the floor-plan worlds;
+    ``horizon_planner``: a horizon above 1."""
 
     calibration: CalibrationSettings
     floorplan: FloorPlanSettings
+    horizon_planner: HorizonSearch
 
 class _ExperimentSummary(TypedDict):
     config: ExperimentConfig
@@ -605,13 +646,22 @@ def plan(
     backend: Backend = "auto",
     evaluator: Optional[Evaluator] = None,
     clearance: float = 0.0,
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> PlanResult:
     """The next best view from pose, as permap plan chooses it: the content of best.json.
 
     best["path"] is the path from the pose to the view (the pose first, metres) and
     best["path_length"] its length. With a map, candidates are the views reachable along a
     collision-free path of at most `radius` metres through free cells with `clearance` metres of
-    free space around them."""
+    free space around them.
+    With horizon above 1, the planned sequence of that many views (`sequence`, each with its
+    gains and path; `best` is its first view), searched by `planner`."""
 
 def sample_candidates(scene: Scene, pose: ArrayLike, n: int, radius: float = 2.0, seed: int = 0) -> Float64Array:
     """The n candidates permap.plan draws around pose (with a map: reachable within radius along
@@ -633,6 +683,13 @@ def experiment(
     plots: bool = True,
     env_range: None = None,
     world: WorldName = "circles",
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> ExperimentSummary: ...
 @overload
 def experiment(
@@ -648,6 +705,13 @@ def experiment(
     *,
     env_range: Union[Tuple[int, int], Sequence[int], range],
     world: WorldName = "circles",
+    horizon: int = 1,
+    planner: Literal["greedy", "mcts"] = "greedy",
+    discount: float = 0.9,
+    travel_cost: float = 0.05,
+    iterations: int = 200,
+    exploration: float = 1.0,
+    rollout: Literal["greedy", "random"] = "greedy",
 ) -> ExperimentPart: ...
 def merge(parts: Sequence[ExperimentPart], out: Optional[Union[str, os.PathLike[str]]] = None) -> ExperimentSummary:
     """Joins parts covering every environment once into the summary of one run."""

@@ -25,6 +25,28 @@ struct ExperimentArgs {
     candidates: usize,
     backend: String,
     plots: bool,
+    planner: PlannerArgs,
+}
+
+/// The planner options of `permap.experiment`: horizon, planner, discount, travel_cost,
+/// iterations, exploration, rollout.
+type PlannerArgs = (usize, String, f64, f64, usize, f64, String);
+
+/// The horizon planner's options of `args`, checked.
+fn horizon_options(args: &PlannerArgs) -> PyResult<permap::planner::HorizonOptions> {
+    let (horizon, planner, discount, travel_cost, iterations, exploration, rollout) = args.clone();
+    let o = permap::planner::HorizonOptions {
+        horizon,
+        search: parse(&planner, "planner")?,
+        discount,
+        travel_cost,
+        iterations,
+        exploration,
+        rollout: parse(&rollout, "rollout")?,
+        seed: 0,
+    };
+    o.check().map_err(|e| value_error(e.to_string().trim_start_matches("invalid request: ").to_string()))?;
+    Ok(o)
 }
 
 impl ExperimentArgs {
@@ -47,6 +69,7 @@ impl ExperimentArgs {
             candidates: self.candidates,
             plots: self.plots,
             backend,
+            planner: horizon_options(&self.planner)?,
             ..ExperimentConfig::default()
         };
         config.check().map_err(|e| match e {
@@ -67,6 +90,7 @@ impl ExperimentArgs {
             self.candidates,
             &self.backend,
             self.plots,
+            self.planner.clone(),
         )
             .into_pyobject(py)
     }
@@ -125,11 +149,11 @@ impl PyExperimentPart {
 #[allow(clippy::type_complexity)]
 pub fn _part_from_state(
     py: Python<'_>,
-    state: (String, String, usize, usize, u64, Option<Vec<String>>, usize, String, bool),
+    state: (String, String, usize, usize, u64, Option<Vec<String>>, usize, String, bool, PlannerArgs),
     json: &str,
 ) -> PyResult<PyExperimentPart> {
-    let (task, world, envs, steps, seed, methods, candidates, backend, plots) = state;
-    let args = ExperimentArgs { task, world, envs, steps, seed, methods, candidates, backend, plots };
+    let (task, world, envs, steps, seed, methods, candidates, backend, plots, planner) = state;
+    let args = ExperimentArgs { task, world, envs, steps, seed, methods, candidates, backend, plots, planner };
     let config = args.config()?;
     let part = library(py, || ExperimentPart::from_json(&config, json))?;
     Ok(PyExperimentPart { args, part })
@@ -201,8 +225,11 @@ fn summary_dict<'py>(py: Python<'py>, results: &ExperimentResults) -> PyResult<B
 /// With ``env_range=(start, stop)`` it runs only those environments (the same runs they get in
 /// the whole experiment) and returns a picklable ``permap.ExperimentPart``; ``permap.merge`` of
 /// parts that cover ``0..envs`` gives the summary of the whole run, to the bit.
+///
+/// ``horizon``, ``planner``, ``discount``, ``travel_cost``, ``iterations``, ``exploration`` and
+/// ``rollout`` are the planner's options, as ``permap experiment``'s of the same names.
 #[pyfunction]
-#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None, world = "circles"))]
+#[pyo3(signature = (task = "all", envs = 50, steps = 50, seed = 0, methods = None, candidates = 100, backend = "auto", out = None, plots = true, env_range = None, world = "circles", horizon = 1, planner = "greedy", discount = permap::planner::tree::DEFAULT_DISCOUNT, travel_cost = permap::planner::tree::DEFAULT_TRAVEL_COST, iterations = permap::planner::tree::DEFAULT_ITERATIONS, exploration = permap::planner::tree::DEFAULT_EXPLORATION, rollout = "greedy"))]
 #[allow(clippy::too_many_arguments)]
 pub fn experiment<'py>(
     py: Python<'py>,
@@ -217,7 +244,15 @@ pub fn experiment<'py>(
     plots: bool,
     env_range: Option<&Bound<'py, PyAny>>,
     world: &str,
+    horizon: usize,
+    planner: &str,
+    discount: f64,
+    travel_cost: f64,
+    iterations: usize,
+    exploration: f64,
+    rollout: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let planner = (horizon, planner.to_string(), discount, travel_cost, iterations, exploration, rollout.to_string());
     let args = ExperimentArgs {
         task: task.into(),
         world: world.into(),
@@ -228,6 +263,7 @@ pub fn experiment<'py>(
         candidates,
         backend: backend.into(),
         plots,
+        planner,
     };
     let config = args.config()?;
     match env_range.map(self::env_range).transpose()? {

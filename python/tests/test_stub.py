@@ -7,7 +7,7 @@ import json
 import os
 import pathlib
 import typing
-from typing import Any, Dict
+from typing import Any, Dict, List, Literal, Tuple
 
 import numpy as np
 import pytest
@@ -170,6 +170,12 @@ def test_plan_results(stub):
     hint = check.returns(stub["plan"])
     for name, pose in [("multi.json", (5.0, 5.0, 0.0)), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0)), ("office.json", (10.0, 6.0, 0.0))]:
         check.check(permap.plan(permap.Scene.load(scene_path(name)), pose, samples=50, backend="cpu"), hint, name)
+    # The horizon planner's sequences, both searches, 2D and 3D.
+    searches: List[Tuple[str, Tuple[float, ...], Literal["greedy", "mcts"]]] = [
+        ("multi.json", (5.0, 5.0, 0.0), "mcts"), ("room3d.json", (4.0, 3.0, 1.5, 0.0, 0.0), "greedy")]
+    for name, pose, planner in searches:
+        result = permap.plan(permap.Scene.load(scene_path(name)), pose, samples=8, backend="cpu", horizon=2, planner=planner, iterations=10)
+        check.check(result, hint, f"{name} horizon 2")
     check.assert_all_met(hint)
 
 
@@ -180,6 +186,7 @@ def test_experiment_summaries_and_configs(stub):
     check.check(permap.experiment(**small), summary, "circles")
     check.check(permap.experiment(world="maps", methods=["Basic", "Visibility", "CompleteVisibility"], **small), summary, "maps")
     check.check(permap.experiment(methods=["Calibrated"], **small), summary, "calibrated")
+    check.check(permap.experiment(task="metric", methods=["Basic"], horizon=2, planner="mcts", iterations=5, **small), summary, "horizon")
     part = permap.experiment(task="metric", env_range=(0, 1), **small)
     check.check(part.config, check.returns(permap_stub_method(stub, "ExperimentPart", "config")), "part.config")
     check.check(permap.merge([part]), check.returns(stub["merge"]), "merge")

@@ -1,4 +1,5 @@
-//! Helpers shared by the subcommands: the evaluator `--backend` names, the task check, input loading.
+//! Helpers shared by the subcommands: the evaluator `--backend` names, the task check, input loading,
+//! a viewpoint as text.
 
 use std::path::Path;
 
@@ -65,5 +66,15 @@ mod tests {
         assert!(parse_pose("1,2,x", 2).is_err());
         assert!(parse_pose("1,2,inf", 2).is_err());
         assert!(parse_pose("1,2,3", 3).is_err());
+    }
+}
+
+/// A viewpoint as short text: `(x, y) heading h` or `(x, y, z) yaw a pitch b`.
+pub fn describe_view(v: &Viewpoint, dims: usize) -> String {
+    let p = v.position;
+    if dims == 2 {
+        format!("({:.3}, {:.3}) heading {:.3} rad", p.x, p.y, v.yaw)
+    } else {
+        format!("({:.3}, {:.3}, {:.3}) yaw {:.3} pitch {:.3} rad", p.x, p.y, p.z, v.yaw, v.pitch)
     }
 }

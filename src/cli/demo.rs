@@ -113,7 +113,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 "next best view ({} task) of {} candidates: {}",
                 task.name(),
                 best.candidates,
-                plan::describe_view(&best.view, scene.dims)
+                crate::cli::common::describe_view(&best.view, scene.dims)
             ),
         });
         let file =

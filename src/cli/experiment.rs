@@ -74,6 +74,9 @@ pub struct ExperimentArgs {
     /// times gamma squared) instead of R·Psi, leaving only the estimator's own error.
     #[arg(long)]
     pub exact_noise: bool,
+    /// The planner's horizon and search (the rollouts' seeds come from --seed).
+    #[command(flatten)]
+    pub horizon: crate::cli::plan_horizon::HorizonArgs,
     /// The training runs the Calibrated method is fitted on: methods (the paper's five methods',
     /// the default: measured best of the three, docs/experiments.md), complete (Complete's) or
     /// refit (Complete's, then rounds of Calibrated with the current fit, refitted on all;
@@ -148,6 +151,7 @@ impl ExperimentArgs {
             backend: self.backend,
             estimator: self.estimator,
             exact_noise: self.exact_noise,
+            planner: self.horizon.options(0)?,
             ..ExperimentConfig::default()
         };
         config.check()?;
@@ -228,16 +232,21 @@ pub fn summary_table(summary: &Summary) -> String {
             permap::Task::Semantic => ("semantic".into(), ["confidence", "accuracy"], |m| [m.final_confidence, m.final_accuracy]),
         };
         let [a, b] = names;
-        s.push_str(&format!("{heading}\n  {:<w$} {:>10} {:>10} {:>10} {:>10}\n", "method", a, b, "occl.hits", "light hits"));
+        s.push_str(&format!(
+            "{heading}\n  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
+            "method", a, b, "occl.hits", "light hits", "seen", "path (m)"
+        ));
         for m in &t.methods {
             let [x, y] = finals(m);
             s.push_str(&format!(
-                "  {:<w$} {:>10} {:>10} {:>10} {:>10}\n",
+                "  {:<w$} {:>10} {:>10} {:>10} {:>10} {:>10.3} {:>10.1}\n",
                 m.method.name(),
                 f(x),
                 f(y),
                 m.occlusion_hits,
-                m.light_hits
+                m.light_hits,
+                m.targets_seen,
+                m.path_length
             ));
         }
     }

@@ -45,19 +45,27 @@ pub struct PackedMap {
 }
 
 /// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
-/// planner packs the same map at every step, and the field costs milliseconds.
+/// planner packs the same map at every step (the horizon planner at every node of its tree), and
+/// the field costs milliseconds. The same `Arc` is found without hashing its cells (the cache holds
+/// a `Weak`, so the map cannot have changed in place: `Arc::get_mut` refuses while it exists);
+/// another `Arc` by the hash of the cells.
 /// Also gives the size of the box the field covers, in cells, and its min corner relative to the
 /// map's, in cells (a blocked field starts at its block grid, before the map's first cell).
-fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, [usize; 3], [usize; 3]) {
+fn packed_cells(map: &std::sync::Arc<crate::scene::OccupancyMap>) -> (std::sync::Arc<[u32]>, [usize; 3], [usize; 3]) {
     use std::hash::{Hash, Hasher};
-    use std::sync::{Arc, Mutex};
-    type Entry = (u64, (Arc<[u32]>, [usize; 3], [usize; 3]));
+    use std::sync::{Arc, Mutex, Weak};
+    type Field = (Arc<[u32]>, [usize; 3], [usize; 3]);
+    type Entry = (u64, Weak<crate::scene::OccupancyMap>, Field);
     static RECENT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
     const KEEP: usize = 8;
+    let same = |e: &Entry| Weak::ptr_eq(&e.1, &Arc::downgrade(map)) && e.1.strong_count() > 0;
+    if let Some((_, _, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| same(e)) {
+        return c.clone();
+    }
     let mut h = std::collections::hash_map::DefaultHasher::new();
     (map.size, map.unknown, &map.cells).hash(&mut h);
     let key = h.finish();
-    if let Some((_, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
+    if let Some((_, _, c)) = RECENT.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|e| e.0 == key) {
         return c.clone();
     }
     let (clearance, size, offset) = match &map.cells {
@@ -72,13 +80,13 @@ fn packed_cells(map: &crate::scene::OccupancyMap) -> (std::sync::Arc<[u32]>, [us
             (words, size, cells.offset())
         }
     };
-    let entry: Entry = (key, (clearance.into(), size, offset));
+    let entry: Entry = (key, Arc::downgrade(map), (clearance.into(), size, offset));
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
     if recent.len() >= KEEP {
         recent.remove(0);
     }
     recent.push(entry.clone());
-    entry.1
+    entry.2
 }
 
 impl PackedMap {

@@ -303,6 +303,9 @@ pub struct ExperimentConfig {
     /// (`R = diag(σ_d², σ_b²)·γ²` of [`TruthModel`]) instead of the method's `R·Ψ`, so that only
     /// the estimator's own approximation is left to make it inconsistent. Planning still uses Ψ.
     pub exact_noise: bool,
+    /// The planner's horizon and search (default: horizon 1, the paper's next best view); above
+    /// horizon 1 the tree of [`crate::planner::tree`] over the experiment's candidates.
+    pub planner: crate::planner::HorizonOptions,
 }
 
 impl Default for ExperimentConfig {
@@ -326,14 +329,21 @@ impl Default for ExperimentConfig {
             calibration: Calibration::default(),
             estimator: EstimatorKind::default(),
             exact_noise: false,
+            planner: crate::planner::HorizonOptions::default(),
         }
     }
 }
 
 impl ExperimentConfig {
     /// How the planner is named in `summary.json` and the run's summary line.
-    pub fn planner_description(&self) -> &'static str {
-        planner_description(self.backend)
+    pub fn planner_description(&self) -> String {
+        let flat = planner_description(self.backend);
+        match self.planner.horizon {
+            1 => flat.to_string(),
+            h => {
+                flat.replace("horizon 1", &format!("horizon {h} ({} tree search, its first view executed)", self.planner.search))
+            }
+        }
     }
 
     /// The factors `method` runs `task` with: Calibrated's given ones, or the method's own.
@@ -369,6 +379,9 @@ impl ExperimentConfig {
         json["estimator"] = self.estimator.name().into();
         if self.exact_noise {
             json["fusion_noise"] = "exact: the simulator's diag(sigma_range^2, sigma_bearing^2)*gamma^2 (a diagnostic)".into();
+        }
+        if self.planner.horizon > 1 {
+            json["horizon_planner"] = self.planner.to_json();
         }
         if self.methods.contains(&Method::Calibrated) {
             let mut c = serde_json::json!({

@@ -26,6 +26,7 @@ impl ExperimentConfig {
         if !(self.prior_sigma.is_finite() && self.prior_sigma > 0.0) {
             return bad(format!("the prior sigma {} is not positive", self.prior_sigma));
         }
+        self.planner.check()?;
         if self.world.targets == 0 {
             return bad("an environment needs at least one target".into());
         }

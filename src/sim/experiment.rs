@@ -25,11 +25,11 @@ use crate::eval::Evaluator;
 use crate::model::categorical;
 use crate::model::ekf::{Ekf, RangeBearing};
 use crate::model::factors;
-use crate::planner;
 use crate::scene::{FactorConfig, Scene, SensorConfig, Vec3, Viewpoint};
 use crate::seeds::mix_seed;
 use crate::sim::config::{ExperimentConfig, Method, TaskSelection, planner_backend};
 use crate::sim::environments::environment;
+use crate::sim::moves::candidate_moves;
 use crate::sim::records::{ExperimentResults, RunTrace, StepRecord, Summary};
 use crate::sim::sweep::{ExperimentPart, check_env_range, merge};
 use crate::sim::truth::Detection;
@@ -196,6 +196,9 @@ fn run_one(
         .collect::<Result<_>>()?;
     let mut pose = world.start;
     let mut path = vec![pose];
+    let mut seen = vec![false; n];
+    let mut travelled = 0.0;
+    let mut route = vec![pose.position];
     let mut records = Vec::with_capacity(config.steps + 1);
     let blank = StepRecord {
         task,
@@ -219,20 +222,33 @@ fn run_one(
         rmse: None,
         confidence: None,
         accuracy: None,
+        seen: 0,
+        travelled: 0.0,
     };
     records.push(with_metrics(blank.clone(), world, &estimators));
     for step in 1..=config.steps {
         let scene = scene_for(world, &estimators, &path, factors, sensor);
-        let cands = candidates(config, world, &scene, &pose, env, step);
-        let (index, utility) = if cands.is_empty() {
-            (usize::MAX, 0.0)
+        // The chosen move (its view and the path there), or none: stay and look again.
+        let (chosen, utility) = if config.planner.horizon > 1 {
+            let draw = |scene: &Scene, pose: &Viewpoint, node: u64| candidate_moves(config, world, scene, pose, env, step, node);
+            crate::sim::horizon::next_view(config, &draw, &scene, &pose, env, step, evaluator, task)?
+                .map_or((None, 0.0), |(m, u)| (Some(m), u))
         } else {
-            let best = evaluator.best(&scene, &cands, task)?;
-            (best.index, best.utility)
+            let moves = candidate_moves(config, world, &scene, &pose, env, step, 0);
+            if moves.is_empty() {
+                (None, 0.0) // no feasible candidate (never seen in practice)
+            } else {
+                let views: Vec<Viewpoint> = moves.iter().map(|m| m.view).collect();
+                let best = evaluator.best(&scene, &views, task)?;
+                (moves.into_iter().nth(best.index), best.utility)
+            }
         };
-        // No feasible candidate (never seen in practice): stay and look again.
-        let view = cands.get(index).copied().unwrap_or(pose);
-        let mut rec = StepRecord { step, pose: view, utility, ..blank.clone() };
+        let view = chosen.as_ref().map_or(pose, |m| m.view);
+        if let Some(m) = &chosen {
+            travelled += crate::scene::geodesic::path_length(&m.path);
+            route.extend(m.path.iter().skip(1).copied());
+        }
+        let mut rec = StepRecord { step, pose: view, utility, travelled, ..blank.clone() };
         let logged_scene = log.then(|| std::sync::Arc::new(scene.clone()));
         let (mut psi_sum, mut gamma_sum, mut ratio_sum) = (0.0, 0.0, 0.0);
         for (k, est) in estimators.iter_mut().enumerate() {
@@ -290,6 +306,7 @@ fn run_one(
                     ratio_sum += c.gamma * c.gamma / psi;
                     rec.under_modelled += (c.gamma * c.gamma > psi * (1.0 + 1e-9)) as usize;
                     rec.measured += 1;
+                    seen[k] = true;
                 }
                 Detection::OutOfView => {}
             }
@@ -301,12 +318,13 @@ fn run_one(
         if rec.in_view > 0 {
             rec.mean_gamma = gamma_sum / rec.in_view as f64;
         }
+        rec.seen = seen.iter().filter(|&&s| s).count();
         records.push(with_metrics(rec, world, &estimators));
         pose = view;
         path.push(view);
     }
     let beliefs = beliefs_of(world, &estimators);
-    Ok((records, RunTrace { task, method, env, path, beliefs }, logged))
+    Ok((records, RunTrace { task, method, env, path, route, beliefs }, logged))
 }
 
 /// The sensor noise and the factor a metric measurement is fused with: the method's `R·Ψ`, or
@@ -362,31 +380,7 @@ fn log_entry(
     }
 }
 
-/// `config.candidates` candidates around `pose` ([`planner::sample_candidates`]: beyond the sensor's
-/// `min_range` of every target estimate among its rules) and, in a floor plan, reachable in a
-/// straight line ([`World::can_move`]): drawn in rounds of 4× the count, the first feasible ones kept.
-fn candidates(
-    config: &ExperimentConfig,
-    world: &World,
-    scene: &Scene,
-    pose: &Viewpoint,
-    env: usize,
-    step: usize,
-) -> Vec<Viewpoint> {
-    let mut out = Vec::with_capacity(config.candidates);
-    for round in 0..8u64 {
-        let seed = mix_seed(config.seed, &[CANDIDATES, env as u64, step as u64, round]);
-        let drawn = planner::sample_candidates(scene, pose, config.budget, 4 * config.candidates, seed);
-        out.extend(drawn.into_iter().filter(|c| world.can_move(&pose.position, &c.position)).take(config.candidates - out.len()));
-        if out.len() == config.candidates {
-            break;
-        }
-    }
-    out
-}
-
 const PRIOR: u64 = 0x50_5249_4f52;
-const CANDIDATES: u64 = 0x4341_4e44;
 const NOISE: u64 = 0x4e_4f49_5345;
 
 enum Measurement {

@@ -5,9 +5,9 @@
 //! The order of the data, bottom up: the floor plans' geometry (`building`) and the worlds
 //! (`world`, drawn from circles or, by `floorplan`, from floor plans); the ground truth of a
 //! measurement (`truth`); the configuration (`config`); the records and their summary (`records`);
-//! the merge of runs split by environment (`sweep`); the runs (`experiment`) and the Calibrated
-//! method's training runs (`training_views`); and the outputs
-//! (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
+//! the merge of runs split by environment (`sweep`); the robot's moves (`moves`); the horizon
+//! planner's step (`horizon`); the runs (`experiment`) and the Calibrated method's training runs
+//! (`training_views`); and the outputs (`output`, `plots`). Entry point: [`run_experiment`] (or [`simulate`] to keep the results in
 //! memory; [`simulate_envs`] and [`merge`] split one experiment by environment).
 
 mod building;
@@ -18,6 +18,8 @@ mod environments;
 mod estimator_plot;
 mod experiment;
 mod floorplan;
+mod horizon;
+mod moves;
 mod output;
 #[cfg(feature = "plots")]
 mod plot_style;

@@ -1,7 +1,7 @@
 //! What an experiment produces: the per-step records, the end state of each run, and the summaries
 //! of the final values; the outputs and plots read these.
 
-use crate::scene::Viewpoint;
+use crate::scene::{Vec3, Viewpoint};
 use crate::sim::config::{ExperimentConfig, Method};
 use crate::sim::world::{TargetBelief, World};
 use crate::stats::nees_interval;
@@ -50,6 +50,10 @@ pub struct StepRecord {
     pub confidence: Option<f64>,
     /// Semantic: fraction of targets whose true class strictly tops the belief.
     pub accuracy: Option<f64>,
+    /// Targets measured (a measurement fused) at least once so far.
+    pub seen: usize,
+    /// Metres travelled so far.
+    pub travelled: f64,
 }
 
 /// The end state of one run, for the environment picture.
@@ -60,6 +64,9 @@ pub struct RunTrace {
     pub env: usize,
     /// Start pose, then the pose after each step.
     pub path: Vec<Viewpoint>,
+    /// The polyline the robot travelled, from the start through every step's view: in a floor
+    /// plan along the map's paths (through doors, around furniture), otherwise straight.
+    pub route: Vec<Vec3>,
     /// The final beliefs.
     pub beliefs: Vec<TargetBelief>,
 }
@@ -74,6 +81,11 @@ pub struct MethodSummary {
     /// Semantic: the true-class confidence at the last step, averaged over environments.
     pub final_confidence: Option<f64>,
     pub final_accuracy: Option<f64>,
+    /// The fraction of the targets measured at least once by the last step, averaged over
+    /// environments.
+    pub targets_seen: f64,
+    /// Metres travelled by the last step, averaged over environments.
+    pub path_length: f64,
     /// Measurement attempts affected by occlusion, over all environments and steps.
     pub occlusion_hits: u64,
     /// Measurement attempts affected by back-lighting, over all environments and steps.
@@ -112,10 +124,12 @@ impl Summary {
                 let v = match t.task {
                     Task::Metric => serde_json::json!({
                         "final_nees": m.final_nees, "final_rmse": m.final_rmse,
+                        "targets_seen": m.targets_seen, "path_length": m.path_length,
                         "occlusion_hits": m.occlusion_hits, "light_hits": m.light_hits,
                     }),
                     Task::Semantic => serde_json::json!({
                         "final_confidence": m.final_confidence, "final_accuracy": m.final_accuracy,
+                        "targets_seen": m.targets_seen, "path_length": m.path_length,
                         "occlusion_hits": m.occlusion_hits, "light_hits": m.light_hits,
                     }),
                 };
@@ -179,6 +193,8 @@ pub(crate) fn summarise(config: &ExperimentConfig, records: &[StepRecord]) -> Su
                 final_rmse: mean(&|r| r.rmse),
                 final_confidence: mean(&|r| r.confidence),
                 final_accuracy: mean(&|r| r.accuracy),
+                targets_seen: mean(&|r| Some(r.seen as f64 / config.world.targets as f64)).unwrap_or(0.0),
+                path_length: mean(&|r| Some(r.travelled)).unwrap_or(0.0),
                 occlusion_hits: mine.iter().map(|r| r.occlusion_hits as u64).sum(),
                 light_hits: mine.iter().map(|r| r.light_hits as u64).sum(),
             });

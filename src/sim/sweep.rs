@@ -203,6 +203,8 @@ struct WireRecord {
     rmse: Option<Bits>,
     confidence: Option<Bits>,
     accuracy: Option<Bits>,
+    seen: usize,
+    travelled: Bits,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -221,6 +223,7 @@ struct WireTrace {
     method: String,
     env: usize,
     path: Vec<[Bits; 5]>,
+    route: Vec<[Bits; 3]>,
     beliefs: Vec<WireBelief>,
 }
 
@@ -259,6 +262,8 @@ fn wire_record(r: &StepRecord) -> WireRecord {
         rmse: opt(r.rmse),
         confidence: opt(r.confidence),
         accuracy: opt(r.accuracy),
+        seen: r.seen,
+        travelled: r.travelled.into(),
     }
 }
 
@@ -286,6 +291,8 @@ fn record_of(w: &WireRecord) -> Result<StepRecord> {
         rmse: opt(w.rmse),
         confidence: opt(w.confidence),
         accuracy: opt(w.accuracy),
+        seen: w.seen,
+        travelled: w.travelled.into(),
     })
 }
 
@@ -295,6 +302,7 @@ fn wire_trace(t: &RunTrace) -> WireTrace {
         method: t.method.name().into(),
         env: t.env,
         path: t.path.iter().map(pose_bits).collect(),
+        route: t.route.iter().map(|p| [p.x, p.y, p.z].map(Bits::from)).collect(),
         beliefs: t
             .beliefs
             .iter()
@@ -313,6 +321,7 @@ fn trace_of(w: &WireTrace) -> Result<RunTrace> {
         method: w.method.parse()?,
         env: w.env,
         path: w.path.iter().map(pose_of).collect(),
+        route: w.route.iter().map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into())).collect(),
         beliefs: w
             .beliefs
             .iter()

@@ -33,6 +33,12 @@ pub enum Workload {
     Maps3dPsi,
     /// The 3D maps workload: the metric utility with the visibility factor and the argmax.
     Maps3dUtility,
+    /// A horizon-3 MCTS plan on the office example (size: the views it evaluated); not in the
+    /// default set.
+    Tree,
+    /// The flat utility and argmax of as many views around the same pose, in one request (runs
+    /// with `tree`).
+    TreeFlat,
 }
 
 impl Workload {

@@ -3,6 +3,7 @@
 mod maps3d;
 mod measure;
 mod runner;
+mod tree;
 
 use std::path::PathBuf;
 

@@ -177,6 +177,16 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     if [Workload::Maps3dRead, Workload::Maps3dPsi, Workload::Maps3dUtility].iter().any(|w| config.workloads.contains(w)) {
         super::maps3d::maps3d_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
     }
+    if config.workloads.contains(&Workload::Tree) || config.workloads.contains(&Workload::TreeFlat) {
+        let scene = std::path::Path::new(super::tree::TREE_SCENE);
+        for (path, ev) in evaluators.iter_mut().filter(|(p, _)| *p != BackendChoice::Reference) {
+            let t = super::tree::time_tree(scene, config.repeats, ev)?;
+            push(&mut rows, &mut log, *path, Workload::Tree, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
+            let flat_evals = t.flat_views as f64 * t.targets as f64;
+            push(&mut rows, &mut log, *path, Workload::TreeFlat, t.flat_views, t.flat_seconds, flat_evals, None);
+            log(&t.describe(path.name()));
+        }
+    }
 
     let grids: Vec<(Workload, &Scene, Grid)> = config
         .grid2d_sides
