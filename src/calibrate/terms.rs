@@ -111,6 +111,38 @@ struct Light {
     e: f64,
 }
 
+/// `Σ ln(1 + x_k)` over `x_k ≥ 0` as the logarithm of the running product `Π (1 + x_k)`: one `ln`
+/// a measurement instead of one a term (the logarithms were most of a fit's time). A factor is at
+/// most `1 + 50` (BOUNDS), so the product is folded into the sum long before it could overflow;
+/// the absolute error of a term is that of `ln` near 1, about 1e-16.
+#[derive(Clone, Copy)]
+struct LogOfProduct {
+    sum: f64,
+    product: f64,
+}
+
+impl Default for LogOfProduct {
+    fn default() -> Self {
+        LogOfProduct { sum: 0.0, product: 1.0 }
+    }
+}
+
+impl LogOfProduct {
+    #[inline]
+    fn add(&mut self, x: f64) {
+        self.product *= 1.0 + x;
+        if self.product > 1e250 {
+            self.sum += self.product.ln();
+            self.product = 1.0;
+        }
+    }
+
+    #[inline]
+    fn ln(self) -> f64 {
+        self.sum + self.product.ln()
+    }
+}
+
 /// Per-measurement ranges into flat arrays.
 #[derive(Clone, Debug, Default)]
 struct Flat<T> {
@@ -248,11 +280,12 @@ impl Terms {
     #[inline]
     fn log_psi<const DERIVS: bool>(&self, i: usize, theta: &[f64; 5], edge: &(f64, f64, f64)) -> (f64, [f64; 5], [f64; 7]) {
         let [d_o, d_l, w_l, d_p, s_p] = *theta;
-        let mut sum = self.fixed[i];
+        // Every term is `ln(1 + x)`: their product's logarithm, one `ln` a measurement.
+        let mut terms = LogOfProduct::default();
         let mut g = [0.0; 5];
         let mut h = [0.0; 7];
         for &e in self.occlusion.of(i) {
-            sum += (d_o * e).ln_1p();
+            terms.add(d_o * e);
             if DERIVS {
                 let v = e / (1.0 + d_o * e);
                 g[0] += v;
@@ -265,7 +298,7 @@ impl Terms {
                 continue;
             }
             if !smooth {
-                sum += (d_l * l.e).ln_1p();
+                terms.add(d_l * l.e);
                 if DERIVS {
                     let v = l.e / (1.0 + d_l * l.e);
                     g[1] += v;
@@ -277,7 +310,7 @@ impl Terms {
             let (big_e, de, dde) = *edge;
             let b = ((l.e - big_e) / -big_e).max(0.0);
             let q = 1.0 + d_l * b;
-            sum += (d_l * b).ln_1p();
+            terms.add(d_l * b);
             if DERIVS {
                 let db = l.e * de / (big_e * big_e);
                 let ddb = l.e * (dde * big_e - 2.0 * de * de) / (big_e * big_e * big_e);
@@ -295,7 +328,7 @@ impl Terms {
                 break;
             }
             let r = (-x).exp();
-            sum += (d_p * r).ln_1p();
+            terms.add(d_p * r);
             if DERIVS {
                 let q = 1.0 + d_p * r;
                 // r' = dr/dσ = r·2x/σ, r'' = r·(4x² − 6x)/σ².
@@ -308,7 +341,7 @@ impl Terms {
                 h[6] += d_p * ddr / q - (d_p * dr / q) * (d_p * dr / q);
             }
         }
-        (sum, g, h)
+        (self.fixed[i] + terms.ln(), g, h)
     }
 
     /// The smooth profile's `E = exp(−w²) − 1` and its first two derivatives in `w`.
