@@ -1,7 +1,7 @@
 //! Newton's method on the log-likelihood inside θ's box, with the exact gradient and Hessian of
 //! [`Terms::evaluate`]: a projected, Levenberg–Marquardt damped step over the free parameters that
 //! no bound holds (a parameter on a bound whose gradient points out of the box stays there), each
-//! step accepted only where the likelihood rises, until a step gains less than [`GAIN_TOLERANCE`].
+//! step accepted only where the likelihood rises, until a step gains less than [`GAIN_TOLERANCE`] per measurement.
 //!
 //! Written here rather than taken from `argmin`: its trust-region solver has no convergence test
 //! (it runs to its iteration cap), knows no bounds, and asks for the cost, the gradient and the
@@ -12,7 +12,9 @@ use nalgebra::{DMatrix, DVector};
 use super::parameters::BOUNDS;
 use super::terms::{Terms, Value};
 
-/// A step that raises the log-likelihood by less than this ends the search.
+/// A step that raises the log-likelihood by less than this, per measurement, ends the search: a
+/// sum over more measurements is known to fewer digits, and its maximiser moves less for the same
+/// gain, so a fixed tolerance would spend its last passes on rounding in a large log.
 pub(crate) const GAIN_TOLERANCE: f64 = 1e-9;
 
 /// Steps at most (each one pass over the log, plus one per rejected trial).
@@ -30,6 +32,7 @@ pub(crate) fn maximise(terms: &Terms, p: u32, start: [f64; 5], free: &[usize]) -
     if !cur.l.is_finite() {
         return None;
     }
+    let tolerance = GAIN_TOLERANCE * terms.len().max(1) as f64;
     let mut lambda = 0.0;
     'steps: for _ in 0..MAX_STEPS {
         // The free parameters that no bound holds.
@@ -67,7 +70,7 @@ pub(crate) fn maximise(terms: &Terms, p: u32, start: [f64; 5], free: &[usize]) -
             // no step of this damping or more can gain more.
             let d = DVector::from_fn(n, |r, _| y[act[r]] - x[act[r]]);
             let predicted = g.dot(&d) - 0.5 * d.dot(&(&neg_h * &d));
-            if !(predicted >= GAIN_TOLERANCE) {
+            if !(predicted >= tolerance) {
                 break 'steps;
             }
             let trial: Value = terms.evaluate(&y, p, true);
@@ -75,7 +78,7 @@ pub(crate) fn maximise(terms: &Terms, p: u32, start: [f64; 5], free: &[usize]) -
                 let gain = trial.l - cur.l;
                 (x, cur) = (y, trial);
                 lambda = if lambda < 1e-6 { 0.0 } else { lambda * 0.25 };
-                if gain < GAIN_TOLERANCE {
+                if gain < tolerance {
                     break 'steps;
                 }
                 break;
