@@ -44,6 +44,12 @@ impl Reachable {
 /// for the source to seed its draw with.
 pub trait ViewSource {
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>>;
+    /// [`ViewSource::views`] of every `(scene, pose, node)`, in order (a source whose draws may
+    /// run side by side does them in parallel; by default one after the other, stopping at the
+    /// first error).
+    fn views_many(&self, requests: &[(&Scene, &Viewpoint, u64)]) -> Result<Vec<Vec<Reachable>>> {
+        requests.iter().map(|&(scene, pose, node)| self.views(scene, pose, node)).collect()
+    }
     /// The most views one call returns (for the search's memory estimate).
     fn most_views(&self) -> usize;
 }
@@ -144,11 +150,9 @@ impl<'a> Tree<'a> {
                 todo.push(id);
             }
         }
-        let mut reaches = Vec::with_capacity(todo.len());
-        for &id in &todo {
-            let node = &self.nodes[id];
-            reaches.push(self.source.views(&node.scene, &node.pose, node.label)?);
-        }
+        let asks: Vec<(&Scene, &Viewpoint, u64)> =
+            todo.iter().map(|&id| (&self.nodes[id].scene, &self.nodes[id].pose, self.nodes[id].label)).collect();
+        let reaches = self.source.views_many(&asks)?;
         let views: Vec<Vec<Viewpoint>> = reaches.iter().map(|r| r.iter().map(|r| r.view).collect()).collect();
         let requests: Vec<(&Scene, &[Viewpoint])> = todo
             .iter()

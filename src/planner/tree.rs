@@ -50,6 +50,15 @@ impl ViewSource for DiscViews {
         Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect())
     }
 
+    /// The nodes' draws side by side (each node's views depend on its own seed only, so they are
+    /// those of [`ViewSource::views`] one after the other; the first error in order is returned).
+    fn views_many(&self, requests: &[(&Scene, &Viewpoint, u64)]) -> Result<Vec<Vec<Reachable>>> {
+        use rayon::prelude::*;
+        let all: Vec<Result<Vec<Reachable>>> =
+            requests.par_iter().map(|&(scene, pose, node)| self.views(scene, pose, node)).collect();
+        all.into_iter().collect()
+    }
+
     fn most_views(&self) -> usize {
         self.options.samples
     }

@@ -18,7 +18,7 @@
 
 use std::sync::Arc;
 
-use self::grid_cells::{Move, Window, moves, passable_cells, stencil_radius};
+use self::grid_cells::{BlockedRows, Move, Window, moves, passable_cells, stencil_radius};
 use super::{OccupancyMap, Scene, Vec3};
 use crate::error::PermapError;
 
@@ -92,7 +92,7 @@ struct GridField {
     distance: Vec<f64>,
     /// The move (index into `moves`) that reached each cell; `u8::MAX` at the start and unreached.
     parent: Vec<u8>,
-    moves: Vec<Move>,
+    moves: &'static [Move],
 }
 
 /// Where a robot at a start can go within a travel budget, how far each place is, and how to get
@@ -201,12 +201,20 @@ impl ReachField {
         let g = self.grid.as_ref()?;
         let r = g.map.resolution;
         let half = Vec3::new(0.5 * r, 0.5 * r, if self.dims == 3 { 0.5 * r } else { 0.0 });
-        Some(
-            (0..g.distance.len())
-                .filter(|&c| c == g.start_cell || (g.distance[c].is_finite() && g.distance[c] <= self.budget))
-                .map(|c| (g.centre(c) - half, r))
-                .collect(),
-        )
+        let [nx, ny, nz] = g.window.size;
+        let lo = g.window.lo;
+        let mut out = Vec::new();
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    if c == g.start_cell || (g.distance[c].is_finite() && g.distance[c] <= self.budget) {
+                        out.push((g.map.cell_center(lo[0] + i, lo[1] + j, lo[2] + k) - half, r));
+                    }
+                }
+            }
+        }
+        Some(out)
     }
 
     /// Whether the straight segment from `a` to `b` touches only cells a path may use (open
@@ -323,12 +331,16 @@ impl GridField {
         buckets[current as usize % n_buckets].push(self.start_cell as u32);
         let mut pending = 1usize;
         let flats: Vec<FlatMove> = self.moves.iter().map(|m| FlatMove::of(m, res, |o| self.flat(o))).collect();
-        // A cell at least two cells (the longest move's reach) inside the window on every axis
-        // needs no bounds check of its moves' ends; the cells a move touches lie in the box
-        // between its ends, so they are inside the window when its end is.
+        // A cell whose whole box of the moves' reach is inside the window and passable is *open*:
+        // every move from it ends, and touches only, passable cells inside the window, so its
+        // relaxations need neither the bounds nor the passability checks.
         let size = self.window.size.map(|n| n as i64);
         let dims = self.map.dims;
-        let inner = |from: [i64; 3]| (0..dims).all(|a| from[a] >= 2 && from[a] < size[a] - 2);
+        let reach = self.moves.iter().flat_map(|m| m.offset).map(i64::abs).max().unwrap_or(0);
+        let blocked = BlockedRows::of(&self.passable, self.window.size);
+        let open = |from: [i64; 3]| {
+            (0..dims).all(|a| from[a] >= reach && from[a] < size[a] - reach) && blocked.box_is_clear(from, reach, dims)
+        };
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -349,17 +361,19 @@ impl GridField {
                 }
                 settled[c] = true;
                 let from = self.coords(c);
-                let checked = !inner(from);
+                let is_open = open(from);
                 for (m, mv) in flats.iter().enumerate() {
-                    if checked && !(0..3).all(|a| (0..size[a]).contains(&(from[a] + mv.offset[a]))) {
+                    if !is_open && !(0..3).all(|a| (0..size[a]).contains(&(from[a] + mv.offset[a]))) {
                         continue;
                     }
                     let to = (c as i64 + mv.to) as usize;
                     let nd = d + mv.length;
-                    if nd > budget || settled[to] || nd >= self.distance[to] || !self.passable[to] {
+                    if nd > budget || settled[to] || nd >= self.distance[to] {
                         continue;
                     }
-                    if !mv.touches[..mv.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]) {
+                    if !is_open
+                        && (!self.passable[to] || !mv.touches[..mv.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]))
+                    {
                         continue;
                     }
                     self.distance[to] = nd;
@@ -392,6 +406,9 @@ impl GridField {
     /// The moves back from `p`'s cell to the start, then shortened (the straight segment where it
     /// is clear, else greedy line of sight).
     fn path(&self, start: &Vec3, p: &Vec3) -> Vec<Vec3> {
+        if self.segment_is_clear(start, p) {
+            return if start == p { vec![*start] } else { vec![*start, *p] };
+        }
         let mut c = self.cell_of(p).expect("a reached point lies in the window");
         let mut chain = vec![*p];
         while c != self.start_cell {
@@ -402,9 +419,6 @@ impl GridField {
         }
         chain.push(*start);
         chain.reverse();
-        if self.segment_is_clear(start, p) {
-            return if start == p { vec![*start] } else { vec![*start, *p] };
-        }
         let mut out = vec![chain[0]];
         let mut anchor = 0;
         for next in 1..chain.len() - 1 {

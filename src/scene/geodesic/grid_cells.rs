@@ -13,8 +13,15 @@ pub(super) struct Move {
 }
 
 /// The moves of the graph in `dims` dimensions: 2D the 8 neighbours and 8 knight moves, 3D the 26
-/// neighbours.
-pub(super) fn moves(dims: usize) -> Vec<Move> {
+/// neighbours (made once per process).
+pub(super) fn moves(dims: usize) -> &'static [Move] {
+    static PLANAR: std::sync::OnceLock<Vec<Move>> = std::sync::OnceLock::new();
+    static SPATIAL: std::sync::OnceLock<Vec<Move>> = std::sync::OnceLock::new();
+    let cell = if dims == 3 { &SPATIAL } else { &PLANAR };
+    cell.get_or_init(|| make_moves(dims))
+}
+
+fn make_moves(dims: usize) -> Vec<Move> {
     let mut out = Vec::new();
     let range = |a: usize| if a < dims { -2i64..=2 } else { 0..=0 };
     for dk in range(2) {
@@ -155,5 +162,40 @@ impl Window {
         let lo = c.map(|x| x.saturating_sub(half));
         let size = std::array::from_fn(|a| c[a].saturating_add(half).saturating_add(1).min(map.size[a]) - lo[a]);
         Window { lo, size }
+    }
+}
+
+/// Prefix counts of a window's cells that are not passable, row by row (x fastest), for asking
+/// whether a box of cells is all passable in a few reads.
+pub(super) struct BlockedRows {
+    size: [usize; 3],
+    prefix: Vec<u32>,
+}
+
+impl BlockedRows {
+    pub(super) fn of(passable: &[bool], size: [usize; 3]) -> BlockedRows {
+        let nx = size[0];
+        let rows = size[1] * size[2];
+        let mut prefix = vec![0u32; (nx + 1) * rows];
+        for row in 0..rows {
+            let p = &mut prefix[row * (nx + 1)..(row + 1) * (nx + 1)];
+            for i in 0..nx {
+                p[i + 1] = p[i] + u32::from(!passable[row * nx + i]);
+            }
+        }
+        BlockedRows { size, prefix }
+    }
+
+    /// Whether every cell within `r` cells of `c` on the first `dims` axes (window coordinates;
+    /// the box must lie inside the window) is passable.
+    pub(super) fn box_is_clear(&self, c: [i64; 3], r: i64, dims: usize) -> bool {
+        let [nx, ny, _] = self.size;
+        let layers = if dims == 3 { r } else { 0 };
+        (-layers..=layers).all(|dk| {
+            (-r..=r).all(|dj| {
+                let row = ((c[2] + dk) as usize * ny + (c[1] + dj) as usize) * (nx + 1);
+                self.prefix[row + (c[0] + r + 1) as usize] == self.prefix[row + (c[0] - r) as usize]
+            })
+        })
     }
 }
