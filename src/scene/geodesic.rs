@@ -88,6 +88,8 @@ struct GridField {
     window: Window,
     start_cell: usize,
     passable: Vec<bool>,
+    /// `passable`'s prefix counts, for asking whether a box of cells is passable.
+    blocked: BlockedRows,
     /// Metres from the start to each cell's centre; infinite where not reached within the budget.
     distance: Vec<f64>,
     /// The move (index into `moves`) that reached each cell; `u8::MAX` at the start and unreached.
@@ -277,6 +279,7 @@ impl GridField {
             map: map.clone(),
             window,
             start_cell,
+            blocked: BlockedRows::of(&passable, window.size),
             passable,
             distance: vec![f64::INFINITY; cells],
             parent: vec![u8::MAX; cells],
@@ -337,9 +340,8 @@ impl GridField {
         let size = self.window.size.map(|n| n as i64);
         let dims = self.map.dims;
         let reach = self.moves.iter().flat_map(|m| m.offset).map(i64::abs).max().unwrap_or(0);
-        let blocked = BlockedRows::of(&self.passable, self.window.size);
         let open = |from: [i64; 3]| {
-            (0..dims).all(|a| from[a] >= reach && from[a] < size[a] - reach) && blocked.box_is_clear(from, reach, dims)
+            (0..dims).all(|a| from[a] >= reach && from[a] < size[a] - reach) && self.blocked.box_is_clear(from, reach, dims)
         };
         while pending > 0 {
             if current as f64 * res > budget {
@@ -464,6 +466,17 @@ impl GridField {
         }
         if !ok(cell) || !ok(end) {
             return false;
+        }
+        // Every cell the segment touches lies within one cell of the box between its ends' cells:
+        // when that box is all passable, so is the segment.
+        let mut box_lo = [0i64; 3];
+        let mut box_hi = [0i64; 3];
+        for x in 0..dims {
+            box_lo[x] = cell[x].min(end[x]) - 1 - lo[x];
+            box_hi[x] = cell[x].max(end[x]) + 1 - lo[x];
+        }
+        if self.blocked.range_is_clear(box_lo, box_hi) {
+            return true;
         }
         let limit = (0..dims).map(|x| (end[x] - cell[x]).abs()).sum::<i64>() + 3;
         for _ in 0..limit {

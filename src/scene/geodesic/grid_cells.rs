@@ -167,6 +167,7 @@ impl Window {
 
 /// Prefix counts of a window's cells that are not passable, row by row (x fastest), for asking
 /// whether a box of cells is all passable in a few reads.
+#[derive(Clone, Debug)]
 pub(super) struct BlockedRows {
     size: [usize; 3],
     prefix: Vec<u32>,
@@ -189,12 +190,21 @@ impl BlockedRows {
     /// Whether every cell within `r` cells of `c` on the first `dims` axes (window coordinates;
     /// the box must lie inside the window) is passable.
     pub(super) fn box_is_clear(&self, c: [i64; 3], r: i64, dims: usize) -> bool {
-        let [nx, ny, _] = self.size;
         let layers = if dims == 3 { r } else { 0 };
-        (-layers..=layers).all(|dk| {
-            (-r..=r).all(|dj| {
-                let row = ((c[2] + dk) as usize * ny + (c[1] + dj) as usize) * (nx + 1);
-                self.prefix[row + (c[0] + r + 1) as usize] == self.prefix[row + (c[0] - r) as usize]
+        self.range_is_clear([c[0] - r, c[1] - r, c[2] - layers], [c[0] + r, c[1] + r, c[2] + layers])
+    }
+
+    /// Whether every cell from `lo` to `hi` (window coordinates, both included) is passable; a box
+    /// reaching outside the window is not.
+    pub(super) fn range_is_clear(&self, lo: [i64; 3], hi: [i64; 3]) -> bool {
+        let [nx, ny, nz] = self.size;
+        if (0..3).any(|a| lo[a] < 0 || hi[a] >= [nx, ny, nz][a] as i64 || lo[a] > hi[a]) {
+            return false;
+        }
+        (lo[2]..=hi[2]).all(|k| {
+            (lo[1]..=hi[1]).all(|j| {
+                let row = (k as usize * ny + j as usize) * (nx + 1);
+                self.prefix[row + hi[0] as usize + 1] == self.prefix[row + lo[0] as usize]
             })
         })
     }
