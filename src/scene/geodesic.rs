@@ -340,9 +340,18 @@ impl GridField {
         let size = self.window.size.map(|n| n as i64);
         let dims = self.map.dims;
         let reach = self.moves.iter().flat_map(|m| m.offset).map(i64::abs).max().unwrap_or(0);
-        let open = |from: [i64; 3]| {
-            (0..dims).all(|a| from[a] >= reach && from[a] < size[a] - reach) && self.blocked.box_is_clear(from, reach, dims)
+        let lo_in = [reach, reach, if dims == 3 { reach } else { 0 }];
+        let hi_in = [size[0] - reach, size[1] - reach, if dims == 3 { size[2] - reach } else { size[2] }];
+        let open = |f: [i64; 3]| {
+            f[0] >= lo_in[0]
+                && f[0] < hi_in[0]
+                && f[1] >= lo_in[1]
+                && f[1] < hi_in[1]
+                && f[2] >= lo_in[2]
+                && f[2] < hi_in[2]
+                && self.blocked.box_is_clear(f, reach, dims)
         };
+        let inside = |t: [i64; 3]| t[0] >= 0 && t[0] < size[0] && t[1] >= 0 && t[1] < size[1] && t[2] >= 0 && t[2] < size[2];
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -365,7 +374,7 @@ impl GridField {
                 let from = self.coords(c);
                 let is_open = open(from);
                 for (m, mv) in flats.iter().enumerate() {
-                    if !is_open && !(0..3).all(|a| (0..size[a]).contains(&(from[a] + mv.offset[a]))) {
+                    if !is_open && !inside([from[0] + mv.offset[0], from[1] + mv.offset[1], from[2] + mv.offset[2]]) {
                         continue;
                     }
                     let to = (c as i64 + mv.to) as usize;

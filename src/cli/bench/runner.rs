@@ -179,7 +179,7 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     }
     if config.workloads.contains(&Workload::Tree) || config.workloads.contains(&Workload::TreeFlat) {
         let scene = std::path::Path::new(super::tree::TREE_SCENE);
-        for (path, ev) in evaluators.iter_mut().filter(|(p, _)| *p != BackendChoice::Reference) {
+        for (path, ev) in evaluators.iter_mut() {
             let t = super::tree::time_tree(scene, config.repeats, ev)?;
             push(&mut rows, &mut log, *path, Workload::Tree, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
             let flat_evals = t.flat_views as f64 * t.targets as f64;

@@ -198,14 +198,18 @@ impl BlockedRows {
     /// reaching outside the window is not.
     pub(super) fn range_is_clear(&self, lo: [i64; 3], hi: [i64; 3]) -> bool {
         let [nx, ny, nz] = self.size;
-        if (0..3).any(|a| lo[a] < 0 || hi[a] >= [nx, ny, nz][a] as i64 || lo[a] > hi[a]) {
+        let size = [nx as i64, ny as i64, nz as i64];
+        if (0..3).any(|a| lo[a] < 0 || hi[a] >= size[a] || lo[a] > hi[a]) {
             return false;
         }
-        (lo[2]..=hi[2]).all(|k| {
-            (lo[1]..=hi[1]).all(|j| {
+        for k in lo[2]..=hi[2] {
+            for j in lo[1]..=hi[1] {
                 let row = (k as usize * ny + j as usize) * (nx + 1);
-                self.prefix[row + hi[0] as usize + 1] == self.prefix[row + lo[0] as usize]
-            })
-        })
+                if self.prefix[row + hi[0] as usize + 1] != self.prefix[row + lo[0] as usize] {
+                    return false;
+                }
+            }
+        }
+        true
     }
 }
