@@ -88,8 +88,9 @@ struct GridField {
     window: Window,
     start_cell: usize,
     passable: Vec<bool>,
-    /// `passable`'s prefix counts, for asking whether a box of cells is passable.
-    blocked: BlockedRows,
+    /// `passable`'s prefix counts, for asking whether a box of cells is passable (made on the
+    /// first path query, so that a field nobody asks a path of does not pay for them).
+    blocked: std::sync::OnceLock<BlockedRows>,
     /// Metres from the start to each cell's centre; infinite where not reached within the budget.
     distance: Vec<f64>,
     /// The move (index into `moves`) that reached each cell; `u8::MAX` at the start and unreached.
@@ -279,7 +280,7 @@ impl GridField {
             map: map.clone(),
             window,
             start_cell,
-            blocked: BlockedRows::of(&passable, window.size),
+            blocked: std::sync::OnceLock::new(),
             passable,
             distance: vec![f64::INFINITY; cells],
             parent: vec![u8::MAX; cells],
@@ -334,24 +335,12 @@ impl GridField {
         buckets[current as usize % n_buckets].push(self.start_cell as u32);
         let mut pending = 1usize;
         let flats: Vec<FlatMove> = self.moves.iter().map(|m| FlatMove::of(m, res, |o| self.flat(o))).collect();
-        // A cell whose whole box of the moves' reach is inside the window and passable is *open*:
-        // every move from it ends, and touches only, passable cells inside the window, so its
-        // relaxations need neither the bounds nor the passability checks.
+        // A cell at least two cells (the longest move's reach) inside the window on every axis
+        // needs no bounds check of its moves' ends; the cells a move touches lie in the box
+        // between its ends, so they are inside the window when its end is.
         let size = self.window.size.map(|n| n as i64);
         let dims = self.map.dims;
-        let reach = self.moves.iter().flat_map(|m| m.offset).map(i64::abs).max().unwrap_or(0);
-        let lo_in = [reach, reach, if dims == 3 { reach } else { 0 }];
-        let hi_in = [size[0] - reach, size[1] - reach, if dims == 3 { size[2] - reach } else { size[2] }];
-        let open = |f: [i64; 3]| {
-            f[0] >= lo_in[0]
-                && f[0] < hi_in[0]
-                && f[1] >= lo_in[1]
-                && f[1] < hi_in[1]
-                && f[2] >= lo_in[2]
-                && f[2] < hi_in[2]
-                && self.blocked.box_is_clear(f, reach, dims)
-        };
-        let inside = |t: [i64; 3]| t[0] >= 0 && t[0] < size[0] && t[1] >= 0 && t[1] < size[1] && t[2] >= 0 && t[2] < size[2];
+        let inner = |from: [i64; 3]| (0..dims).all(|a| from[a] >= 2 && from[a] < size[a] - 2);
         while pending > 0 {
             if current as f64 * res > budget {
                 break;
@@ -372,19 +361,17 @@ impl GridField {
                 }
                 settled[c] = true;
                 let from = self.coords(c);
-                let is_open = open(from);
+                let checked = !inner(from);
                 for (m, mv) in flats.iter().enumerate() {
-                    if !is_open && !inside([from[0] + mv.offset[0], from[1] + mv.offset[1], from[2] + mv.offset[2]]) {
+                    if checked && !(0..3).all(|a| (0..size[a]).contains(&(from[a] + mv.offset[a]))) {
                         continue;
                     }
                     let to = (c as i64 + mv.to) as usize;
                     let nd = d + mv.length;
-                    if nd > budget || settled[to] || nd >= self.distance[to] {
+                    if nd > budget || settled[to] || nd >= self.distance[to] || !self.passable[to] {
                         continue;
                     }
-                    if !is_open
-                        && (!self.passable[to] || !mv.touches[..mv.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]))
-                    {
+                    if !mv.touches[..mv.count].iter().all(|&t| self.passable[(c as i64 + t) as usize]) {
                         continue;
                     }
                     self.distance[to] = nd;
@@ -484,7 +471,7 @@ impl GridField {
             box_lo[x] = cell[x].min(end[x]) - 1 - lo[x];
             box_hi[x] = cell[x].max(end[x]) + 1 - lo[x];
         }
-        if self.blocked.range_is_clear(box_lo, box_hi) {
+        if self.blocked.get_or_init(|| BlockedRows::of(&self.passable, self.window.size)).range_is_clear(box_lo, box_hi) {
             return true;
         }
         let limit = (0..dims).map(|x| (end[x] - cell[x]).abs()).sum::<i64>() + 3;

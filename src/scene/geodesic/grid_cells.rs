@@ -187,13 +187,6 @@ impl BlockedRows {
         BlockedRows { size, prefix }
     }
 
-    /// Whether every cell within `r` cells of `c` on the first `dims` axes (window coordinates;
-    /// the box must lie inside the window) is passable.
-    pub(super) fn box_is_clear(&self, c: [i64; 3], r: i64, dims: usize) -> bool {
-        let layers = if dims == 3 { r } else { 0 };
-        self.range_is_clear([c[0] - r, c[1] - r, c[2] - layers], [c[0] + r, c[1] + r, c[2] + layers])
-    }
-
     /// Whether every cell from `lo` to `hi` (window coordinates, both included) is passable; a box
     /// reaching outside the window is not.
     pub(super) fn range_is_clear(&self, lo: [i64; 3], hi: [i64; 3]) -> bool {
