@@ -61,8 +61,9 @@ impl FromStr for EstimatorKind {
     }
 }
 
-/// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps
-/// and a step tolerance of 1e-6 prior standard deviations; the unscented update with `α = 1`,
+/// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps,
+/// a step tolerance of 1e-6 prior standard deviations and the consistency gate at 0.999
+/// ([`crate::model::iekf`]); the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -73,6 +74,9 @@ pub struct EstimatorSettings {
     pub iekf_max_iterations: usize,
     /// The iterated EKF's convergence threshold on a step's length `√(Δᵀ P₀⁻¹ Δ)` (≥ 0).
     pub iekf_step_tolerance: f64,
+    /// The iterated EKF's consistency gate: the probability in (0, 1) of the `χ²_D` quantile above
+    /// which `2 J` at the posterior mode refuses the measurement; `None`: no gate.
+    pub iekf_consistency_gate: Option<f64>,
     pub ukf_alpha: f64,
     pub ukf_beta: f64,
     /// `None`: `3 − n` for an `n`-dimensional state.
@@ -92,6 +96,7 @@ impl EstimatorSettings {
             kind,
             iekf_max_iterations: 20,
             iekf_step_tolerance: 1e-6,
+            iekf_consistency_gate: Some(0.999),
             ukf_alpha: 1.0,
             ukf_beta: 2.0,
             ukf_kappa: None,
@@ -107,6 +112,9 @@ impl EstimatorSettings {
         if !(self.iekf_step_tolerance.is_finite() && self.iekf_step_tolerance >= 0.0) {
             return bad(format!("iekf_step_tolerance: {}; expected a finite number >= 0", self.iekf_step_tolerance));
         }
+        if let Some(p) = self.iekf_consistency_gate.filter(|p| !(*p > 0.0 && *p < 1.0)) {
+            return bad(format!("iekf_consistency_gate: {p}; expected a probability strictly between 0 and 1"));
+        }
         if !(self.ukf_alpha.is_finite() && self.ukf_alpha > 0.0) {
             return bad(format!("ukf_alpha: {}; expected a finite number > 0", self.ukf_alpha));
         }
@@ -120,7 +128,11 @@ impl EstimatorSettings {
     }
 
     fn limits(&self) -> IterationLimits {
-        IterationLimits { max_iterations: self.iekf_max_iterations, step_tolerance: self.iekf_step_tolerance }
+        IterationLimits {
+            max_iterations: self.iekf_max_iterations,
+            step_tolerance: self.iekf_step_tolerance,
+            consistency_gate: self.iekf_consistency_gate,
+        }
     }
 
     fn sigma(&self, dims: usize) -> SigmaParameters {

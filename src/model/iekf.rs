@@ -25,12 +25,24 @@
 //! the prior's pull, far from 0, so this ends in `Numerical` ("no stationary point") and the state
 //! is kept, as any failure does. The covariance is the Joseph form with `K` and `H` at the final
 //! iterate: `P = (I − K H) P₀ (I − K H)ᵀ + K R_Ψ Kᵀ`.
+//!
+//! The consistency gate. The mode is the posterior only if the measurement agrees with the prior
+//! under the noise model. For a linear `h`, `min J = ½ ν₀ᵀ S⁻¹ ν₀`, half the normalised innovation
+//! squared, so `2 J(x̂)` at the mode is `χ²` with as many degrees of freedom as the measurement has
+//! components (`D`). When it exceeds the `χ²_D` quantile at the gate's probability (default 0.999:
+//! one consistent measurement in a thousand refused), the measurement contradicts the prior at that
+//! level and no update of either is to be trusted: the EKF's single step follows it part of the
+//! way, the iteration all the way to the mode of a wrong objective. Such a measurement is refused
+//! (`Numerical`, the state kept). Seen in the simulator: a target's first measurement, with a true
+//! noise 4.4 times the modelled standard deviation, whose `J` has a single minimum 2 m from the
+//! truth (the EKF step's NEES 120, the mode's 364; `2 J(x̂)` = 14.6 against the gate's 13.8).
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
 use crate::error::Result;
 use crate::model::ekf::{block, checked_result, innovation, jacobian, joseph, measure, numerical, spd_inverse};
 use crate::scene::{Vec3, Viewpoint};
+use crate::stats::chi2_quantile;
 
 /// How many times a step that does not lower the objective is halved before the iteration stops
 /// at the last good iterate.
@@ -51,6 +63,9 @@ pub struct IterationLimits {
     /// The largest step, in the prior's standard deviations (`√(Δᵀ P₀⁻¹ Δ)`), that counts as
     /// converged.
     pub step_tolerance: f64,
+    /// The consistency gate's probability `p` in (0, 1): a measurement whose `2 J(x̂)` exceeds the
+    /// `χ²_D(p)` quantile is refused. `None`: no gate.
+    pub consistency_gate: Option<f64>,
 }
 
 /// What an iterated update did.
@@ -65,6 +80,8 @@ pub struct IterationReport {
     pub stalled: bool,
     /// The length `√(gᵀ P₀ g)` of the objective's gradient at the result.
     pub gradient: f64,
+    /// The gate's statistic `2 J(x̂)` (`χ²_D` for a consistent linear measurement).
+    pub consistency: f64,
 }
 
 /// The MAP objective `J(x)` of the module doc; `+∞` where `h` is undefined (the point at the
@@ -127,7 +144,14 @@ pub(crate) fn update_fixed<const D: usize>(
         return Err(undefined());
     }
     let mut j = objective_at_prior;
-    let mut report = IterationReport { iterations: 0, objective_at_prior, objective: j, stalled: false, gradient: f64::NAN };
+    let mut report = IterationReport {
+        iterations: 0,
+        objective_at_prior,
+        objective: j,
+        stalled: false,
+        gradient: f64::NAN,
+        consistency: f64::NAN,
+    };
     let mut converged = false;
     while report.iterations < limits.max_iterations {
         let (k, h) = linearise(&x)?;
@@ -181,6 +205,17 @@ pub(crate) fn update_fixed<const D: usize>(
              iterations, {rho:.3e} m from the sensor): the measurement contradicts the prior",
             report.gradient, report.iterations
         )));
+    }
+    report.consistency = 2.0 * j;
+    if let Some(p) = limits.consistency_gate {
+        let threshold = chi2_quantile(D as f64, p);
+        if !(report.consistency <= threshold) {
+            return Err(numerical(format!(
+                "the measurement contradicts the prior: 2 J at the posterior mode is {:.3}, above the consistency \
+                 gate chi2_{D}({p}) = {threshold:.3}",
+                report.consistency
+            )));
+        }
     }
     let p = joseph(&p0, &k, &h, &r);
     let (mean, covariance) = checked_result(&x, &p)?;

@@ -1,0 +1,185 @@
+//! The iterated EKF's consistency gate (MODEL.md "Estimators"): a measurement whose MAP objective
+//! at the posterior mode, `2 J(x̂)`, is above the `χ²_D` quantile contradicts the prior under the
+//! noise model and is refused, the state kept. The case is the simulator's own measurement, copied
+//! from its measurement log (`permap experiment --task metric --seed 202 --methods Complete
+//! --estimator iekf --log`): without the gate the iteration went to the mode of `J`, 2 m from the
+//! truth, and that one target's NEES to 364.
+
+use nalgebra::{Matrix2, Matrix3, SVector};
+use permap::error::PermapError;
+use permap::model::ekf::{Ekf, RangeBearing, measure};
+use permap::model::iekf::map_objective;
+use permap::model::{EstimatorKind, EstimatorSettings};
+use permap::scene::{SensorConfig, Vec3, Viewpoint};
+use permap::testkit::sim::nees_2d;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// The 0.999 quantile of `χ²_D`, from tables: `−2 ln 0.001` for `D = 2`.
+fn chi2_quantile(dof: f64, p: f64) -> f64 {
+    assert_eq!(p, 0.999);
+    if dof == 2.0 { 13.815_510_557_964_274 } else { 16.266_236_196_238_129 }
+}
+
+fn sensor() -> SensorConfig {
+    SensorConfig { sigma_range: 0.3, sigma_bearing: 0.1, ..SensorConfig::default() }
+}
+
+/// Seed 202, Complete, environment 12, step 17, target 7: the target's first measurement, 0.61 m
+/// measured where the truth is 2.13 m away, its bearing 1.28 rad off (the simulator's noise there
+/// was 4.4 times the modelled standard deviation: `γ²/Ψ` = 19.7).
+const PRIOR_MEAN: [f64; 2] = [7.984188106402427, 3.1497872715231168];
+const VIEW: (f64, f64, f64) = (7.741987916831656, 5.541499536060292, 5.3471133306808625);
+const Z: (f64, f64) = (0.6101082958413566, -1.3394339905418127);
+const PSI: f64 = 1.2104862864861294;
+const TRUTH: [f64; 2] = [8.902571312411396, 3.759238271163685];
+
+fn prior() -> Ekf {
+    Ekf::new(2, Vec3::new(PRIOR_MEAN[0], PRIOR_MEAN[1], 0.0), Matrix3::from_diagonal(&Vec3::new(0.25, 0.25, 0.0))).unwrap()
+}
+
+fn view() -> Viewpoint {
+    Viewpoint::planar(VIEW.0, VIEW.1, VIEW.2)
+}
+
+fn z() -> RangeBearing {
+    RangeBearing { range: Z.0, azimuth: Z.1, elevation: 0.0 }
+}
+
+fn nees(e: &Ekf) -> f64 {
+    nees_2d(&(e.mean - Vec3::new(TRUTH[0], TRUTH[1], 0.0)), &e.covariance)
+}
+
+fn ungated() -> EstimatorSettings {
+    EstimatorSettings { iekf_consistency_gate: None, ..EstimatorSettings::of(EstimatorKind::Iekf) }
+}
+
+fn objective(x: &Vec3) -> f64 {
+    let s = sensor();
+    let r = [s.sigma_range.powi(2) * PSI, s.sigma_bearing.powi(2) * PSI, 0.0];
+    let p0_inv = Matrix2::new(4.0, 0.0, 0.0, 4.0);
+    map_objective::<2>(&SVector::from([x.x, x.y]), &SVector::from(PRIOR_MEAN), &p0_inv, &view(), &z(), &r)
+}
+
+/// Without the gate the iteration converges to a genuine stationary point, the only minimum of `J`
+/// within 3 m of the prior mean, and follows the measurement further than the EKF's single step:
+/// both are far from the truth, the mode more so.
+#[test]
+fn without_the_gate_the_iteration_follows_a_contradicting_measurement_to_its_mode() {
+    let mut iekf = prior();
+    let report = iekf.update_with_settings(&ungated(), &view(), &z(), &sensor(), PSI).unwrap().unwrap();
+    assert!(report.gradient < 1e-5 && !report.stalled, "{report:?}");
+    let mode = iekf.mean;
+    // The only local minimum of J on a 6 m square grid around the prior mean is next to the mode.
+    let step = 0.02;
+    let at = |i: i32, k: i32| objective(&Vec3::new(PRIOR_MEAN[0] + i as f64 * step, PRIOR_MEAN[1] + k as f64 * step, 0.0));
+    let mut minima = Vec::new();
+    for i in -149..150 {
+        for k in -149..150 {
+            let c = at(i, k);
+            if (-1..=1).all(|a| (-1..=1).all(|b| (a, b) == (0, 0) || c <= at(i + a, k + b))) {
+                minima.push(Vec3::new(PRIOR_MEAN[0] + i as f64 * step, PRIOR_MEAN[1] + k as f64 * step, 0.0));
+            }
+        }
+    }
+    assert_eq!(minima.len(), 1, "{minima:?}");
+    assert!((minima[0] - mode).norm() < 2.0 * step, "grid minimum {} against the mode {mode}", minima[0]);
+    assert!((mode - Vec3::new(TRUTH[0], TRUTH[1], 0.0)).norm() > 1.9, "{mode}");
+    assert!(nees(&iekf) > 300.0, "{}", nees(&iekf));
+    let mut ekf = prior();
+    ekf.update(&view(), &z(), &sensor(), PSI).unwrap();
+    assert!(nees(&ekf) > 100.0 && nees(&ekf) < nees(&iekf), "EKF {} against IEKF {}", nees(&ekf), nees(&iekf));
+    // The gate's statistic: above the 0.999 quantile of χ²₂ (13.8).
+    assert!((report.consistency - 2.0 * report.objective).abs() < 1e-12);
+    assert!(report.consistency > chi2_quantile(2.0, 0.999) && report.consistency < 15.0, "{}", report.consistency);
+}
+
+/// With the default gate the measurement is refused with a one-line error and the state is kept;
+/// the EKF, the paper's filter, has no gate and fuses it.
+#[test]
+fn the_default_gate_refuses_it_and_keeps_the_state() {
+    assert_eq!(EstimatorSettings::default().iekf_consistency_gate, Some(0.999));
+    let mut iekf = prior();
+    let before = iekf.clone();
+    match iekf.update_with(EstimatorKind::Iekf, &view(), &z(), &sensor(), PSI) {
+        Err(PermapError::Numerical(m)) => {
+            assert!(m.contains("contradicts the prior") && m.contains("chi2_2(0.999)") && !m.contains('\n'), "{m}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(iekf, before);
+    // At a laxer gate (0.9999: 18.4) it is fused, to the ungated mode.
+    let lax = EstimatorSettings { iekf_consistency_gate: Some(0.9999), ..EstimatorSettings::default() };
+    let (mut a, mut b) = (prior(), prior());
+    a.update_with_settings(&lax, &view(), &z(), &sensor(), PSI).unwrap();
+    b.update_with_settings(&ungated(), &view(), &z(), &sensor(), PSI).unwrap();
+    assert_eq!(a, b);
+    let mut ekf = prior();
+    let mut ekf_via_settings = prior();
+    ekf.update(&view(), &z(), &sensor(), PSI).unwrap();
+    ekf_via_settings.update_with_settings(&EstimatorSettings::of(EstimatorKind::Ekf), &view(), &z(), &sensor(), PSI).unwrap();
+    assert_eq!(ekf, ekf_via_settings);
+}
+
+/// Fed measurements drawn from its own model, the gate refuses about one in a thousand (its
+/// probability), in 2D and 3D, and its statistic has the χ²_D mean.
+#[test]
+fn the_gate_refuses_about_one_consistent_measurement_in_a_thousand() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x6a7e);
+    let n = 20_000;
+    for dims in [2usize, 3] {
+        let (mut refused, mut sum) = (0usize, 0.0);
+        let view = Viewpoint { position: Vec3::zeros(), yaw: 0.0, pitch: 0.0 };
+        let mean = Vec3::new(3.0, 0.5, if dims == 3 { 0.4 } else { 0.0 });
+        let sd = 0.1;
+        for _ in 0..n {
+            let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+            let mut truth = mean;
+            for i in 0..dims {
+                truth[i] += sd * normal();
+            }
+            let clean = measure(&view, &truth, dims);
+            let s = sensor();
+            let z = RangeBearing {
+                range: clean.range + s.sigma_range * normal(),
+                azimuth: clean.azimuth + s.sigma_bearing * normal(),
+                elevation: if dims == 3 { clean.elevation + s.sigma_bearing * normal() } else { 0.0 },
+            };
+            let cov = Matrix3::from_diagonal(&Vec3::new(sd * sd, sd * sd, if dims == 3 { sd * sd } else { 0.0 }));
+            let mut e = Ekf::new(dims, mean, cov).unwrap();
+            let report = ungated_copy(&mut e, &view, &z);
+            sum += report;
+            let mut gated = Ekf::new(dims, mean, cov).unwrap();
+            match gated.update_with(EstimatorKind::Iekf, &view, &z, &s, 1.0) {
+                Ok(()) => assert!(report <= chi2_quantile(dims as f64, 0.999)),
+                Err(PermapError::Numerical(m)) => {
+                    assert!(m.contains("contradicts the prior"), "{m}");
+                    assert!(report > chi2_quantile(dims as f64, 0.999));
+                    refused += 1;
+                }
+                Err(other) => panic!("{other}"),
+            }
+        }
+        let mean_statistic = sum / n as f64;
+        assert!((mean_statistic - dims as f64).abs() < 0.1, "{dims}D: mean 2J {mean_statistic}");
+        // Binomial(20 000, 0.001): 20 ± 4.5; a wider band for the mild nonlinearity.
+        assert!((5..=40).contains(&refused), "{dims}D: {refused} of {n} refused");
+    }
+}
+
+/// `2 J` at the mode of the ungated update.
+fn ungated_copy(e: &mut Ekf, view: &Viewpoint, z: &RangeBearing) -> f64 {
+    e.update_with_settings(&ungated(), view, z, &sensor(), 1.0).unwrap().unwrap().consistency
+}
+
+#[test]
+fn a_gate_outside_zero_to_one_is_refused_by_name() {
+    for p in [0.0, 1.0, -0.5, f64::NAN] {
+        let settings = EstimatorSettings { iekf_consistency_gate: Some(p), ..EstimatorSettings::default() };
+        match settings.check() {
+            Err(PermapError::InvalidRequest(m)) => assert!(m.contains("iekf_consistency_gate") && !m.contains('\n'), "{m}"),
+            other => panic!("{p}: {other:?}"),
+        }
+    }
+}
