@@ -2,6 +2,8 @@
 //! the measurement is nearly linear, a lower MAP objective where it is not, consistency with the
 //! true noise, angles across ±π, and every failure an error that keeps the state.
 
+mod common;
+use common::measurements::{noisy_measurement, view_at};
 use nalgebra::{Matrix3, SMatrix, SVector};
 use permap::error::PermapError;
 use permap::model::ekf::{Ekf, RangeBearing, is_spd, measure};
@@ -356,18 +358,9 @@ fn no_nan_ever_and_the_covariance_stays_spd() {
             let settings = EstimatorSettings { ukf_alpha: alpha, ukf_kappa: Some(kappa), ..EstimatorSettings::of(KINDS[kind]) };
             let mut e = Ekf::new(dims, Vec3::new(1.0, 2.0, if three_d { 0.5 } else { 0.0 }), Matrix3::identity() * 4.0).unwrap();
             let truth = Vec3::new(1.3, 1.8, if three_d { 0.2 } else { 0.0 });
-            for ((x, y, zz), (yaw, pitch), log_psi, (n0, n1, n2)) in steps {
-                let view = Viewpoint {
-                    position: Vec3::new(x, y, if three_d { zz } else { 0.0 }),
-                    yaw,
-                    pitch: if three_d { pitch } else { 0.0 },
-                };
-                let clean = measure(&view, &truth, dims);
-                let z = RangeBearing {
-                    range: clean.range + 0.3 * n0,
-                    azimuth: clean.azimuth + 0.1 * n1,
-                    elevation: if three_d { clean.elevation + 0.1 * n2 } else { 0.0 },
-                };
+            for (position, angles, log_psi, noise) in steps {
+                let view = view_at(three_d, position, angles);
+                let z = noisy_measurement(&view, &truth, dims, noise);
                 let before = e.clone();
                 match e.update_with_settings(&settings, &view, &z, &sensor(), 10f64.powf(log_psi)) {
                     Ok(_) => {

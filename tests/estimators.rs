@@ -1,5 +1,7 @@
 //! The estimators: the EKF with `R·Ψ` and the categorical fusion with `α = 1/Ψ`.
 
+mod common;
+use common::measurements::{noisy_measurement, view_at};
 use nalgebra::{DMatrix, DVector, Matrix3};
 use permap::error::PermapError;
 use permap::model::categorical::{entropy, fuse};
@@ -250,18 +252,9 @@ fn covariance_stays_spd_over_10000_random_updates() {
                 Ekf::new(dims, Vec3::new(1.0, 2.0, if three_d { 0.5 } else { 0.0 }), Matrix3::identity() * 4.0).unwrap();
             let truth = Vec3::new(1.3, 1.8, if three_d { 0.2 } else { 0.0 });
             let s = sensor();
-            for ((x, y, zz), (yaw, pitch), log_psi, (n0, n1, n2)) in steps {
-                let view = Viewpoint {
-                    position: Vec3::new(x, y, if three_d { zz } else { 0.0 }),
-                    yaw,
-                    pitch: if three_d { pitch } else { 0.0 },
-                };
-                let clean = measure(&view, &truth, dims);
-                let z = RangeBearing {
-                    range: clean.range + 0.3 * n0,
-                    azimuth: clean.azimuth + 0.1 * n1,
-                    elevation: if three_d { clean.elevation + 0.1 * n2 } else { 0.0 },
-                };
+            for (position, angles, log_psi, noise) in steps {
+                let view = view_at(three_d, position, angles);
+                let z = noisy_measurement(&view, &truth, dims, noise);
                 let before = ekf.clone();
                 match ekf.update(&view, &z, &s, 10f64.powf(log_psi)) {
                     Ok(()) => {

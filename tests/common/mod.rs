@@ -3,6 +3,7 @@
 
 pub mod cli;
 pub mod gpu;
+pub mod measurements;
 
 use std::path::Path;
 use std::process::{Command, Output};
