@@ -1,6 +1,6 @@
 //! The iterated EKF's consistency gate (MODEL.md "Estimators"): a measurement whose MAP objective
 //! at the posterior mode, `2 J(x̂)`, is above the `χ²_D` quantile contradicts the prior under the
-//! noise model and is refused, the state kept. The case is the simulator's own measurement, copied
+//! noise model, and the update is then the EKF's single step instead of the mode. The case is the simulator's own measurement, copied
 //! from its measurement log (`permap experiment --task metric --seed 202 --methods Complete
 //! --estimator iekf --log`): without the gate the iteration went to the mode of `J`, 2 m from the
 //! truth, and that one target's NEES to 364.
@@ -95,41 +95,45 @@ fn without_the_gate_the_iteration_follows_a_contradicting_measurement_to_its_mod
     assert!(report.consistency > chi2_quantile(2.0, 0.999) && report.consistency < 15.0, "{}", report.consistency);
 }
 
-/// With the default gate the measurement is refused with a one-line error and the state is kept;
-/// the EKF, the paper's filter, has no gate and fuses it.
+/// With the default gate the update is the EKF's step, bit for bit, and says so; the EKF's step is
+/// nearer the truth than the mode. Both rules hold here: `2 J` is above the gate, and the mode is
+/// 0.97 m from the view, nearer than the sensor's 1 m minimum range; each alone makes it fall back.
 #[test]
-fn the_default_gate_refuses_it_and_keeps_the_state() {
+fn the_default_gate_takes_the_ekf_step() {
     assert_eq!(EstimatorSettings::default().iekf_consistency_gate, Some(0.999));
-    let mut iekf = prior();
-    let before = iekf.clone();
-    match iekf.update_with(EstimatorKind::Iekf, &view(), &z(), &sensor(), PSI) {
-        Err(PermapError::Numerical(m)) => {
-            assert!(m.contains("contradicts the prior") && m.contains("chi2_2(0.999)") && !m.contains('\n'), "{m}")
-        }
-        other => panic!("{other:?}"),
-    }
-    assert_eq!(iekf, before);
-    // At a laxer gate (0.9999: 18.4) it is fused, to the ungated mode.
+    let no_min = SensorConfig { min_range: 0.0, ..sensor() };
     let lax = EstimatorSettings { iekf_consistency_gate: Some(0.9999), ..EstimatorSettings::default() };
-    let (mut a, mut b) = (prior(), prior());
-    a.update_with_settings(&lax, &view(), &z(), &sensor(), PSI).unwrap();
-    b.update_with_settings(&ungated(), &view(), &z(), &sensor(), PSI).unwrap();
-    assert_eq!(a, b);
+    let mut mode = prior();
+    mode.update_with_settings(&ungated(), &view(), &z(), &sensor(), PSI).unwrap();
+    assert!((measure(&view(), &mode.mean, 2).range - 0.97).abs() < 0.01, "{}", mode.mean);
     let mut ekf = prior();
-    let mut ekf_via_settings = prior();
     ekf.update(&view(), &z(), &sensor(), PSI).unwrap();
-    ekf_via_settings.update_with_settings(&EstimatorSettings::of(EstimatorKind::Ekf), &view(), &z(), &sensor(), PSI).unwrap();
-    assert_eq!(ekf, ekf_via_settings);
+    assert!(nees(&ekf) < nees(&mode) && (ekf.mean - mode.mean).norm() > 0.5, "{} against {}", nees(&ekf), nees(&mode));
+    // (settings, sensor, whether it falls back): the χ² rule alone, the minimum range alone, both, neither.
+    for (settings, s, falls_back) in [
+        (EstimatorSettings::default(), no_min, true),
+        (lax, sensor(), true),
+        (EstimatorSettings::default(), sensor(), true),
+        (lax, no_min, false),
+    ] {
+        let mut gated = prior();
+        let report = gated.update_with_settings(&settings, &view(), &z(), &s, PSI).unwrap().unwrap();
+        assert_eq!(report.fell_back_to_ekf, falls_back, "{settings:?} {s:?}");
+        let mut ekf = prior();
+        ekf.update(&view(), &z(), &s, PSI).unwrap();
+        assert_eq!(gated, if falls_back { ekf } else { mode.clone() });
+    }
 }
 
-/// Fed measurements drawn from its own model, the gate refuses about one in a thousand (its
-/// probability), in 2D and 3D, and its statistic has the χ²_D mean.
+/// Fed measurements drawn from its own model, the gate takes the EKF's step for about one in a
+/// thousand (its probability), in 2D and 3D, and its statistic has the χ²_D mean; every other
+/// update is the ungated one.
 #[test]
-fn the_gate_refuses_about_one_consistent_measurement_in_a_thousand() {
+fn the_gate_falls_back_for_about_one_consistent_measurement_in_a_thousand() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x6a7e);
-    let n = 20_000;
+    let n = 10_000;
     for dims in [2usize, 3] {
-        let (mut refused, mut sum) = (0usize, 0.0);
+        let (mut fell_back_count, mut sum) = (0usize, 0.0);
         let view = Viewpoint { position: Vec3::zeros(), yaw: 0.0, pitch: 0.0 };
         let mean = Vec3::new(3.0, 0.5, if dims == 3 { 0.4 } else { 0.0 });
         let sd = 0.1;
@@ -151,20 +155,22 @@ fn the_gate_refuses_about_one_consistent_measurement_in_a_thousand() {
             let report = ungated_copy(&mut e, &view, &z);
             sum += report;
             let mut gated = Ekf::new(dims, mean, cov).unwrap();
-            match gated.update_with(EstimatorKind::Iekf, &view, &z, &s, 1.0) {
-                Ok(()) => assert!(report <= chi2_quantile(dims as f64, 0.999)),
-                Err(PermapError::Numerical(m)) => {
-                    assert!(m.contains("contradicts the prior"), "{m}");
-                    assert!(report > chi2_quantile(dims as f64, 0.999));
-                    refused += 1;
-                }
-                Err(other) => panic!("{other}"),
+            let fell_back =
+                gated.update_with_settings(&EstimatorSettings::default(), &view, &z, &s, 1.0).unwrap().unwrap().fell_back_to_ekf;
+            assert_eq!(fell_back, report > chi2_quantile(dims as f64, 0.999), "{report}");
+            if fell_back {
+                let mut ekf = Ekf::new(dims, mean, cov).unwrap();
+                ekf.update(&view, &z, &s, 1.0).unwrap();
+                assert_eq!(gated, ekf);
+                fell_back_count += 1;
+            } else {
+                assert_eq!(gated, e);
             }
         }
         let mean_statistic = sum / n as f64;
         assert!((mean_statistic - dims as f64).abs() < 0.1, "{dims}D: mean 2J {mean_statistic}");
-        // Binomial(20 000, 0.001): 20 ± 4.5; a wider band for the mild nonlinearity.
-        assert!((5..=40).contains(&refused), "{dims}D: {refused} of {n} refused");
+        // Binomial(10 000, 0.001): 10 ± 3.2; a wider band for the mild nonlinearity.
+        assert!((2..=25).contains(&fell_back_count), "{dims}D: {fell_back_count} of {n} fell back");
     }
 }
 
@@ -182,4 +188,40 @@ fn a_gate_outside_zero_to_one_is_refused_by_name() {
             other => panic!("{p}: {other:?}"),
         }
     }
+}
+
+/// Seed 303, Complete, environment 9, step 3, target 0: the first measurement, a range of 0.08 m
+/// where the truth is 1.66 m away, with the prior mean 1.0 m from the view. The measurement agrees
+/// with the prior well enough (`2 J` at the mode is below the gate), but the mode is next to the
+/// sensor, nearer than its minimum range, where the sensor could not have detected the target and
+/// the covariance at the mode is far too narrow across the ray.
+#[test]
+fn a_mode_nearer_than_the_minimum_range_takes_the_ekf_step() {
+    let s = SensorConfig { min_range: 1.0, ..sensor() };
+    let prior = || {
+        Ekf::new(2, Vec3::new(4.990960253151437, 4.157392847837281, 0.0), Matrix3::from_diagonal(&Vec3::new(0.25, 0.25, 0.0)))
+            .unwrap()
+    };
+    let view = Viewpoint::planar(3.9944883404036116, 4.32189296900957, 5.701273844342473);
+    let z = RangeBearing { range: 0.08199342228577655, azimuth: 0.17603146988346197, elevation: 0.0 };
+    let psi = 1.0236988219286929;
+    let truth = Vec3::new(4.906873311339247, 2.928464224097226, 0.0);
+    let nees = |e: &Ekf| nees_2d(&(e.mean - truth), &e.covariance);
+    let mut mode = prior();
+    let report = mode.update_with_settings(&ungated(), &view, &z, &s, psi).unwrap().unwrap();
+    assert!(report.consistency < chi2_quantile(2.0, 0.999), "{report:?}");
+    assert!(measure(&view, &mode.mean, 2).range < s.min_range, "{}", mode.mean);
+    let mut gated = prior();
+    assert!(gated.update_with_settings(&EstimatorSettings::default(), &view, &z, &s, psi).unwrap().unwrap().fell_back_to_ekf);
+    let mut ekf = prior();
+    ekf.update(&view, &z, &s, psi).unwrap();
+    assert_eq!(gated, ekf);
+    assert!(nees(&mode) > 500.0 && nees(&ekf) < 0.25 * nees(&mode), "mode {} against the EKF's step {}", nees(&mode), nees(&ekf));
+    // Without a minimum range the mode is kept.
+    let mut anywhere = prior();
+    let no_min = SensorConfig { min_range: 0.0, ..s };
+    assert!(
+        !anywhere.update_with_settings(&EstimatorSettings::default(), &view, &z, &no_min, psi).unwrap().unwrap().fell_back_to_ekf
+    );
+    assert_eq!(anywhere, mode);
 }

@@ -62,8 +62,8 @@ impl FromStr for EstimatorKind {
 }
 
 /// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps,
-/// a step tolerance of 1e-6 prior standard deviations and the consistency gate at 0.999
-/// ([`crate::model::iekf`]); the unscented update with `α = 1`,
+/// a step tolerance of 1e-6 prior standard deviations and the consistency gate at 0.999 (a
+/// measurement that contradicts the prior gets the EKF's step, [`crate::model::iekf`]); the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,7 +75,8 @@ pub struct EstimatorSettings {
     /// The iterated EKF's convergence threshold on a step's length `√(Δᵀ P₀⁻¹ Δ)` (≥ 0).
     pub iekf_step_tolerance: f64,
     /// The iterated EKF's consistency gate: the probability in (0, 1) of the `χ²_D` quantile above
-    /// which `2 J` at the posterior mode refuses the measurement; `None`: no gate.
+    /// which `2 J` at the posterior mode makes the update the EKF's step, as does a mode nearer the
+    /// view than the sensor's minimum range; `None`: no gate (the mode always).
     pub iekf_consistency_gate: Option<f64>,
     pub ukf_alpha: f64,
     pub ukf_beta: f64,
@@ -128,11 +129,7 @@ impl EstimatorSettings {
     }
 
     fn limits(&self) -> IterationLimits {
-        IterationLimits {
-            max_iterations: self.iekf_max_iterations,
-            step_tolerance: self.iekf_step_tolerance,
-            consistency_gate: self.iekf_consistency_gate,
-        }
+        IterationLimits { max_iterations: self.iekf_max_iterations, step_tolerance: self.iekf_step_tolerance }
     }
 
     fn sigma(&self, dims: usize) -> SigmaParameters {
@@ -179,14 +176,20 @@ impl Ekf {
             )));
         }
         let (mean, covariance, report) = match (settings.kind, self.dims) {
-            (EstimatorKind::Iekf, 2) => {
-                let (m, c, r) =
-                    iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
-                (m, c, Some(r))
-            }
-            (EstimatorKind::Iekf, _) => {
-                let (m, c, r) =
-                    iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
+            (EstimatorKind::Iekf, dims) => {
+                let (m, c, mut r) = if dims == 2 {
+                    iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?
+                } else {
+                    iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?
+                };
+                let below_min_range = || crate::model::ekf::measure(view, &m, dims).range < sensor.min_range;
+                if settings.iekf_consistency_gate.is_some_and(|p| iekf::contradicts_prior(&r, dims, p) || below_min_range()) {
+                    // The measurement contradicts the prior, or the mode is where the sensor could
+                    // not have detected the target: the EKF's step, not the mode.
+                    self.update(view, z, sensor, psi)?;
+                    r.fell_back_to_ekf = true;
+                    return Ok(Some(r));
+                }
                 (m, c, Some(r))
             }
             (_, 2) => {

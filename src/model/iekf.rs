@@ -30,12 +30,20 @@
 //! under the noise model. For a linear `h`, `min J = ½ ν₀ᵀ S⁻¹ ν₀`, half the normalised innovation
 //! squared, so `2 J(x̂)` at the mode is `χ²` with as many degrees of freedom as the measurement has
 //! components (`D`). When it exceeds the `χ²_D` quantile at the gate's probability (default 0.999:
-//! one consistent measurement in a thousand refused), the measurement contradicts the prior at that
-//! level and no update of either is to be trusted: the EKF's single step follows it part of the
-//! way, the iteration all the way to the mode of a wrong objective. Such a measurement is refused
-//! (`Numerical`, the state kept). Seen in the simulator: a target's first measurement, with a true
-//! noise 4.4 times the modelled standard deviation, whose `J` has a single minimum 2 m from the
-//! truth (the EKF step's NEES 120, the mode's 364; `2 J(x̂)` = 14.6 against the gate's 13.8).
+//! one consistent measurement in a thousand), the measurement contradicts the prior at that level,
+//! and the iteration, which solves the wrong objective exactly, follows it all the way to the mode;
+//! the update then falls back to the EKF's single step (`crate::model::estimator`). Seen in the
+//! simulator: a target's first measurement, with a true noise 4.4 times the modelled standard
+//! deviation, whose `J` has a single minimum 2 m from the truth (the mode's NEES 364, the EKF
+//! step's 120; `2 J(x̂)` = 14.6 against the gate's 13.8). Refusing such a measurement instead was
+//! measured to be worse (docs/experiments.md): when the prior is the overconfident one, the gate
+//! then refuses the measurements that would correct it.
+//!
+//! The same fallback applies when the mode is nearer the view than the sensor's minimum range: the
+//! sensor detected the target, so it is not there, and near the sensor the range-bearing model is
+//! so curved that the covariance at the mode (`ρ σ_b` wide across the ray) is far too narrow. Seen
+//! in the simulator: a prior mean 1.0 m from the view and a measured range of 0.08 m (the truth
+//! 1.66 m away) sent the mode next to the sensor with a NEES near 800; the EKF's step, 110.
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
@@ -63,9 +71,6 @@ pub struct IterationLimits {
     /// The largest step, in the prior's standard deviations (`√(Δᵀ P₀⁻¹ Δ)`), that counts as
     /// converged.
     pub step_tolerance: f64,
-    /// The consistency gate's probability `p` in (0, 1): a measurement whose `2 J(x̂)` exceeds the
-    /// `χ²_D(p)` quantile is refused. `None`: no gate.
-    pub consistency_gate: Option<f64>,
 }
 
 /// What an iterated update did.
@@ -80,8 +85,16 @@ pub struct IterationReport {
     pub stalled: bool,
     /// The length `√(gᵀ P₀ g)` of the objective's gradient at the result.
     pub gradient: f64,
-    /// The gate's statistic `2 J(x̂)` (`χ²_D` for a consistent linear measurement).
+    /// The gate's statistic `2 J(x̂)` at the mode (`χ²_D` for a consistent linear measurement).
     pub consistency: f64,
+    /// Whether the consistency gate replaced the mode by the EKF's step.
+    pub fell_back_to_ekf: bool,
+}
+
+/// Whether `2 J(x̂)` of an iteration in `dims` dimensions is above the `χ²_dims(p)` quantile: the
+/// measurement contradicts the prior at the level `p`.
+pub fn contradicts_prior(report: &IterationReport, dims: usize, p: f64) -> bool {
+    !(report.consistency <= chi2_quantile(dims as f64, p))
 }
 
 /// The MAP objective `J(x)` of the module doc; `+∞` where `h` is undefined (the point at the
@@ -151,6 +164,7 @@ pub(crate) fn update_fixed<const D: usize>(
         stalled: false,
         gradient: f64::NAN,
         consistency: f64::NAN,
+        fell_back_to_ekf: false,
     };
     let mut converged = false;
     while report.iterations < limits.max_iterations {
@@ -207,16 +221,6 @@ pub(crate) fn update_fixed<const D: usize>(
         )));
     }
     report.consistency = 2.0 * j;
-    if let Some(p) = limits.consistency_gate {
-        let threshold = chi2_quantile(D as f64, p);
-        if !(report.consistency <= threshold) {
-            return Err(numerical(format!(
-                "the measurement contradicts the prior: 2 J at the posterior mode is {:.3}, above the consistency \
-                 gate chi2_{D}({p}) = {threshold:.3}",
-                report.consistency
-            )));
-        }
-    }
     let p = joseph(&p0, &k, &h, &r);
     let (mean, covariance) = checked_result(&x, &p)?;
     Ok((mean, covariance, report))
