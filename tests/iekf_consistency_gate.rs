@@ -1,6 +1,8 @@
 //! The iterated EKF's consistency gate (MODEL.md "Estimators"): a measurement whose MAP objective
 //! at the posterior mode, `2 J(x̂)`, is above the `χ²_D` quantile contradicts the prior under the
-//! noise model, and the update is then the EKF's single step instead of the mode. The case is the simulator's own measurement, copied
+//! noise model, and with the gate on (it is off by default) the update is then the EKF's single
+//! step instead of the mode; so is it, with the minimum range guard on, when the mode is nearer the
+//! view than the sensor's minimum range. The case is the simulator's own measurement, copied
 //! from its measurement log (`permap experiment --task metric --seed 202 --methods Complete
 //! --estimator iekf --log`): without the gate the iteration went to the mode of `J`, 2 m from the
 //! truth, and that one target's NEES to 364.
@@ -52,7 +54,17 @@ fn nees(e: &Ekf) -> f64 {
 }
 
 fn ungated() -> EstimatorSettings {
-    EstimatorSettings { iekf_consistency_gate: None, ..EstimatorSettings::of(EstimatorKind::Iekf) }
+    EstimatorSettings::of(EstimatorKind::Iekf)
+}
+
+/// The χ² gate at 0.999.
+fn gated() -> EstimatorSettings {
+    EstimatorSettings { iekf_consistency_gate: Some(0.999), ..ungated() }
+}
+
+/// Both guards.
+fn guarded() -> EstimatorSettings {
+    EstimatorSettings { iekf_min_range_guard: true, ..gated() }
 }
 
 fn objective(x: &Vec3) -> f64 {
@@ -95,14 +107,16 @@ fn without_the_gate_the_iteration_follows_a_contradicting_measurement_to_its_mod
     assert!(report.consistency > chi2_quantile(2.0, 0.999) && report.consistency < 15.0, "{}", report.consistency);
 }
 
-/// With the default gate the update is the EKF's step, bit for bit, and says so; the EKF's step is
-/// nearer the truth than the mode. Both rules hold here: `2 J` is above the gate, and the mode is
-/// 0.97 m from the view, nearer than the sensor's 1 m minimum range; each alone makes it fall back.
+/// With the gate the update is the EKF's step, bit for bit, and says so; the EKF's step is nearer
+/// the truth than the mode. Both rules hold here: `2 J` is above the gate, and the mode is 0.97 m
+/// from the view, nearer than the sensor's 1 m minimum range; each alone makes it fall back. The
+/// default is neither.
 #[test]
-fn the_default_gate_takes_the_ekf_step() {
-    assert_eq!(EstimatorSettings::default().iekf_consistency_gate, Some(0.999));
+fn the_gate_takes_the_ekf_step() {
+    let default = EstimatorSettings::default();
+    assert_eq!((default.iekf_consistency_gate, default.iekf_min_range_guard), (None, false));
     let no_min = SensorConfig { min_range: 0.0, ..sensor() };
-    let lax = EstimatorSettings { iekf_consistency_gate: Some(0.9999), ..EstimatorSettings::default() };
+    let lax = EstimatorSettings { iekf_consistency_gate: Some(0.9999), ..guarded() };
     let mut mode = prior();
     mode.update_with_settings(&ungated(), &view(), &z(), &sensor(), PSI).unwrap();
     assert!((measure(&view(), &mode.mean, 2).range - 0.97).abs() < 0.01, "{}", mode.mean);
@@ -111,17 +125,18 @@ fn the_default_gate_takes_the_ekf_step() {
     assert!(nees(&ekf) < nees(&mode) && (ekf.mean - mode.mean).norm() > 0.5, "{} against {}", nees(&ekf), nees(&mode));
     // (settings, sensor, whether it falls back): the χ² rule alone, the minimum range alone, both, neither.
     for (settings, s, falls_back) in [
-        (EstimatorSettings::default(), no_min, true),
+        (gated(), no_min, true),
         (lax, sensor(), true),
-        (EstimatorSettings::default(), sensor(), true),
+        (guarded(), sensor(), true),
         (lax, no_min, false),
+        (ungated(), sensor(), false),
     ] {
-        let mut gated = prior();
-        let report = gated.update_with_settings(&settings, &view(), &z(), &s, PSI).unwrap().unwrap();
+        let mut guarded_filter = prior();
+        let report = guarded_filter.update_with_settings(&settings, &view(), &z(), &s, PSI).unwrap().unwrap();
         assert_eq!(report.fell_back_to_ekf, falls_back, "{settings:?} {s:?}");
         let mut ekf = prior();
         ekf.update(&view(), &z(), &s, PSI).unwrap();
-        assert_eq!(gated, if falls_back { ekf } else { mode.clone() });
+        assert_eq!(guarded_filter, if falls_back { ekf } else { mode.clone() });
     }
 }
 
@@ -154,17 +169,16 @@ fn the_gate_falls_back_for_about_one_consistent_measurement_in_a_thousand() {
             let mut e = Ekf::new(dims, mean, cov).unwrap();
             let report = ungated_copy(&mut e, &view, &z);
             sum += report;
-            let mut gated = Ekf::new(dims, mean, cov).unwrap();
-            let fell_back =
-                gated.update_with_settings(&EstimatorSettings::default(), &view, &z, &s, 1.0).unwrap().unwrap().fell_back_to_ekf;
+            let mut guarded_filter = Ekf::new(dims, mean, cov).unwrap();
+            let fell_back = guarded_filter.update_with_settings(&gated(), &view, &z, &s, 1.0).unwrap().unwrap().fell_back_to_ekf;
             assert_eq!(fell_back, report > chi2_quantile(dims as f64, 0.999), "{report}");
             if fell_back {
                 let mut ekf = Ekf::new(dims, mean, cov).unwrap();
                 ekf.update(&view, &z, &s, 1.0).unwrap();
-                assert_eq!(gated, ekf);
+                assert_eq!(guarded_filter, ekf);
                 fell_back_count += 1;
             } else {
-                assert_eq!(gated, e);
+                assert_eq!(guarded_filter, e);
             }
         }
         let mean_statistic = sum / n as f64;
@@ -182,7 +196,7 @@ fn ungated_copy(e: &mut Ekf, view: &Viewpoint, z: &RangeBearing) -> f64 {
 #[test]
 fn a_gate_outside_zero_to_one_is_refused_by_name() {
     for p in [0.0, 1.0, -0.5, f64::NAN] {
-        let settings = EstimatorSettings { iekf_consistency_gate: Some(p), ..EstimatorSettings::default() };
+        let settings = EstimatorSettings { iekf_consistency_gate: Some(p), ..gated() };
         match settings.check() {
             Err(PermapError::InvalidRequest(m)) => assert!(m.contains("iekf_consistency_gate") && !m.contains('\n'), "{m}"),
             other => panic!("{p}: {other:?}"),
@@ -196,7 +210,7 @@ fn a_gate_outside_zero_to_one_is_refused_by_name() {
 /// sensor, nearer than its minimum range, where the sensor could not have detected the target and
 /// the covariance at the mode is far too narrow across the ray.
 #[test]
-fn a_mode_nearer_than_the_minimum_range_takes_the_ekf_step() {
+fn a_mode_nearer_than_the_minimum_range_takes_the_ekf_step_with_the_guard() {
     let s = SensorConfig { min_range: 1.0, ..sensor() };
     let prior = || {
         Ekf::new(2, Vec3::new(4.990960253151437, 4.157392847837281, 0.0), Matrix3::from_diagonal(&Vec3::new(0.25, 0.25, 0.0)))
@@ -211,17 +225,17 @@ fn a_mode_nearer_than_the_minimum_range_takes_the_ekf_step() {
     let report = mode.update_with_settings(&ungated(), &view, &z, &s, psi).unwrap().unwrap();
     assert!(report.consistency < chi2_quantile(2.0, 0.999), "{report:?}");
     assert!(measure(&view, &mode.mean, 2).range < s.min_range, "{}", mode.mean);
-    let mut gated = prior();
-    assert!(gated.update_with_settings(&EstimatorSettings::default(), &view, &z, &s, psi).unwrap().unwrap().fell_back_to_ekf);
+    let mut guarded_filter = prior();
+    assert!(guarded_filter.update_with_settings(&guarded(), &view, &z, &s, psi).unwrap().unwrap().fell_back_to_ekf);
+    let mut chi2_only = prior();
+    assert!(!chi2_only.update_with_settings(&gated(), &view, &z, &s, psi).unwrap().unwrap().fell_back_to_ekf);
     let mut ekf = prior();
     ekf.update(&view, &z, &s, psi).unwrap();
-    assert_eq!(gated, ekf);
+    assert_eq!(guarded_filter, ekf);
     assert!(nees(&mode) > 500.0 && nees(&ekf) < 0.25 * nees(&mode), "mode {} against the EKF's step {}", nees(&mode), nees(&ekf));
     // Without a minimum range the mode is kept.
     let mut anywhere = prior();
     let no_min = SensorConfig { min_range: 0.0, ..s };
-    assert!(
-        !anywhere.update_with_settings(&EstimatorSettings::default(), &view, &z, &no_min, psi).unwrap().unwrap().fell_back_to_ekf
-    );
+    assert!(!anywhere.update_with_settings(&guarded(), &view, &z, &no_min, psi).unwrap().unwrap().fell_back_to_ekf);
     assert_eq!(anywhere, mode);
 }

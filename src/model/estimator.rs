@@ -62,8 +62,9 @@ impl FromStr for EstimatorKind {
 }
 
 /// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps,
-/// a step tolerance of 1e-6 prior standard deviations and the consistency gate at 0.999 (a
-/// measurement that contradicts the prior gets the EKF's step, [`crate::model::iekf`]); the unscented update with `α = 1`,
+/// a step tolerance of 1e-6 prior standard deviations, and neither guard that replaces the mode by
+/// the EKF's step ([`crate::model::iekf`]: both measured, neither adopted, docs/experiments.md);
+/// the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,9 +76,12 @@ pub struct EstimatorSettings {
     /// The iterated EKF's convergence threshold on a step's length `√(Δᵀ P₀⁻¹ Δ)` (≥ 0).
     pub iekf_step_tolerance: f64,
     /// The iterated EKF's consistency gate: the probability in (0, 1) of the `χ²_D` quantile above
-    /// which `2 J` at the posterior mode makes the update the EKF's step, as does a mode nearer the
-    /// view than the sensor's minimum range; `None`: no gate (the mode always).
+    /// which `2 J` at the posterior mode makes the update the EKF's step; `None` (the default): no
+    /// gate.
     pub iekf_consistency_gate: Option<f64>,
+    /// Whether a posterior mode nearer the view than the sensor's minimum range makes the update the
+    /// EKF's step (default false).
+    pub iekf_min_range_guard: bool,
     pub ukf_alpha: f64,
     pub ukf_beta: f64,
     /// `None`: `3 − n` for an `n`-dimensional state.
@@ -97,7 +101,8 @@ impl EstimatorSettings {
             kind,
             iekf_max_iterations: 20,
             iekf_step_tolerance: 1e-6,
-            iekf_consistency_gate: Some(0.999),
+            iekf_consistency_gate: None,
+            iekf_min_range_guard: false,
             ukf_alpha: 1.0,
             ukf_beta: 2.0,
             ukf_kappa: None,
@@ -182,8 +187,10 @@ impl Ekf {
                 } else {
                     iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?
                 };
-                let below_min_range = || crate::model::ekf::measure(view, &m, dims).range < sensor.min_range;
-                if settings.iekf_consistency_gate.is_some_and(|p| iekf::contradicts_prior(&r, dims, p) || below_min_range()) {
+                let contradicts = settings.iekf_consistency_gate.is_some_and(|p| iekf::contradicts_prior(&r, dims, p));
+                let too_near =
+                    settings.iekf_min_range_guard && crate::model::ekf::measure(view, &m, dims).range < sensor.min_range;
+                if contradicts || too_near {
                     // The measurement contradicts the prior, or the mode is where the sensor could
                     // not have detected the target: the EKF's step, not the mode.
                     self.update(view, z, sensor, psi)?;

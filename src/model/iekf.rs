@@ -26,24 +26,20 @@
 //! is kept, as any failure does. The covariance is the Joseph form with `K` and `H` at the final
 //! iterate: `P = (I − K H) P₀ (I − K H)ᵀ + K R_Ψ Kᵀ`.
 //!
-//! The consistency gate. The mode is the posterior only if the measurement agrees with the prior
-//! under the noise model. For a linear `h`, `min J = ½ ν₀ᵀ S⁻¹ ν₀`, half the normalised innovation
-//! squared, so `2 J(x̂)` at the mode is `χ²` with as many degrees of freedom as the measurement has
-//! components (`D`). When it exceeds the `χ²_D` quantile at the gate's probability (default 0.999:
-//! one consistent measurement in a thousand), the measurement contradicts the prior at that level,
-//! and the iteration, which solves the wrong objective exactly, follows it all the way to the mode;
-//! the update then falls back to the EKF's single step (`crate::model::estimator`). Seen in the
-//! simulator: a target's first measurement, with a true noise 4.4 times the modelled standard
-//! deviation, whose `J` has a single minimum 2 m from the truth (the mode's NEES 364, the EKF
-//! step's 120; `2 J(x̂)` = 14.6 against the gate's 13.8). Refusing such a measurement instead was
-//! measured to be worse (docs/experiments.md): when the prior is the overconfident one, the gate
-//! then refuses the measurements that would correct it.
-//!
-//! The same fallback applies when the mode is nearer the view than the sensor's minimum range: the
-//! sensor detected the target, so it is not there, and near the sensor the range-bearing model is
-//! so curved that the covariance at the mode (`ρ σ_b` wide across the ray) is far too narrow. Seen
-//! in the simulator: a prior mean 1.0 m from the view and a measured range of 0.08 m (the truth
-//! 1.66 m away) sent the mode next to the sensor with a NEES near 800; the EKF's step, 110.
+//! Two optional guards replace the mode by the EKF's single step (`crate::model::estimator`,
+//! `EstimatorSettings`; both off by default). The consistency gate: for a linear `h`,
+//! `min J = ½ ν₀ᵀ S⁻¹ ν₀`, half the normalised innovation squared, so `2 J(x̂)` at the mode is `χ²`
+//! with as many degrees of freedom as the measurement has components (`D`). Above the `χ²_D`
+//! quantile at the gate's probability (0.999: one consistent measurement in a thousand) the
+//! measurement contradicts the prior, and the iteration, which solves the wrong objective exactly,
+//! follows it all the way to the mode. Seen in the simulator: a target's first measurement with a
+//! true noise 4.4 times the modelled standard deviation, whose `J` has a single minimum 2 m from
+//! the truth (the mode's NEES 364, the EKF step's 120; `2 J(x̂)` = 14.6 against 13.8). The minimum
+//! range guard: a mode nearer the view than the sensor's minimum range is where the sensor could
+//! not have detected the target, and there the range-bearing model is so curved that the covariance
+//! at the mode (`ρ σ_b` wide across the ray) is far too narrow. Seen: a prior mean 1.0 m from the
+//! view and a measured range of 0.08 m (the truth 1.66 m away) sent the mode next to the sensor
+//! (NEES near 800; the EKF's step, 110). Refusing instead of falling back was measured too.
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
