@@ -158,3 +158,26 @@ fn experiment_estimator_bad_names_rejected_measurements_and_no_nan() {
         assert!(!text.contains("nan") && !text.contains("inf"), "{name} holds a NaN or an infinity");
     }
 }
+
+/// The iterated EKF's guards: a gate outside (0, 1) is a one-line error naming the option, and a
+/// guarded run records both in `summary.json`'s config (a run without them records neither).
+#[test]
+fn experiment_iekf_guards_are_checked_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    for bad in ["0", "1", "1.5", "NaN"] {
+        fails(&["experiment", "--iekf-gate", bad, "--envs", "1", "--steps", "1", "--out", s(&out)], &["--iekf-gate", bad]);
+        assert!(!out.exists(), "a refused run wrote {}", out.display());
+    }
+    let run = |extra: &[&str]| {
+        let mut args = vec!["experiment", "--task", "metric", "--methods", "Complete", "--envs", "2", "--steps", "5"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--no-plots", "--backend", "cpu", "--out", s(&out)]);
+        ok(&args);
+        read_json(&out.join("summary.json"))["config"].clone()
+    };
+    let guarded = run(&["--iekf-gate", "0.999", "--iekf-min-range-guard"]);
+    assert_eq!((guarded["iekf_consistency_gate"].as_f64(), guarded["iekf_min_range_guard"].as_bool()), (Some(0.999), Some(true)));
+    let plain = run(&[]);
+    assert!(plain.get("iekf_consistency_gate").is_none() && plain.get("iekf_min_range_guard").is_none(), "{plain}");
+}

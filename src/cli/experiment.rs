@@ -70,6 +70,14 @@ pub struct ExperimentArgs {
     /// paper's filter) or ukf (the unscented update).
     #[arg(long, default_value_t = EstimatorKind::default())]
     pub estimator: EstimatorKind,
+    /// The iterated EKF's consistency gate: take the EKF's step where 2 J at the posterior mode is
+    /// above the chi-square quantile at this probability (in (0, 1); off without it).
+    #[arg(long, value_name = "P")]
+    pub iekf_gate: Option<f64>,
+    /// The iterated EKF's minimum range guard: take the EKF's step where the posterior mode is
+    /// nearer the view than the sensor's minimum range.
+    #[arg(long)]
+    pub iekf_min_range_guard: bool,
     /// A diagnostic: fuse metric measurements with the simulator's exact noise (its variances
     /// times gamma squared) instead of R·Psi, leaving only the estimator's own error.
     #[arg(long)]
@@ -115,6 +123,9 @@ impl ExperimentArgs {
                 .map(|m| m.trim().parse::<Method>().map_err(|e| anyhow::anyhow!("--methods: {e}")))
                 .collect::<Result<Vec<_>>>()?
         };
+        if let Some(p) = self.iekf_gate.filter(|p| !(*p > 0.0 && *p < 1.0)) {
+            anyhow::bail!("--iekf-gate: {p}; expected a probability strictly between 0 and 1");
+        }
         use permap::calibrate::Objective;
         let metric_objective = match self.calibrate_metric {
             MetricObjective::Innovations => Objective::MetricInnovations,
@@ -150,6 +161,8 @@ impl ExperimentArgs {
             plots: !self.no_plots,
             backend: self.backend,
             estimator: self.estimator,
+            iekf_consistency_gate: self.iekf_gate,
+            iekf_min_range_guard: self.iekf_min_range_guard,
             exact_noise: self.exact_noise,
             planner: self.horizon.options(0)?,
             ..ExperimentConfig::default()

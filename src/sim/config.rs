@@ -299,6 +299,10 @@ pub struct ExperimentConfig {
     pub calibration: Calibration,
     /// The metric task's measurement update (every method's; MODEL.md "Estimators").
     pub estimator: EstimatorKind,
+    /// The iterated EKF's optional guards (MODEL.md "Estimators"; both off by default): the
+    /// consistency gate's probability and the minimum range guard.
+    pub iekf_consistency_gate: Option<f64>,
+    pub iekf_min_range_guard: bool,
     /// A diagnostic: the metric task fuses each measurement with the simulator's exact noise
     /// (`R = diag(σ_d², σ_b²)·γ²` of [`TruthModel`]) instead of the method's `R·Ψ`, so that only
     /// the estimator's own approximation is left to make it inconsistent. Planning still uses Ψ.
@@ -328,6 +332,8 @@ impl Default for ExperimentConfig {
             backend: BackendChoice::default(),
             calibration: Calibration::default(),
             estimator: EstimatorKind::default(),
+            iekf_consistency_gate: None,
+            iekf_min_range_guard: false,
             exact_noise: false,
             planner: crate::planner::HorizonOptions::default(),
         }
@@ -377,6 +383,12 @@ impl ExperimentConfig {
         });
         json["world_kind"] = self.world_kind.name().into();
         json["estimator"] = self.estimator.name().into();
+        if let Some(p) = self.iekf_consistency_gate {
+            json["iekf_consistency_gate"] = p.into();
+        }
+        if self.iekf_min_range_guard {
+            json["iekf_min_range_guard"] = true.into();
+        }
         if self.exact_noise {
             json["fusion_noise"] = "exact: the simulator's diag(sigma_range^2, sigma_bearing^2)*gamma^2 (a diagnostic)".into();
         }

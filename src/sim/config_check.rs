@@ -7,9 +7,19 @@ use crate::sim::config::{ExperimentConfig, Method, WorldKind};
 use crate::sim::records::StepRecord;
 
 impl ExperimentConfig {
+    /// The metric update's kind and parameters: the default ones with the iterated EKF's guards.
+    pub fn estimator_settings(&self) -> crate::model::EstimatorSettings {
+        crate::model::EstimatorSettings {
+            iekf_consistency_gate: self.iekf_consistency_gate,
+            iekf_min_range_guard: self.iekf_min_range_guard,
+            ..crate::model::EstimatorSettings::of(self.estimator)
+        }
+    }
+
     /// Rejects configurations that cannot run.
     pub fn check(&self) -> Result<()> {
         let bad = |m: String| Err(PermapError::InvalidRequest(m));
+        self.estimator_settings().check()?;
         if self.envs == 0 || self.steps == 0 || self.candidates == 0 {
             return bad("envs, steps and candidates must be at least 1".into());
         }

@@ -287,7 +287,7 @@ fn run_one(
                         (Estimator::Metric(ekf), Measurement::Metric(range, bearing)) => {
                             let z = RangeBearing { range, azimuth: bearing, elevation: 0.0 };
                             let (noise, scale) = fusion_noise(config, &sensor, psi, c.gamma);
-                            ekf.update_with(config.estimator, &view, &z, &noise, scale)
+                            ekf.update_with_settings(&config.estimator_settings(), &view, &z, &noise, scale).map(|_| ())
                         }
                         (Estimator::Semantic(belief), Measurement::Semantic(z)) => {
                             categorical::fuse(belief, &z, 1.0 / psi).map(|posterior| *belief = posterior)
