@@ -61,8 +61,10 @@ impl FromStr for EstimatorKind {
     }
 }
 
-/// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps
-/// and a step tolerance of 1e-6 prior standard deviations; the unscented update with `α = 1`,
+/// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps,
+/// a step tolerance of 1e-6 prior standard deviations, and neither guard that replaces the mode by
+/// the EKF's step ([`crate::model::iekf`]: both measured, neither adopted, docs/experiments.md);
+/// the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -73,6 +75,13 @@ pub struct EstimatorSettings {
     pub iekf_max_iterations: usize,
     /// The iterated EKF's convergence threshold on a step's length `√(Δᵀ P₀⁻¹ Δ)` (≥ 0).
     pub iekf_step_tolerance: f64,
+    /// The iterated EKF's consistency gate: the probability in (0, 1) of the `χ²_D` quantile above
+    /// which `2 J` at the posterior mode makes the update the EKF's step; `None` (the default): no
+    /// gate.
+    pub iekf_consistency_gate: Option<f64>,
+    /// Whether a posterior mode nearer the view than the sensor's minimum range makes the update the
+    /// EKF's step (default false).
+    pub iekf_min_range_guard: bool,
     pub ukf_alpha: f64,
     pub ukf_beta: f64,
     /// `None`: `3 − n` for an `n`-dimensional state.
@@ -92,6 +101,8 @@ impl EstimatorSettings {
             kind,
             iekf_max_iterations: 20,
             iekf_step_tolerance: 1e-6,
+            iekf_consistency_gate: None,
+            iekf_min_range_guard: false,
             ukf_alpha: 1.0,
             ukf_beta: 2.0,
             ukf_kappa: None,
@@ -106,6 +117,9 @@ impl EstimatorSettings {
         }
         if !(self.iekf_step_tolerance.is_finite() && self.iekf_step_tolerance >= 0.0) {
             return bad(format!("iekf_step_tolerance: {}; expected a finite number >= 0", self.iekf_step_tolerance));
+        }
+        if let Some(p) = self.iekf_consistency_gate.filter(|p| !(*p > 0.0 && *p < 1.0)) {
+            return bad(format!("iekf_consistency_gate: {p}; expected a probability strictly between 0 and 1"));
         }
         if !(self.ukf_alpha.is_finite() && self.ukf_alpha > 0.0) {
             return bad(format!("ukf_alpha: {}; expected a finite number > 0", self.ukf_alpha));
@@ -167,14 +181,22 @@ impl Ekf {
             )));
         }
         let (mean, covariance, report) = match (settings.kind, self.dims) {
-            (EstimatorKind::Iekf, 2) => {
-                let (m, c, r) =
-                    iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
-                (m, c, Some(r))
-            }
-            (EstimatorKind::Iekf, _) => {
-                let (m, c, r) =
-                    iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?;
+            (EstimatorKind::Iekf, dims) => {
+                let (m, c, mut r) = if dims == 2 {
+                    iekf::update_fixed::<2>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?
+                } else {
+                    iekf::update_fixed::<3>(&self.mean, &self.covariance, view, z, &variances, psi, &settings.limits())?
+                };
+                let contradicts = settings.iekf_consistency_gate.is_some_and(|p| iekf::contradicts_prior(&r, dims, p));
+                let too_near =
+                    settings.iekf_min_range_guard && crate::model::ekf::measure(view, &m, dims).range < sensor.min_range;
+                if contradicts || too_near {
+                    // The measurement contradicts the prior, or the mode is where the sensor could
+                    // not have detected the target: the EKF's step, not the mode.
+                    self.update(view, z, sensor, psi)?;
+                    r.fell_back_to_ekf = true;
+                    return Ok(Some(r));
+                }
                 (m, c, Some(r))
             }
             (_, 2) => {

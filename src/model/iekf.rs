@@ -25,12 +25,28 @@
 //! the prior's pull, far from 0, so this ends in `Numerical` ("no stationary point") and the state
 //! is kept, as any failure does. The covariance is the Joseph form with `K` and `H` at the final
 //! iterate: `P = (I − K H) P₀ (I − K H)ᵀ + K R_Ψ Kᵀ`.
+//!
+//! Two optional guards replace the mode by the EKF's single step (`crate::model::estimator`,
+//! `EstimatorSettings`; both off by default). The consistency gate: for a linear `h`,
+//! `min J = ½ ν₀ᵀ S⁻¹ ν₀`, half the normalised innovation squared, so `2 J(x̂)` at the mode is `χ²`
+//! with as many degrees of freedom as the measurement has components (`D`). Above the `χ²_D`
+//! quantile at the gate's probability (0.999: one consistent measurement in a thousand) the
+//! measurement contradicts the prior, and the iteration, which solves the wrong objective exactly,
+//! follows it all the way to the mode. Seen in the simulator: a target's first measurement with a
+//! true noise 4.4 times the modelled standard deviation, whose `J` has a single minimum 2 m from
+//! the truth (the mode's NEES 364, the EKF step's 120; `2 J(x̂)` = 14.6 against 13.8). The minimum
+//! range guard: a mode nearer the view than the sensor's minimum range is where the sensor could
+//! not have detected the target, and there the range-bearing model is so curved that the covariance
+//! at the mode (`ρ σ_b` wide across the ray) is far too narrow. Seen: a prior mean 1.0 m from the
+//! view and a measured range of 0.08 m (the truth 1.66 m away) sent the mode next to the sensor
+//! (NEES near 800; the EKF's step, 110). Refusing instead of falling back was measured too.
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
 use crate::error::Result;
 use crate::model::ekf::{block, checked_result, innovation, jacobian, joseph, measure, numerical, spd_inverse};
 use crate::scene::{Vec3, Viewpoint};
+use crate::stats::chi2_quantile;
 
 /// How many times a step that does not lower the objective is halved before the iteration stops
 /// at the last good iterate.
@@ -65,6 +81,16 @@ pub struct IterationReport {
     pub stalled: bool,
     /// The length `√(gᵀ P₀ g)` of the objective's gradient at the result.
     pub gradient: f64,
+    /// The gate's statistic `2 J(x̂)` at the mode (`χ²_D` for a consistent linear measurement).
+    pub consistency: f64,
+    /// Whether the consistency gate replaced the mode by the EKF's step.
+    pub fell_back_to_ekf: bool,
+}
+
+/// Whether `2 J(x̂)` of an iteration in `dims` dimensions is above the `χ²_dims(p)` quantile: the
+/// measurement contradicts the prior at the level `p`.
+pub fn contradicts_prior(report: &IterationReport, dims: usize, p: f64) -> bool {
+    !(report.consistency <= chi2_quantile(dims as f64, p))
 }
 
 /// The MAP objective `J(x)` of the module doc; `+∞` where `h` is undefined (the point at the
@@ -127,7 +153,15 @@ pub(crate) fn update_fixed<const D: usize>(
         return Err(undefined());
     }
     let mut j = objective_at_prior;
-    let mut report = IterationReport { iterations: 0, objective_at_prior, objective: j, stalled: false, gradient: f64::NAN };
+    let mut report = IterationReport {
+        iterations: 0,
+        objective_at_prior,
+        objective: j,
+        stalled: false,
+        gradient: f64::NAN,
+        consistency: f64::NAN,
+        fell_back_to_ekf: false,
+    };
     let mut converged = false;
     while report.iterations < limits.max_iterations {
         let (k, h) = linearise(&x)?;
@@ -182,6 +216,7 @@ pub(crate) fn update_fixed<const D: usize>(
             report.gradient, report.iterations
         )));
     }
+    report.consistency = 2.0 * j;
     let p = joseph(&p0, &k, &h, &r);
     let (mean, covariance) = checked_result(&x, &p)?;
     Ok((mean, covariance, report))
