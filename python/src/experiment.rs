@@ -11,6 +11,7 @@ use pyo3::types::{PyRange, PyRangeMethods, PyTuple};
 
 use crate::errors::{library, value_error};
 use crate::evaluator::parse;
+use crate::horizon_args::HorizonArgs;
 
 /// The Python arguments an experiment was made from: they rebuild its configuration when a
 /// pickled part is read.
@@ -34,19 +35,17 @@ type PlannerArgs = (usize, String, f64, f64, usize, f64, String);
 
 /// The horizon planner's options of `args`, checked.
 fn horizon_options(args: &PlannerArgs) -> PyResult<permap::planner::HorizonOptions> {
-    let (horizon, planner, discount, travel_cost, iterations, exploration, rollout) = args.clone();
-    let o = permap::planner::HorizonOptions {
-        horizon,
-        search: parse(&planner, "planner")?,
-        discount,
-        travel_cost,
-        iterations,
-        exploration,
-        rollout: parse(&rollout, "rollout")?,
-        seed: 0,
-    };
-    o.check().map_err(|e| value_error(e.to_string().trim_start_matches("invalid request: ").to_string()))?;
-    Ok(o)
+    let (horizon, planner, discount, travel_cost, iterations, exploration, rollout) = args;
+    HorizonArgs {
+        horizon: *horizon,
+        planner,
+        discount: *discount,
+        travel_cost: *travel_cost,
+        iterations: *iterations,
+        exploration: *exploration,
+        rollout,
+    }
+    .options(0)
 }
 
 impl ExperimentArgs {

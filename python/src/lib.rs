@@ -10,6 +10,7 @@ mod errors;
 mod estimators;
 mod evaluator;
 mod experiment;
+mod horizon_args;
 mod log;
 mod planning;
 mod scene;

@@ -14,6 +14,7 @@ use pyo3::prelude::*;
 use crate::arrays::{pose as read_pose, viewpoint_rows};
 use crate::errors::{library, value_error};
 use crate::evaluator::{PyEvaluator, parse};
+use crate::horizon_args::HorizonArgs;
 use crate::scene::PyScene;
 
 /// A pose of `scene` that lies inside its bounds.
@@ -83,17 +84,7 @@ pub fn plan<'py>(
     rollout: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let task: Task = parse(task, "task")?;
-    let search = tree::HorizonOptions {
-        horizon,
-        search: parse(planner, "planner")?,
-        discount,
-        travel_cost,
-        iterations,
-        exploration,
-        rollout: parse(rollout, "rollout")?,
-        seed,
-    };
-    search.check().map_err(|e| value_error(e.to_string().trim_start_matches("invalid request: ").to_string()))?;
+    let search = HorizonArgs { horizon, planner, discount, travel_cost, iterations, exploration, rollout }.options(seed)?;
     if !(clearance.is_finite() && clearance >= 0.0) {
         return Err(value_error(format!("clearance: {clearance} is not a finite distance >= 0 (metres)")));
     }

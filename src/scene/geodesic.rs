@@ -430,10 +430,27 @@ impl GridField {
         out
     }
 
-    /// Whether every cell the closed segment from `a` to `b` touches is passable (a traversal that,
-    /// where the segment crosses a cell's edge or corner exactly, checks every cell there); cells
-    /// outside the window are not.
+    /// Whether every cell the closed segment from `a` to `b` touches is passable; cells outside
+    /// the window are not. Every cell the segment touches lies in the box between its ends' cells,
+    /// so where that box (one cell wider) is all passable the segment is, without the traversal.
     fn segment_is_clear(&self, a: &Vec3, b: &Vec3) -> bool {
+        let map = &self.map;
+        let lo = self.window.lo.map(|x| x as i64);
+        let mut box_lo = [0i64; 3];
+        let mut box_hi = [0i64; 3];
+        for x in 0..map.dims {
+            let ca = ((a[x] - map.origin[x]) / map.resolution).floor() as i64;
+            let cb = ((b[x] - map.origin[x]) / map.resolution).floor() as i64;
+            box_lo[x] = ca.min(cb) - 1 - lo[x];
+            box_hi[x] = ca.max(cb) + 1 - lo[x];
+        }
+        let blocked = self.blocked.get_or_init(|| BlockedRows::of(&self.passable, self.window.size));
+        blocked.range_is_clear(box_lo, box_hi) || self.segment_traversal_is_clear(a, b)
+    }
+
+    /// [`GridField::segment_is_clear`] by a traversal of the cells the segment touches (where it
+    /// crosses a cell's edge or corner exactly, every cell there).
+    fn segment_traversal_is_clear(&self, a: &Vec3, b: &Vec3) -> bool {
         let map = &self.map;
         let dims = map.dims;
         let res = map.resolution;
@@ -462,17 +479,6 @@ impl GridField {
         }
         if !ok(cell) || !ok(end) {
             return false;
-        }
-        // Every cell the segment touches lies within one cell of the box between its ends' cells:
-        // when that box is all passable, so is the segment.
-        let mut box_lo = [0i64; 3];
-        let mut box_hi = [0i64; 3];
-        for x in 0..dims {
-            box_lo[x] = cell[x].min(end[x]) - 1 - lo[x];
-            box_hi[x] = cell[x].max(end[x]) + 1 - lo[x];
-        }
-        if self.blocked.get_or_init(|| BlockedRows::of(&self.passable, self.window.size)).range_is_clear(box_lo, box_hi) {
-            return true;
         }
         let limit = (0..dims).map(|x| (end[x] - cell[x]).abs()).sum::<i64>() + 3;
         for _ in 0..limit {

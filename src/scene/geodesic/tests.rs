@@ -51,3 +51,28 @@ fn clearance_keeps_cells_near_walls_out() {
         }
     }
 }
+
+#[test]
+fn the_box_test_of_a_segment_agrees_with_the_traversal() {
+    use rand::{Rng, SeedableRng};
+    let n = 60;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let cells: Vec<Cell> = (0..n * n).map(|_| if rng.random::<f64>() < 0.02 { Cell::Occupied } else { Cell::Free }).collect();
+    let map = Arc::new(OccupancyMap::new(2, [n, n, 1], Vec3::zeros(), 0.1, cells).unwrap());
+    let start = (0..)
+        .map(|_| Vec3::new(rng.random_range(2.0..4.0), rng.random_range(2.0..4.0), 0.0))
+        .find(|p| map.is_free_at(p))
+        .unwrap();
+    let g = GridField::compute(&map, &start, 0.0, 1.5).unwrap();
+    let (mut clear, mut blocked) = (0, 0);
+    for _ in 0..4000 {
+        let a = Vec3::new(rng.random_range(1.0..5.0), rng.random_range(1.0..5.0), 0.0);
+        let b = a + Vec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), 0.0);
+        // Some ends exactly on cell edges, where the closed boxes meet.
+        let b = if rng.random::<f64>() < 0.2 { Vec3::new((b.x * 10.0).round() / 10.0, b.y, 0.0) } else { b };
+        let by_box = g.segment_is_clear(&a, &b);
+        assert_eq!(by_box, g.segment_traversal_is_clear(&a, &b), "{a:?} to {b:?}");
+        if by_box { clear += 1 } else { blocked += 1 }
+    }
+    assert!(clear > 100 && blocked > 100, "both kinds of segment: {clear} clear, {blocked} blocked");
+}
