@@ -209,6 +209,62 @@ impl BlockCells {
         }
     }
 
+    /// A box of `size` cells, every block unknown, whose pool is `pool` (its blocks placed with
+    /// [`BlockCells::set_pooled`]).
+    pub fn with_pool(size: [usize; 3], offset: [usize; 3], pool: Vec<Cell>) -> BlockCells {
+        BlockCells { pool, ..BlockCells::uniform(size, offset, Cell::Unknown) }
+    }
+
+    /// Block `bc` (block grid coordinates) holds the pool's block `index`.
+    pub fn set_pooled(&mut self, bc: [usize; 3], index: usize) {
+        let b = (bc[2] * self.blocks[1] + bc[1]) * self.blocks[0] + bc[0];
+        self.table[b] = index as u32;
+    }
+
+    /// Turns the allocated blocks at the box's edges whose stored cells (only part of their cells)
+    /// hold one state into uniform ones, moving the pool's last blocks into the freed places.
+    pub fn settle_edges(&mut self) {
+        let end: [usize; 3] = std::array::from_fn(|a| self.size[a] + self.offset[a]);
+        let cut: [bool; 3] = std::array::from_fn(|a| end[a] % BLOCK != 0);
+        let mut freed = Vec::new();
+        for b in 0..self.table.len() {
+            let e = self.table[b];
+            if e & UNIFORM != 0 {
+                continue;
+            }
+            let bc = [b % self.blocks[0], (b / self.blocks[0]) % self.blocks[1], b / (self.blocks[0] * self.blocks[1])];
+            let edge = (0..3).any(|a| (cut[a] && bc[a] + 1 == self.blocks[a]) || (self.offset[a] != 0 && bc[a] == 0));
+            if !edge {
+                continue;
+            }
+            let cells = &self.pool[e as usize * BLOCK_CELLS..][..BLOCK_CELLS];
+            let mut stored = self.stored_cells(b);
+            let first = cells[stored.next().expect("a block holds at least one cell")];
+            if stored.all(|l| cells[l] == first) {
+                self.table[b] = UNIFORM | first as u32;
+                freed.push(e as usize);
+            }
+        }
+        if freed.is_empty() {
+            return;
+        }
+        // The pool's blocks from the last: each freed place below the new end takes a kept block.
+        let mut owner = vec![usize::MAX; self.pool.len() / BLOCK_CELLS];
+        for (b, &e) in self.table.iter().enumerate() {
+            if e & UNIFORM == 0 {
+                owner[e as usize] = b;
+            }
+        }
+        let kept = owner.len() - freed.len();
+        let mut movers = (kept..owner.len()).filter(|&i| owner[i] != usize::MAX);
+        for place in freed.into_iter().filter(|&i| i < kept) {
+            let from = movers.next().expect("as many kept blocks past the end as freed places before it");
+            self.pool.copy_within(from * BLOCK_CELLS..(from + 1) * BLOCK_CELLS, place * BLOCK_CELLS);
+            self.table[owner[from]] = place as u32;
+        }
+        self.pool.truncate(kept * BLOCK_CELLS);
+    }
+
     /// Turns allocated blocks whose stored cells all hold one state into uniform ones and drops
     /// their cells from the pool.
     pub fn compact(&mut self) {

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use super::octree_leaves::{LeafBlocks, fill_cube};
+use super::octree_leaves::{LeafBlocks, LeafSink, fill_cube};
 use super::{cell_count, check_memory, read_file};
 use crate::error::{PermapError, Result};
 use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
@@ -72,32 +72,20 @@ pub fn octomap_from_bytes(bytes: &[u8], file: &Path, occupied_thresh: Option<f64
         (_, t) => t.unwrap_or(0.5),
     };
     let stream = Stream { bytes, file, header: &header, thresh };
-    // First pass: the box of the known leaves and the leaves too small to fill a block.
-    let mut lo = [u32::MAX; 3];
-    let mut hi = [0u32; 3];
-    let mut small = 0u64;
-    stream.walk(|key, span, _| {
-        for a in 0..3 {
-            lo[a] = lo[a].min(key[a]);
-            hi[a] = hi[a].max(key[a] + span);
-        }
-        small += (span < BLOCK as u32) as u64;
-    })?;
-    if lo[0] == u32::MAX {
+    // One walk: the leaves into blocks, and the box of the known ones.
+    let mut leaves = LeafBlocks::new(file);
+    stream.walk(&mut leaves)?;
+    let Some((lo, hi)) = leaves.known_box() else {
         return Err(PermapError::map(file, "data", "holds no known leaf; a map needs at least one free or occupied cell"));
-    }
+    };
     let sizes: Vec<u64> = (0..3).map(|a| (hi[a] - lo[a]) as u64).collect();
     cell_count(&sizes, file, "data")?;
     let size = [sizes[0] as usize, sizes[1] as usize, sizes[2] as usize];
     // The block grid is aligned to the key space: leaves of a block or more fill whole blocks.
     let offset = lo.map(|k| k as usize % BLOCK);
-    let blocks = BlockCells::blocks_for(size, offset);
-    let worst = blocks * 4 + (small as u128).min(blocks) * BLOCK_CELLS as u128;
-    check_memory(worst, file, "data", &format!("a {size:?} map in blocks of {BLOCK}^3 cells"))?;
-    // Second pass: the leaves straight into the blocks.
-    let mut cells = LeafBlocks::new(size, lo);
-    stream.walk_into(&mut cells)?;
-    let cells = cells.finish();
+    let table = BlockCells::blocks_for(size, offset) * 4;
+    check_memory(table + leaves.pool_bytes() as u128, file, "data", &format!("a {size:?} map in blocks of {BLOCK}^3 cells"))?;
+    let cells = leaves.into_blocks(lo, hi);
     let res = header.resolution;
     let origin = Vec3::new(
         (lo[0] as i64 - KEY_CENTRE) as f64 * res,
@@ -191,9 +179,10 @@ struct Cursor {
 }
 
 impl Stream<'_> {
-    /// Calls `leaf(key_min, span, state)` for every known leaf, in pre-order; checks the node
-    /// count against the header and that nothing follows the stream.
-    fn walk(&self, mut leaf: impl FnMut([u32; 3], u32, Cell)) -> Result<()> {
+    /// Puts every known leaf into `sink`, in pre-order (a `.bt` node that spans one block has its
+    /// subtree written straight into the sink's block); checks the node count against the header
+    /// and that nothing follows the stream.
+    fn walk(&self, sink: &mut impl LeafSink) -> Result<()> {
         let size = self.header.size;
         let mut cur = Cursor { at: self.header.data_at, nodes: 0 };
         if size == 0 && cur.at == self.bytes.len() {
@@ -202,9 +191,9 @@ impl Stream<'_> {
         match self.header.format {
             Format::Binary => {
                 cur.nodes = 1;
-                self.bt_node(&mut cur, [0; 3], 0, &mut leaf)?;
+                self.bt_node(&mut cur, [0; 3], 0, sink)?;
             }
-            Format::Full => self.ot_node(&mut cur, [0; 3], 0, &mut leaf)?,
+            Format::Full => self.ot_node(&mut cur, [0; 3], 0, sink)?,
         }
         if cur.nodes != size {
             return Err(PermapError::map(self.file, "size", format!("says {size} nodes; the node stream holds {}", cur.nodes)));
@@ -216,19 +205,6 @@ impl Stream<'_> {
         Ok(())
     }
 
-    /// [`Stream::walk`] into `blocks`: a `.bt` node that spans one block has its subtree decoded
-    /// straight into the block's cells.
-    fn walk_into(&self, blocks: &mut LeafBlocks) -> Result<()> {
-        if self.header.format == Format::Full {
-            return self.walk(|key, span, state| blocks.leaf(key, span, state));
-        }
-        let mut cur = Cursor { at: self.header.data_at, nodes: 1 };
-        if self.header.size == 0 && cur.at == self.bytes.len() {
-            return Ok(());
-        }
-        self.bt_node_into(&mut cur, [0; 3], 0, blocks)
-    }
-
     fn truncated(&self, cur: &Cursor) -> PermapError {
         PermapError::map(self.file, "data", format!("node stream ends after {} of {} nodes", cur.nodes, self.header.size))
     }
@@ -238,98 +214,76 @@ impl Stream<'_> {
     }
 
     /// The key of child `i` of the node at `key` whose children span `half` keys.
+    #[inline(always)]
     fn child_key(key: [u32; 3], i: usize, half: u32) -> [u32; 3] {
         std::array::from_fn(|a| key[a] + ((i >> a) & 1) as u32 * half)
     }
 
-    /// A `.bt` inner node at `depth`: its two bytes of child codes, then its inner children.
-    fn bt_node(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, leaf: &mut impl FnMut([u32; 3], u32, Cell)) -> Result<()> {
+    /// The child codes of the `.bt` inner node at `depth` whose two bytes come next, as one word
+    /// (child `i`'s code in bits `2i, 2i + 1`: 1 free, 2 occupied, 3 inner, 0 unknown); counts
+    /// its children.
+    #[inline(always)]
+    fn bt_codes(&self, cur: &mut Cursor, depth: u32) -> Result<u32> {
         let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
             return Err(self.truncated(cur));
         };
         cur.at += 2;
-        let half = 1u32 << (TREE_DEPTH - depth - 1);
-        let code = |i: usize| ((if i < 4 { b0 } else { b1 }) >> (2 * (i % 4))) & 3;
-        for i in 0..8 {
-            // (bit 2j, bit 2j+1): (1, 0) free, (0, 1) occupied, (1, 1) inner, (0, 0) unknown.
-            match code(i) {
-                0 => continue,
-                1 => leaf(Self::child_key(key, i, half), half, Cell::Free),
-                2 => leaf(Self::child_key(key, i, half), half, Cell::Occupied),
-                _ if depth + 1 >= TREE_DEPTH => return Err(self.too_deep()),
-                _ => {}
-            }
-            cur.nodes += 1;
+        let codes = u16::from_le_bytes([b0, b1]) as u32;
+        cur.nodes += ((codes | codes >> 1) & 0x5555).count_ones() as u64;
+        if depth + 1 >= TREE_DEPTH && codes & (codes >> 1) & 0x5555 != 0 {
+            return Err(self.too_deep());
         }
-        for i in 0..8 {
-            if code(i) == 3 {
-                self.bt_node(cur, Self::child_key(key, i, half), depth + 1, leaf)?;
-            }
-        }
-        Ok(())
+        Ok(codes)
     }
 
-    /// [`Stream::bt_node`] into `blocks`, down to the nodes that span one block.
-    fn bt_node_into(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, blocks: &mut LeafBlocks) -> Result<()> {
+    /// A `.bt` inner node at `depth` above the nodes that span one block: its leaves into `sink`,
+    /// then its inner children.
+    fn bt_node(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, sink: &mut impl LeafSink) -> Result<()> {
         if 1 << (TREE_DEPTH - depth) == BLOCK {
-            return self.bt_in_block(cur, [0; 3], depth, blocks.block_at(key));
+            return self.bt_block(cur, sink.block(key)?);
         }
-        let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
-            return Err(self.truncated(cur));
-        };
-        cur.at += 2;
+        let codes = self.bt_codes(cur, depth)?;
         let half = 1u32 << (TREE_DEPTH - depth - 1);
-        let code = |i: usize| ((if i < 4 { b0 } else { b1 }) >> (2 * (i % 4))) & 3;
         for i in 0..8 {
-            match code(i) {
-                0 => continue,
-                1 => blocks.leaf(Self::child_key(key, i, half), half, Cell::Free),
-                2 => blocks.leaf(Self::child_key(key, i, half), half, Cell::Occupied),
-                _ => {}
-            }
-            cur.nodes += 1;
-        }
-        for i in 0..8 {
-            if code(i) == 3 {
-                self.bt_node_into(cur, Self::child_key(key, i, half), depth + 1, blocks)?;
+            match (codes >> (2 * i)) & 3 {
+                0 => {}
+                1 => sink.leaf(Self::child_key(key, i, half), half, Cell::Free)?,
+                2 => sink.leaf(Self::child_key(key, i, half), half, Cell::Occupied)?,
+                _ => self.bt_node(cur, Self::child_key(key, i, half), depth + 1, sink)?,
             }
         }
         Ok(())
     }
 
-    /// A `.bt` inner node within one block (`l`: its first cell in the block) into the block's
-    /// cells.
-    fn bt_in_block(&self, cur: &mut Cursor, l: [u32; 3], depth: u32, block: &mut [Cell; BLOCK_CELLS]) -> Result<()> {
-        let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
-            return Err(self.truncated(cur));
-        };
-        cur.at += 2;
-        let half = 1u32 << (TREE_DEPTH - depth - 1);
-        let code = |i: usize| ((if i < 4 { b0 } else { b1 }) >> (2 * (i % 4))) & 3;
+    /// A `.bt` node that spans one block, into the block's cells: children of 4, 2 and 1 cells.
+    fn bt_block(&self, cur: &mut Cursor, block: &mut [Cell; BLOCK_CELLS]) -> Result<()> {
+        let codes = self.bt_codes(cur, TREE_DEPTH - 3)?;
         for i in 0..8 {
-            let state = match code(i) {
-                0 => continue,
-                1 => Cell::Free,
-                2 => Cell::Occupied,
-                _ if depth + 1 >= TREE_DEPTH => return Err(self.too_deep()),
-                _ => {
-                    cur.nodes += 1;
-                    continue;
+            let l = Self::child_key([0; 3], i, 4).map(|x| x as usize);
+            match (codes >> (2 * i)) & 3 {
+                0 => {}
+                3 => {
+                    let codes = self.bt_codes(cur, TREE_DEPTH - 2)?;
+                    for j in 0..8 {
+                        let m: [usize; 3] = std::array::from_fn(|a| l[a] + ((j >> a) & 1) * 2);
+                        match (codes >> (2 * j)) & 3 {
+                            0 => {}
+                            3 => {
+                                let codes = self.bt_codes(cur, TREE_DEPTH - 1)?;
+                                bt_cells(block, m, codes);
+                            }
+                            c => fill_cube(block, m, 2, CELL_OF_CODE[c as usize]),
+                        }
+                    }
                 }
-            };
-            cur.nodes += 1;
-            fill_cube(block, Self::child_key(l, i, half).map(|x| x as usize), half as usize, state);
-        }
-        for i in 0..8 {
-            if code(i) == 3 {
-                self.bt_in_block(cur, Self::child_key(l, i, half), depth + 1, block)?;
+                c => fill_cube(block, l, 4, CELL_OF_CODE[c as usize]),
             }
         }
         Ok(())
     }
 
     /// An `.ot` node at `depth`: its log-odds, its child mask, then its children.
-    fn ot_node(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, leaf: &mut impl FnMut([u32; 3], u32, Cell)) -> Result<()> {
+    fn ot_node(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, sink: &mut impl LeafSink) -> Result<()> {
         let Some(node) = self.bytes.get(cur.at..cur.at + 5) else {
             return Err(self.truncated(cur));
         };
@@ -347,8 +301,7 @@ impl Stream<'_> {
             }
             let p = 1.0 / (1.0 + (-(log_odds as f64)).exp());
             let state = if p >= self.thresh { Cell::Occupied } else { Cell::Free };
-            leaf(key, 1 << (TREE_DEPTH - depth), state);
-            return Ok(());
+            return sink.leaf(key, 1 << (TREE_DEPTH - depth), state);
         }
         if depth >= TREE_DEPTH {
             return Err(self.too_deep());
@@ -356,9 +309,26 @@ impl Stream<'_> {
         let half = 1u32 << (TREE_DEPTH - depth - 1);
         for i in 0..8 {
             if mask & (1 << i) != 0 {
-                self.ot_node(cur, Self::child_key(key, i, half), depth + 1, leaf)?;
+                self.ot_node(cur, Self::child_key(key, i, half), depth + 1, sink)?;
             }
         }
         Ok(())
+    }
+}
+
+/// The cell a `.bt` child code stands for (an inner node's code never reaches it).
+const CELL_OF_CODE: [Cell; 4] = [Cell::Unknown, Cell::Free, Cell::Occupied, Cell::Unknown];
+
+/// The eight one-cell children (`codes`, none inner) of the node at `m` (in-block) into `block`:
+/// two rows of two cells in each of two planes.
+#[inline(always)]
+fn bt_cells(block: &mut [Cell; BLOCK_CELLS], m: [usize; 3], codes: u32) {
+    for z in 0..2 {
+        for y in 0..2 {
+            let row = ((m[2] + z) * BLOCK + m[1] + y) * BLOCK + m[0];
+            let c = codes >> (8 * z + 4 * y);
+            block[row] = CELL_OF_CODE[(c & 3) as usize];
+            block[row + 1] = CELL_OF_CODE[((c >> 2) & 3) as usize];
+        }
     }
 }
