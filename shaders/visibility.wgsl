@@ -53,10 +53,16 @@ fn map_word(w: u32) -> u32 {
 // word for each SIMD lane in turn); in blocks: the block's table word (a clearance for the whole
 // block when its top bit is set), else a word of the block's stored bytes after the table.
 fn cell_clearance(c: vec3<i32>) -> i32 {
+    return cell_room(c).x;
+}
+
+// cell_clearance's value and, second, 1 where the cell lies in a block of the blocked field without
+// a blocking cell (which a ray may cross whole), else 0.
+fn cell_room(c: vec3<i32>) -> vec2<i32> {
     let size = vec3<i32>(map_params.size);
     let inside = all(c >= vec3<i32>(0)) && all(c < size);
     if (!inside) {
-        return select(1, 0, map_params.outside_blocks != 0u);
+        return vec2<i32>(select(1, 0, map_params.outside_blocks != 0u), 0);
     }
     let u = vec3<u32>(c);
     var i: u32;
@@ -65,14 +71,15 @@ fn cell_clearance(c: vec3<i32>) -> i32 {
         let b = u >> vec3<u32>(3u);
         let entry = map_word((b.z * nb.y + b.y) * nb.x + b.x);
         if ((entry & 0x80000000u) != 0u) {
-            return i32(entry & 0xffu);
+            let clear = i32(entry & 0xffu);
+            return vec2<i32>(clear, select(0, 1, clear > 0));
         }
         let local = ((u.z & 7u) << 6u) | ((u.y & 7u) << 3u) | (u.x & 7u);
         i = (nb.x * nb.y * nb.z + entry * 128u) * 4u + local;
     } else {
         i = (u.z * map_params.size.y + u.y) * map_params.size.x + u.x;
     }
-    return i32((map_word(i >> 2u) >> (8u * (i & 3u))) & 0xffu);
+    return vec2<i32>(i32((map_word(i >> 2u) >> (8u * (i & 3u))) & 0xffu), 0);
 }
 
 // The ray parameter at which the boundary after `cell` along one axis is crossed.
@@ -140,10 +147,50 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     let reach = t.radius + map_params.reach_extra;
     let reach2 = reach * reach;
     var t_cell = t_start; // the ray parameter at which the current cell was entered (or a point of it reached)
+    // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
+    // none (a block without blocking cells lies inside the map).
+    var crossed = vec3<i32>(-1);
     loop {
         // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
         // travel on, which lands within D - 1 of this cell whatever the rounding.
-        let clear = cell_clearance(cell);
+        let room = cell_room(cell);
+        let clear = room.x;
+        let block = cell >> vec3<u32>(3u);
+        if (clear < 4 && room.y != 0 && any(block != crossed)) {
+            // A block without a blocking cell: land half a cell of travel before the ray leaves
+            // it (in its last cell, whatever the rounding unless the ray barely enters it), and
+            // look at that cell as any other.
+            let face = (block + select(vec3<i32>(0), vec3<i32>(1), step > vec3<i32>(0))) << vec3<u32>(3u);
+            let t_face = (vec3<f32>(face) - p) * inv;
+            var t_exit = NO_CROSSING;
+            if (step.x != 0) {
+                t_exit = min(t_exit, t_face.x);
+            }
+            if (step.y != 0) {
+                t_exit = min(t_exit, t_face.y);
+            }
+            if (step.z != 0) {
+                t_exit = min(t_exit, t_face.z);
+            }
+            if (t_exit >= 1.0) {
+                return false;
+            }
+            let t_land = t_exit - 0.5 / d_max;
+            if (t_land > t_cell) {
+                crossed = block;
+                t_cell = t_land;
+                cell = vec3<i32>(floor(p + d * t_land));
+                if (PLANAR) {
+                    cell.z = 0;
+                }
+                t_max = vec3<f32>(
+                    next_crossing(cell.x, step.x, p.x, inv.x),
+                    next_crossing(cell.y, step.y, p.y, inv.y),
+                    next_crossing(cell.z, step.z, p.z, inv.z),
+                );
+                continue;
+            }
+        }
         if (clear >= 4) {
             let t_jump = t_cell + f32(clear - 2) / d_max;
             if (t_jump >= 1.0) {

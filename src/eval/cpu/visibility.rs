@@ -13,17 +13,25 @@ use crate::eval::packing::PackedMap;
 /// the outside blocks, else 1: no jumps there), from the dense field or the blocked one.
 #[inline(always)]
 fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
+    cell_room(map, c).0
+}
+
+/// Twin of `cell_room`: [`cell_clearance`], and whether the cell lies in a block of the blocked
+/// field without a blocking cell (which a ray may cross whole).
+#[inline(always)]
+fn cell_room(map: &PackedMap, c: [i32; 3]) -> (i32, bool) {
     let s = map.params.size;
     let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
     if !inside {
-        return if map.params.outside_blocks != 0 { 0 } else { 1 };
+        return (if map.params.outside_blocks != 0 { 0 } else { 1 }, false);
     }
     let c = c.map(|x| x as u32);
     let i = if map.params.blocks != 0 {
         let (bx, by) = ((s[0] + 7) >> 3, (s[1] + 7) >> 3);
         let entry = map.clearance[(((c[2] >> 3) * by + (c[1] >> 3)) * bx + (c[0] >> 3)) as usize];
         if entry & UNIFORM_CLEARANCE != 0 {
-            return (entry & 0xff) as i32;
+            let clear = (entry & 0xff) as i32;
+            return (clear, clear > 0);
         }
         let table = (bx * by * ((s[2] + 7) >> 3)) as usize;
         let local = (((c[2] & 7) << 6) | ((c[1] & 7) << 3) | (c[0] & 7)) as usize;
@@ -31,7 +39,7 @@ fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
     } else {
         ((c[2] * s[1] + c[1]) * s[0] + c[0]) as usize
     };
-    ((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32
+    (((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
 }
 
 /// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
@@ -69,10 +77,39 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     let reach2 = reach * reach;
     // The ray parameter at which the current cell was entered (or a point of it reached).
     let mut t_cell = t_start;
+    // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
+    // none (a block without blocking cells lies inside the map).
+    let mut crossed = [-1i32; 3];
     loop {
         // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
         // travel on, which lands within D - 1 of this cell whatever the rounding.
-        let clear = cell_clearance(map, cell);
+        let (clear, free_block) = cell_room(map, cell);
+        let block = cell.map(|x| x >> 3);
+        if clear < 4 && free_block && block != crossed {
+            // A block without a blocking cell: land half a cell of travel before the ray leaves
+            // it (in its last cell, whatever the rounding unless the ray barely enters it), and
+            // look at that cell as any other.
+            let mut t_exit = BIG;
+            for a in 0..axes {
+                if step[a] != 0 {
+                    let face = (block[a] + (step[a] > 0) as i32) << 3;
+                    t_exit = t_exit.min((face as f32 - p[a]) * inv[a]);
+                }
+            }
+            if t_exit >= 1.0 {
+                return false;
+            }
+            let t_land = t_exit - 0.5 / d_max;
+            if t_land > t_cell {
+                crossed = block;
+                t_cell = t_land;
+                for a in 0..axes {
+                    cell[a] = (p[a] + d[a] * t_land).floor() as i32;
+                    t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+                }
+                continue;
+            }
+        }
         if clear >= 4 {
             let t_jump = t_cell + (clear - 2) as f32 / d_max;
             if t_jump >= 1.0 {
