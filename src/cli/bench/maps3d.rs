@@ -9,10 +9,10 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::measure::{BenchConfig, Push, Row, Workload, median_seconds};
+use super::measure::{BenchConfig, OnRefusal, Push, Row, Workload, median_seconds, pair_rows};
 use permap::scene::map_files::octomap::{Format, octomap_from_bytes};
 use permap::testkit::octree_worlds::{BENCHMARK_RESOLUTION, benchmark_block};
-use permap::{BackendChoice, Evaluator, PermapError, Result, Scene, Task, Vec3, Viewpoint};
+use permap::{BackendChoice, Evaluator, Result, Scene, Vec3, Viewpoint};
 
 /// The workload's seed.
 pub const MAPS3D_SEED: u64 = 2027;
@@ -84,7 +84,6 @@ pub fn maps3d_rows(
         push(rows, log, BackendChoice::Cpu, Workload::Maps3dRead, bytes.len(), s, leaves as f64, None);
         log(&format!("          reading: {:.1} MB/s", bytes.len() as f64 / s / 1e6));
     }
-    let nt = scene.targets.len();
     let e = map.extent();
     for &n in &config.candidate_sizes {
         let mut rng = ChaCha8Rng::seed_from_u64(MAPS3D_SEED ^ n as u64);
@@ -95,37 +94,10 @@ pub fn maps3d_rows(
                 pitch: 0.0,
             })
             .collect();
-        for (path, ev) in evaluators.iter_mut() {
-            let path = *path;
-            if path == BackendChoice::Reference && n * nt > config.reference_limit {
-                continue;
-            }
-            for workload in [Workload::Maps3dPsi, Workload::Maps3dUtility] {
-                if !config.workloads.contains(&workload) {
-                    continue;
-                }
-                let mut out = Vec::new();
-                let mut call = |ev: &mut Evaluator| {
-                    if workload == Workload::Maps3dPsi {
-                        ev.log_psi_candidates_into(&scene, &cands, &mut out)?;
-                        std::hint::black_box(&out);
-                    } else {
-                        std::hint::black_box(ev.best(&scene, &cands, Task::Metric)?);
-                    }
-                    Ok(())
-                };
-                // A path that cannot take the request (a software adapter's loop limit, a map
-                // larger than the device's buffers) is skipped with its reason, as an absent
-                // adapter is.
-                match median_seconds(config.repeats, || call(ev)) {
-                    Ok(s) => push(rows, log, path, workload, n, s, (n * nt) as f64, None),
-                    Err(e @ (PermapError::DoesNotFit(_) | PermapError::Gpu(_))) => {
-                        log(&format!("{} {} {n}: skipped: {e}", path.name(), workload.name()));
-                    }
-                    Err(e) => return Err(e),
-                }
-            }
-        }
+        // A path that cannot take the request (a software adapter's loop limit, a map larger than
+        // the device's buffers) is skipped with its reason, as an absent adapter is.
+        let workloads = [Workload::Maps3dPsi, Workload::Maps3dUtility];
+        pair_rows(config, evaluators, &scene, &cands, workloads, OnRefusal::Skip, rows, log, push, |_, _, _, _| {})?;
     }
     Ok(())
 }

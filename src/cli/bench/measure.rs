@@ -1,12 +1,13 @@
-//! What `permap bench` measures and how: the workloads, a row of the report, the configuration
-//! and the median timer, shared by the runner and the 3D maps workload.
+//! What `permap bench` measures and how: the workloads, a row of the report, the configuration,
+//! the median timers and the timed rows of a candidate set on every path, shared by the runner
+//! and the 3D maps workload.
 
 use std::time::Instant;
 
 use serde::Serialize;
 
 use permap::testkit::Phases;
-use permap::{BackendChoice, Result};
+use permap::{BackendChoice, Evaluator, PermapError, Result, Scene, Task, Viewpoint};
 
 /// A benchmark workload.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -120,6 +121,101 @@ pub fn median_seconds(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Resu
     }
     times.sort_by(|a, b| a.total_cmp(b));
     Ok(times[times.len() / 2])
+}
+
+/// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
+/// for an evaluator without a GPU.
+pub fn median_phases(
+    ev: &mut Evaluator,
+    repeats: usize,
+    mut f: impl FnMut(&mut Evaluator) -> Result<()>,
+) -> Result<Option<Phases>> {
+    if ev.gpu().is_none() {
+        return Ok(None);
+    }
+    let mut runs = Vec::with_capacity(repeats.max(1));
+    for _ in 0..repeats.max(1) {
+        ev.gpu_mut().expect("checked above").set_phase_timing(true);
+        let result = f(ev);
+        runs.push(ev.gpu().expect("checked above").phases());
+        ev.gpu_mut().expect("checked above").set_phase_timing(false);
+        result?;
+    }
+    let median = |get: fn(&Phases) -> f64| {
+        let mut v: Vec<f64> = runs.iter().map(get).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    Ok(Some(Phases {
+        pack: median(|p| p.pack),
+        upload: median(|p| p.upload),
+        kernels: median(|p| p.kernels),
+        readback: median(|p| p.readback),
+    }))
+}
+
+/// What [`pair_rows`] does where a path cannot take a request (`DoesNotFit`, a GPU error: a
+/// software adapter's loop limit, a map larger than the device's buffers).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnRefusal {
+    /// The benchmark fails with the error.
+    Fail,
+    /// The row is left out and its reason logged, as an absent adapter is.
+    Skip,
+}
+
+/// The rows of `workloads`, ln Ψ of every (candidate, target) pair then the metric utility and
+/// its argmax, for `cands` in `scene` on every path of `evaluators` (the reference only up to
+/// `config.reference_limit` pairs) among `config.workloads`: the median time and, on a GPU, the
+/// median phases; `on_row` runs after each row is pushed, with its workload and seconds.
+#[allow(clippy::too_many_arguments)]
+pub fn pair_rows(
+    config: &BenchConfig,
+    evaluators: &mut [(BackendChoice, Evaluator)],
+    scene: &Scene,
+    cands: &[Viewpoint],
+    workloads: [Workload; 2],
+    on_refusal: OnRefusal,
+    rows: &mut Vec<Row>,
+    log: &mut dyn FnMut(&str),
+    push: &Push<'_>,
+    mut on_row: impl FnMut(&mut Vec<Row>, &mut dyn FnMut(&str), Workload, f64),
+) -> Result<()> {
+    let (n, nt) = (cands.len(), scene.targets.len());
+    for (path, ev) in evaluators.iter_mut() {
+        let path = *path;
+        if path == BackendChoice::Reference && n * nt > config.reference_limit {
+            continue;
+        }
+        for (w, &workload) in workloads.iter().enumerate() {
+            if !config.workloads.contains(&workload) {
+                continue;
+            }
+            let mut out = Vec::new();
+            let mut call = |ev: &mut Evaluator| {
+                if w == 0 {
+                    ev.log_psi_candidates_into(scene, cands, &mut out)?;
+                    std::hint::black_box(&out);
+                } else {
+                    std::hint::black_box(ev.best(scene, cands, Task::Metric)?);
+                }
+                Ok(())
+            };
+            let timed =
+                median_seconds(config.repeats, || call(ev)).and_then(|s| Ok((s, median_phases(ev, config.repeats, &mut call)?)));
+            match timed {
+                Ok((s, phases)) => {
+                    push(rows, log, path, workload, n, s, (n * nt) as f64, phases);
+                    on_row(rows, log, workload, s);
+                }
+                Err(e @ (PermapError::DoesNotFit(_) | PermapError::Gpu(_))) if on_refusal == OnRefusal::Skip => {
+                    log(&format!("{} {} {n}: skipped: {e}", path.name(), workload.name()));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The row pusher of `permap bench`'s runner.

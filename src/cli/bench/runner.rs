@@ -9,7 +9,7 @@
 
 use serde::Serialize;
 
-use super::measure::{BenchConfig, Push, Row, Workload, median_seconds};
+use super::measure::{BenchConfig, OnRefusal, Push, Row, Workload, median_phases, median_seconds, pair_rows};
 use permap::testkit::Phases;
 use permap::testkit::workloads::{
     MAPS_SEED, STANDARD_SEED, factors_per_pair, maps_candidates, maps_scene, standard_candidates, standard_scene, visibility_work,
@@ -35,33 +35,6 @@ pub fn machine_description() -> String {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     format!("{model}, {cores} cores")
-}
-
-/// The median of each phase over `repeats` calls of `f` with the GPU's phase timing on; `None`
-/// for an evaluator without a GPU.
-fn median_phases(ev: &mut Evaluator, repeats: usize, mut f: impl FnMut(&mut Evaluator) -> Result<()>) -> Result<Option<Phases>> {
-    if ev.gpu().is_none() {
-        return Ok(None);
-    }
-    let mut runs = Vec::with_capacity(repeats.max(1));
-    for _ in 0..repeats.max(1) {
-        ev.gpu_mut().expect("checked above").set_phase_timing(true);
-        let result = f(ev);
-        runs.push(ev.gpu().expect("checked above").phases());
-        ev.gpu_mut().expect("checked above").set_phase_timing(false);
-        result?;
-    }
-    let median = |get: fn(&Phases) -> f64| {
-        let mut v: Vec<f64> = runs.iter().map(get).collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v[v.len() / 2]
-    };
-    Ok(Some(Phases {
-        pack: median(|p| p.pack),
-        upload: median(|p| p.upload),
-        kernels: median(|p| p.kernels),
-        readback: median(|p| p.readback),
-    }))
 }
 
 /// Runs the benchmark; `log` receives each row as it is measured. A path whose evaluator cannot
@@ -231,7 +204,6 @@ fn maps_rows(
     push: &Push<'_>,
 ) -> Result<()> {
     let scene = maps_scene(MAPS_SEED);
-    let nt = scene.targets.len();
     for &n in &config.candidate_sizes {
         let cands = maps_candidates(&scene, n, MAPS_SEED);
         let sample: Vec<_> = cands.iter().step_by(100).copied().collect();
@@ -241,36 +213,16 @@ fn maps_rows(
         log(&format!(
             "maps workload, {n} candidates: about {rays:.3e} rays and {steps:.3e} cell steps of a plain traversal per ln Ψ call (counted on every 100th candidate; the fast paths jump over runs of free cells)"
         ));
-        for (path, ev) in evaluators.iter_mut() {
-            let path = *path;
-            if path == BackendChoice::Reference && n * nt > config.reference_limit {
-                continue;
+        let on_row = |rows: &mut Vec<Row>, log: &mut dyn FnMut(&str), workload: Workload, s: f64| {
+            if workload == Workload::MapsPsi {
+                let row = rows.last_mut().expect("just pushed");
+                row.rays_per_s = Some(rays / s);
+                row.cell_steps_per_s = Some(steps / s);
+                log(&format!("          {:.3e} rays/s, {:.3e} cell steps/s", rays / s, steps / s));
             }
-            for workload in [Workload::MapsPsi, Workload::MapsUtility] {
-                if !config.workloads.contains(&workload) {
-                    continue;
-                }
-                let mut out = Vec::new();
-                let mut call = |ev: &mut Evaluator| {
-                    if workload == Workload::MapsPsi {
-                        ev.log_psi_candidates_into(&scene, &cands, &mut out)?;
-                        std::hint::black_box(&out);
-                    } else {
-                        std::hint::black_box(ev.best(&scene, &cands, Task::Metric)?);
-                    }
-                    Ok(())
-                };
-                let s = median_seconds(config.repeats, || call(ev))?;
-                let phases = median_phases(ev, config.repeats, &mut call)?;
-                push(rows, log, path, workload, n, s, (n * nt) as f64, phases);
-                if workload == Workload::MapsPsi {
-                    let row = rows.last_mut().expect("just pushed");
-                    row.rays_per_s = Some(rays / s);
-                    row.cell_steps_per_s = Some(steps / s);
-                    log(&format!("          {:.3e} rays/s, {:.3e} cell steps/s", rays / s, steps / s));
-                }
-            }
-        }
+        };
+        let workloads = [Workload::MapsPsi, Workload::MapsUtility];
+        pair_rows(config, evaluators, &scene, &cands, workloads, OnRefusal::Fail, rows, log, push, on_row)?;
     }
     Ok(())
 }
