@@ -221,8 +221,8 @@ impl BlockCells {
         self.table[b] = index as u32;
     }
 
-    /// Turns the allocated blocks at the box's edges whose stored cells (only part of their cells)
-    /// hold one state into uniform ones, moving the pool's last blocks into the freed places.
+    /// Turns the allocated blocks at the box's far edges whose stored cells (only part of their
+    /// cells) hold one state into uniform ones, moving the pool's last blocks into the freed places.
     pub fn settle_edges(&mut self) {
         let end: [usize; 3] = std::array::from_fn(|a| self.size[a] + self.offset[a]);
         let cut: [bool; 3] = std::array::from_fn(|a| end[a] % BLOCK != 0);
@@ -233,14 +233,17 @@ impl BlockCells {
                 continue;
             }
             let bc = [b % self.blocks[0], (b / self.blocks[0]) % self.blocks[1], b / (self.blocks[0] * self.blocks[1])];
-            let edge = (0..3).any(|a| (cut[a] && bc[a] + 1 == self.blocks[a]) || (self.offset[a] != 0 && bc[a] == 0));
+            let edge = (0..3).any(|a| cut[a] && bc[a] + 1 == self.blocks[a]);
             if !edge {
                 continue;
             }
             let cells = &self.pool[e as usize * BLOCK_CELLS..][..BLOCK_CELLS];
-            let mut stored = self.stored_cells(b);
-            let first = cells[stored.next().expect("a block holds at least one cell")];
-            if stored.all(|l| cells[l] == first) {
+            // The stored cells (`stored_cells`): the margin before the map included, up to its end.
+            let n: [usize; 3] = std::array::from_fn(|a| (end[a] - bc[a] * BLOCK).min(BLOCK));
+            let first = cells[0];
+            let uniform =
+                (0..n[2]).all(|k| (0..n[1]).all(|j| cells[(k * BLOCK + j) * BLOCK..][..n[0]].iter().all(|&c| c == first)));
+            if uniform {
                 self.table[b] = UNIFORM | first as u32;
                 freed.push(e as usize);
             }
