@@ -488,3 +488,22 @@ fn a_map_the_gpu_cannot_hold_runs_on_the_fast_cpu_path_under_auto() {
     assert!(auto.fallbacks().iter().any(|f| f.contains("the map's cells")), "{:?}", auto.fallbacks());
     assert!(auto.uses_gpu(), "a map too large for the device does not give the device up");
 }
+
+#[test]
+fn far_edge_blocks_of_one_state_become_uniform_and_the_pool_stays_compact() {
+    // 20 × 20 × 12 cells: the blocks at the far edges hold 4 of the map's cells along those axes
+    // and unknown beyond. All free but one occupied cell near the start and one in the far corner
+    // block, so every other edge block is uniform over its stored cells and leaves the pool.
+    let (nx, ny, nz) = (20, 20, 12);
+    let mut cells = vec![F; nx * ny * nz];
+    cells[(3 * ny + 3) * nx + 3] = O;
+    cells[(10 * ny + 17) * nx + 17] = O;
+    let map = OccupancyMap::new(3, [nx, ny, nz], Vec3::new(0.0, 0.0, 0.0), 0.1, cells).unwrap();
+    for format in [Format::Binary, Format::Full] {
+        let bytes = encode_map(&map, format).unwrap();
+        let back = octomap_from_bytes(&bytes, Path::new("edge.bt"), None).unwrap();
+        let CellStore::Blocks(b) = &back.cells else { panic!("an octomap is kept in blocks") };
+        assert_eq!(b.allocated_blocks(), 2, "{format:?}");
+        assert_eq!(back.cells, map.cells, "{format:?}");
+    }
+}
