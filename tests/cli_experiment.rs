@@ -169,6 +169,21 @@ fn experiment_iekf_guards_are_checked_and_recorded() {
         fails(&["experiment", "--iekf-gate", bad, "--envs", "1", "--steps", "1", "--out", s(&out)], &["--iekf-gate", bad]);
         assert!(!out.exists(), "a refused run wrote {}", out.display());
     }
+    // The guards act in the iterated EKF only, and the filter objective replays it unguarded.
+    let refused: [(&[&str], &[&str]); 3] = [
+        (&["--estimator", "ekf", "--iekf-gate", "0.999"], &["--iekf-gate", "--estimator iekf"]),
+        (&["--estimator", "ukf", "--iekf-min-range-guard"], &["--iekf-min-range-guard", "ukf"]),
+        (
+            &["--methods", "Complete,Calibrated", "--calibrate-metric", "filter", "--iekf-min-range-guard"],
+            &["--calibrate-metric filter", "--iekf-min-range-guard"],
+        ),
+    ];
+    for (extra, needles) in refused {
+        let mut args = vec!["experiment", "--task", "metric", "--envs", "1", "--steps", "1", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        fails(&args, needles);
+        assert!(!out.exists(), "a refused run wrote {}", out.display());
+    }
     let run = |extra: &[&str]| {
         let mut args = vec!["experiment", "--task", "metric", "--methods", "Complete", "--envs", "2", "--steps", "5"];
         args.extend_from_slice(extra);

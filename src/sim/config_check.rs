@@ -20,6 +20,19 @@ impl ExperimentConfig {
     pub fn check(&self) -> Result<()> {
         let bad = |m: String| Err(PermapError::InvalidRequest(m));
         self.estimator_settings().check()?;
+        let guarded = self.iekf_consistency_gate.is_some() || self.iekf_min_range_guard;
+        if guarded && self.estimator != crate::model::EstimatorKind::Iekf {
+            return bad(format!(
+                "--iekf-gate and --iekf-min-range-guard guard the iterated EKF; the estimator is {}: use --estimator iekf",
+                self.estimator.name()
+            ));
+        }
+        if guarded
+            && self.methods.contains(&Method::Calibrated)
+            && self.calibration.metric_objective == crate::calibrate::Objective::MetricFilter
+        {
+            return bad("--calibrate-metric filter replays the iterated EKF without its guards: leave out --iekf-gate and --iekf-min-range-guard, or fit with another objective".into());
+        }
         if self.envs == 0 || self.steps == 0 || self.candidates == 0 {
             return bad("envs, steps and candidates must be at least 1".into());
         }
