@@ -441,8 +441,8 @@ impl GridField {
         for x in 0..map.dims {
             let ca = ((a[x] - map.origin[x]) / map.resolution).floor() as i64;
             let cb = ((b[x] - map.origin[x]) / map.resolution).floor() as i64;
-            box_lo[x] = ca.min(cb) - 1 - lo[x];
-            box_hi[x] = ca.max(cb) + 1 - lo[x];
+            box_lo[x] = ca.min(cb).saturating_sub(1).saturating_sub(lo[x]);
+            box_hi[x] = ca.max(cb).saturating_add(1).saturating_sub(lo[x]);
         }
         let blocked = self.blocked.get_or_init(|| BlockedRows::of(&self.passable, self.window.size));
         blocked.range_is_clear(box_lo, box_hi) || self.segment_traversal_is_clear(a, b)

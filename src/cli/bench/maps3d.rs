@@ -96,7 +96,7 @@ pub fn maps3d_rows(
             .collect();
         // A path that cannot take the request (a software adapter's loop limit, a map larger than
         // the device's buffers) is skipped with its reason, as an absent adapter is.
-        let workloads = [Workload::Maps3dPsi, Workload::Maps3dUtility];
+        let workloads = (Workload::Maps3dPsi, Workload::Maps3dUtility);
         pair_rows(config, evaluators, &scene, &cands, workloads, OnRefusal::Skip, rows, log, push, |_, _, _, _| {})?;
     }
     Ok(())

@@ -164,8 +164,8 @@ pub enum OnRefusal {
     Skip,
 }
 
-/// The rows of `workloads`, ln Ψ of every (candidate, target) pair then the metric utility and
-/// its argmax, for `cands` in `scene` on every path of `evaluators` (the reference only up to
+/// The rows of the two workloads `(psi, utility)`: ln Ψ of every (candidate, target) pair, then the
+/// metric utility and its argmax, for `cands` in `scene` on every path of `evaluators` (the reference only up to
 /// `config.reference_limit` pairs) among `config.workloads`: the median time and, on a GPU, the
 /// median phases; `on_row` runs after each row is pushed, with its workload and seconds.
 #[allow(clippy::too_many_arguments)]
@@ -174,7 +174,7 @@ pub fn pair_rows(
     evaluators: &mut [(BackendChoice, Evaluator)],
     scene: &Scene,
     cands: &[Viewpoint],
-    workloads: [Workload; 2],
+    (psi, utility): (Workload, Workload),
     on_refusal: OnRefusal,
     rows: &mut Vec<Row>,
     log: &mut dyn FnMut(&str),
@@ -187,13 +187,13 @@ pub fn pair_rows(
         if path == BackendChoice::Reference && n * nt > config.reference_limit {
             continue;
         }
-        for (w, &workload) in workloads.iter().enumerate() {
+        for (workload, is_psi) in [(psi, true), (utility, false)] {
             if !config.workloads.contains(&workload) {
                 continue;
             }
             let mut out = Vec::new();
             let mut call = |ev: &mut Evaluator| {
-                if w == 0 {
+                if is_psi {
                     ev.log_psi_candidates_into(scene, cands, &mut out)?;
                     std::hint::black_box(&out);
                 } else {

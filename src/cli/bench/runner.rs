@@ -221,7 +221,7 @@ fn maps_rows(
                 log(&format!("          {:.3e} rays/s, {:.3e} cell steps/s", rays / s, steps / s));
             }
         };
-        let workloads = [Workload::MapsPsi, Workload::MapsUtility];
+        let workloads = (Workload::MapsPsi, Workload::MapsUtility);
         pair_rows(config, evaluators, &scene, &cands, workloads, OnRefusal::Fail, rows, log, push, on_row)?;
     }
     Ok(())
