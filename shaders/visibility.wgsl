@@ -158,8 +158,9 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
         let block = cell >> vec3<u32>(3u);
         if (clear < 4 && room.y != 0 && any(block != crossed)) {
             // A block without a blocking cell: land half a cell of travel before the ray leaves
-            // it (in its last cell, whatever the rounding unless the ray barely enters it), and
-            // look at that cell as any other.
+            // it (in its last cell, unless the ray barely enters it or, far from the origin, f32
+            // rounds a near-parallel ray's landing across the exit face: MAPS.md), and look at
+            // that cell as any other.
             let face = (block + select(vec3<i32>(0), vec3<i32>(1), step > vec3<i32>(0))) << vec3<u32>(3u);
             let t_face = (vec3<f32>(face) - p) * inv;
             var t_exit = NO_CROSSING;

@@ -167,7 +167,7 @@ fn the_gate_falls_back_for_about_one_consistent_measurement_in_a_thousand() {
             };
             let cov = Matrix3::from_diagonal(&Vec3::new(sd * sd, sd * sd, if dims == 3 { sd * sd } else { 0.0 }));
             let mut e = Ekf::new(dims, mean, cov).unwrap();
-            let report = ungated_copy(&mut e, &view, &z);
+            let report = ungated_statistic(&mut e, &view, &z);
             sum += report;
             let mut guarded_filter = Ekf::new(dims, mean, cov).unwrap();
             let fell_back = guarded_filter.update_with_settings(&gated(), &view, &z, &s, 1.0).unwrap().unwrap().fell_back_to_ekf;
@@ -189,7 +189,7 @@ fn the_gate_falls_back_for_about_one_consistent_measurement_in_a_thousand() {
 }
 
 /// `2 J` at the mode of the ungated update.
-fn ungated_copy(e: &mut Ekf, view: &Viewpoint, z: &RangeBearing) -> f64 {
+fn ungated_statistic(e: &mut Ekf, view: &Viewpoint, z: &RangeBearing) -> f64 {
     e.update_with_settings(&ungated(), view, z, &sensor(), 1.0).unwrap().unwrap().consistency
 }
 

@@ -63,7 +63,7 @@ impl FromStr for EstimatorKind {
 
 /// An update's kind and parameters. Defaults: the iterated EKF with at most 20 Gauss–Newton steps,
 /// a step tolerance of 1e-6 prior standard deviations, and neither guard that replaces the mode by
-/// the EKF's step ([`crate::model::iekf`]: both measured, neither adopted, docs/experiments.md);
+/// the EKF's step ([`crate::model::iekf`]; why they are off: docs/experiments.md);
 /// the unscented update with `α = 1`,
 /// `β = 2` (optimal for a Gaussian prior) and `κ = 3 − n` (Julier's choice: the sigma points then
 /// match the Gaussian's fourth moments; `None` here).

@@ -32,14 +32,11 @@
 //! with as many degrees of freedom as the measurement has components (`D`). Above the `χ²_D`
 //! quantile at the gate's probability (0.999: one consistent measurement in a thousand) the
 //! measurement contradicts the prior, and the iteration, which solves the wrong objective exactly,
-//! follows it all the way to the mode. Seen in the simulator: a target's first measurement with a
-//! true noise 4.4 times the modelled standard deviation, whose `J` has a single minimum 2 m from
-//! the truth (the mode's NEES 364, the EKF step's 120; `2 J(x̂)` = 14.6 against 13.8). The minimum
-//! range guard: a mode nearer the view than the sensor's minimum range is where the sensor could
-//! not have detected the target, and there the range-bearing model is so curved that the covariance
-//! at the mode (`ρ σ_b` wide across the ray) is far too narrow. Seen: a prior mean 1.0 m from the
-//! view and a measured range of 0.08 m (the truth 1.66 m away) sent the mode next to the sensor
-//! (NEES near 800; the EKF's step, 110). Refusing instead of falling back was measured too.
+//! follows it all the way to the mode. The minimum range guard: a mode nearer the view than the
+//! sensor's minimum range is where the sensor could not have detected the target, and there the
+//! range-bearing model is so curved that the covariance at the mode (`ρ σ_b` wide across the ray)
+//! is far too narrow. The simulator's cases of both, and what each guard does to the experiments,
+//! are in docs/experiments.md ("Estimators").
 
 use nalgebra::{Matrix3, SMatrix, SVector};
 
@@ -83,7 +80,8 @@ pub struct IterationReport {
     pub gradient: f64,
     /// The gate's statistic `2 J(x̂)` at the mode (`χ²_D` for a consistent linear measurement).
     pub consistency: f64,
-    /// Whether the consistency gate replaced the mode by the EKF's step.
+    /// Whether a guard (the consistency gate or the minimum range guard) replaced the mode by the
+    /// EKF's step.
     pub fell_back_to_ekf: bool,
 }
 

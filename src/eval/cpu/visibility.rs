@@ -87,8 +87,9 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
         let block = cell.map(|x| x >> 3);
         if clear < 4 && free_block && block != crossed {
             // A block without a blocking cell: land half a cell of travel before the ray leaves
-            // it (in its last cell, whatever the rounding unless the ray barely enters it), and
-            // look at that cell as any other.
+            // it (in its last cell, unless the ray barely enters it or, far from the origin, f32
+            // rounds a near-parallel ray's landing across the exit face: MAPS.md), and look at
+            // that cell as any other.
             let mut t_exit = BIG;
             for a in 0..axes {
                 if step[a] != 0 {

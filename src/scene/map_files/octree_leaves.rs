@@ -149,7 +149,7 @@ impl<'a> LeafBlocks<'a> {
         self.blocks.push((block, (at / BLOCK_CELLS) as u32));
     }
 
-    /// Checks that `v` can take one more item (it doubles when full).
+    /// Checks that `v` can take `items` more (it doubles when full, or grows to fit them).
     fn reserve<T>(v: &mut Vec<T>, file: &Path, items: usize) -> Result<()> {
         if v.len() + items > v.capacity() {
             let want = (v.capacity() * 2).max(v.len() + items).max(64);
