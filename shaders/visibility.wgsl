@@ -120,6 +120,26 @@ fn free_prefix(p: vec3<f32>, c: vec3<f32>, spread: f32, tau_start: f32) -> f32 {
     return tau; // not reached: the loop returns (naga wants a return here)
 }
 
+// A ray's position in the traversal: the cell of p + t·d (z 0 in a planar map) and the ray
+// parameters at which the ray leaves that cell along each axis.
+struct RayCell {
+    cell: vec3<i32>,
+    t_max: vec3<f32>,
+}
+
+fn ray_cell_at(p: vec3<f32>, d: vec3<f32>, step: vec3<i32>, inv: vec3<f32>, t: f32) -> RayCell {
+    var cell = vec3<i32>(floor(p + d * t));
+    if (PLANAR) {
+        cell.z = 0;
+    }
+    let t_max = vec3<f32>(
+        next_crossing(cell.x, step.x, p.x, inv.x),
+        next_crossing(cell.y, step.y, p.y, inv.y),
+        next_crossing(cell.z, step.z, p.z, inv.z),
+    );
+    return RayCell(cell, t_max);
+}
+
 // Whether the segment from p to s (cells), from the ray parameter t_start on (the cells before it
 // are known to be free), passes through a blocking cell that does not belong to the target t (its
 // centre within t.radius + reach_extra cells of the target). The cells are those of an exact
@@ -129,21 +149,17 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     if (PLANAR) {
         d.z = 0.0;
     }
-    var cell = vec3<i32>(floor(p + d * t_start));
     var end = vec3<i32>(floor(s));
     if (PLANAR) {
-        cell.z = 0;
         end.z = 0;
     }
     let step = vec3<i32>(d > vec3<f32>(0.0)) - vec3<i32>(d < vec3<f32>(0.0));
     let nonzero = d != vec3<f32>(0.0);
     let inv = select(vec3<f32>(0.0), vec3<f32>(1.0) / select(vec3<f32>(1.0), d, nonzero), nonzero);
     let d_max = max(abs(d.x), max(abs(d.y), abs(d.z)));
-    var t_max = vec3<f32>(
-        next_crossing(cell.x, step.x, p.x, inv.x),
-        next_crossing(cell.y, step.y, p.y, inv.y),
-        next_crossing(cell.z, step.z, p.z, inv.z),
-    );
+    let start = ray_cell_at(p, d, step, inv, t_start);
+    var cell = start.cell;
+    var t_max = start.t_max;
     let reach = t.radius + map_params.reach_extra;
     let reach2 = reach * reach;
     var t_cell = t_start; // the ray parameter at which the current cell was entered (or a point of it reached)
@@ -180,15 +196,9 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
             if (t_land > t_cell) {
                 crossed = block;
                 t_cell = t_land;
-                cell = vec3<i32>(floor(p + d * t_land));
-                if (PLANAR) {
-                    cell.z = 0;
-                }
-                t_max = vec3<f32>(
-                    next_crossing(cell.x, step.x, p.x, inv.x),
-                    next_crossing(cell.y, step.y, p.y, inv.y),
-                    next_crossing(cell.z, step.z, p.z, inv.z),
-                );
+                let landed = ray_cell_at(p, d, step, inv, t_land);
+                cell = landed.cell;
+                t_max = landed.t_max;
                 continue;
             }
         }
@@ -197,15 +207,9 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
             if (t_jump >= 1.0) {
                 return false;
             }
-            cell = vec3<i32>(floor(p + d * t_jump));
-            if (PLANAR) {
-                cell.z = 0;
-            }
-            t_max = vec3<f32>(
-                next_crossing(cell.x, step.x, p.x, inv.x),
-                next_crossing(cell.y, step.y, p.y, inv.y),
-                next_crossing(cell.z, step.z, p.z, inv.z),
-            );
+            let landed = ray_cell_at(p, d, step, inv, t_jump);
+            cell = landed.cell;
+            t_max = landed.t_max;
         } else if (clear == 0) {
             var off = vec3<f32>(cell) + 0.5 - t.position;
             if (PLANAR) {

@@ -50,6 +50,26 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
 
 const BIG: f32 = 3.0e38;
 
+/// Twin of `ray_cell_at`: puts the traversal at the ray parameter `t`, `cell` the cell of
+/// `p + t·d` and `t_max` the ray parameters at which the ray leaves it along each axis.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn ray_cell_at(
+    axes: usize,
+    p: &[f32; 3],
+    d: &[f32; 3],
+    step: &[i32; 3],
+    inv: &[f32; 3],
+    t: f32,
+    cell: &mut [i32; 3],
+    t_max: &mut [f32; 3],
+) {
+    for a in 0..axes {
+        cell[a] = (p[a] + d[a] * t).floor() as i32;
+        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+    }
+}
+
 /// Twin of `ray_blocked`: whether the segment from `p` to `s` (cells), from the ray parameter
 /// `t_start` on (the cells before it are known to be free), passes through a blocking cell that
 /// does not belong to the target `t`. The cells are those of an exact traversal; runs of cells
@@ -70,9 +90,8 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
         d_max = d_max.max(d[a].abs());
         step[a] = (d[a] > 0.0) as i32 - (d[a] < 0.0) as i32;
         inv[a] = if d[a] != 0.0 { 1.0 / d[a] } else { 0.0 };
-        cell[a] = (p[a] + d[a] * t_start).floor() as i32;
-        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
     }
+    ray_cell_at(axes, &p, &d, &step, &inv, t_start, &mut cell, &mut t_max);
     let reach = t.radius + map.params.reach_extra;
     let reach2 = reach * reach;
     // The ray parameter at which the current cell was entered (or a point of it reached).
@@ -104,10 +123,7 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
             if t_land > t_cell {
                 crossed = block;
                 t_cell = t_land;
-                for a in 0..axes {
-                    cell[a] = (p[a] + d[a] * t_land).floor() as i32;
-                    t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
-                }
+                ray_cell_at(axes, &p, &d, &step, &inv, t_land, &mut cell, &mut t_max);
                 continue;
             }
         }
@@ -116,10 +132,7 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
             if t_jump >= 1.0 {
                 return false;
             }
-            for a in 0..axes {
-                cell[a] = (p[a] + d[a] * t_jump).floor() as i32;
-                t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
-            }
+            ray_cell_at(axes, &p, &d, &step, &inv, t_jump, &mut cell, &mut t_max);
         } else if clear == 0 {
             let dx = cell[0] as f32 + 0.5 - t.position[0];
             let dy = cell[1] as f32 + 0.5 - t.position[1];
