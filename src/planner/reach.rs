@@ -1,11 +1,13 @@
 //! Candidates a robot can reach: with a map, drawn uniformly over the places whose collision-free
 //! path from the pose is within the travel budget ([`ReachField`]); without one, in the disc or ball
-//! of [`super::sampling::sample_candidates`] (the same draws, bit for bit).
+//! of [`super::sampling::sample_candidates`] (the same draws, bit for bit). And the cheaper subset
+//! the horizon planner's deeper nodes draw from: the places a straight collision-free move within
+//! the budget reaches ([`sample_straight_candidates`]).
 
 use rand::Rng;
 
-use super::sampling::{SAMPLING_CHUNK, directed, draw_chunks, is_feasible_with, sample_chunks};
-use crate::scene::geodesic::{ReachError, ReachField};
+use super::sampling::{SAMPLING_CHUNK, directed, draw, draw_chunks, is_feasible_with, sample_chunks};
+use crate::scene::geodesic::{ReachError, ReachField, StraightMoves};
 use crate::scene::{Scene, Vec3, Viewpoint};
 
 /// The field a plan from `pose` with `budget` and `clearance` draws its candidates from: an error
@@ -61,5 +63,34 @@ pub(super) fn reachable_chunks(
         let p = Vec3::new(x, y, z);
         let v = directed(dims, p, rng);
         (is_feasible_with(scene, &p, clearance) && field.distance(&p).is_some_and(|d| d <= budget)).then_some(v)
+    })
+}
+
+/// `n` candidates a straight move from `pose` within `budget` reaches: drawn as
+/// [`super::sampling::sample_candidates`] draws them (uniform in the disc or ball of radius
+/// `budget`, directions uniform), kept when feasible with `clearance` ([`is_feasible_with`]) and,
+/// with `moves` (the scene's map), when the segment from the pose touches only cells a path may
+/// use ([`StraightMoves::segment_is_clear`]): their path is that segment, and its length, the
+/// straight distance, is their geodesic distance. A subset of the reachable places (none around a
+/// corner). Without `moves`, [`super::sampling::sample_candidates`]'s candidates with the
+/// clearance, bit for bit. Deterministic for a seed, whatever the thread count.
+pub fn sample_straight_candidates(
+    scene: &Scene,
+    pose: &Viewpoint,
+    budget: f64,
+    clearance: f64,
+    n: usize,
+    seed: u64,
+    moves: Option<&StraightMoves>,
+) -> Vec<Viewpoint> {
+    let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
+    let mut start = pose.position;
+    if scene.dims == 2 {
+        start.z = 0.0;
+    }
+    draw_chunks(n, seed, 0..n.div_ceil(SAMPLING_CHUNK), |rng| {
+        let v = draw(scene, pose, budget, rng);
+        let ok = is_feasible_with(scene, &v.position, clearance) && moves.is_none_or(|m| m.segment_is_clear(&start, &v.position));
+        ok.then_some(v)
     })
 }

@@ -34,7 +34,9 @@ pub fn is_feasible_with(scene: &Scene, p: &Vec3, clearance: f64) -> bool {
         && scene.map.as_ref().is_none_or(|m| m.is_free_within(p, clearance))
 }
 
-fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> Viewpoint {
+/// A view drawn uniformly in the disc (2D) or ball (3D) of radius `budget` around `pose`, its
+/// direction by [`directed`].
+pub(super) fn draw(scene: &Scene, pose: &Viewpoint, budget: f64, rng: &mut ChaCha8Rng) -> Viewpoint {
     use std::f64::consts::TAU;
     if scene.dims == 2 {
         let r = budget * rng.random::<f64>().sqrt();

@@ -22,32 +22,46 @@ pub use crate::planner::horizon_options::{
 };
 pub use crate::planner::search_tree::{Reachable, ViewSource};
 
-/// The plan's candidates with the plan options ([`crate::planner::reach`]: with a map the views
-/// reachable within the budget along the geodesic field of the node's pose, otherwise the paper's
-/// disc): the root draws exactly the candidates of the horizon-1 plan, the other nodes from the
-/// seed mixed with their number.
+/// The plan's candidates with the plan options. The root's are exactly the horizon-1 plan's
+/// ([`crate::planner::reach`]: with a map the views reachable within the budget along the geodesic
+/// field of the pose, each with its path; otherwise the paper's disc). A node below the root draws
+/// from the seed mixed with its number among the views a straight collision-free move within the
+/// budget reaches ([`crate::planner::reach::sample_straight_candidates`]: its path is the segment,
+/// its length the straight distance), which needs no field per node (MODEL.md "The horizon
+/// planner": the cost, and that views around a corner are offered at the root only).
 #[derive(Clone, Copy, Debug)]
 pub struct DiscViews {
     pub options: PlanOptions,
 }
 
 impl ViewSource for DiscViews {
-    /// The views reachable from `pose` within the budget ([`crate::planner::reach`]: with a map
-    /// along the geodesic field of the node's pose, each with its collision-free path), a node
-    /// that cannot leave its cell having none; the root's are checked as the horizon-1 plan's.
+    /// The root's views reachable within the budget, checked as the horizon-1 plan's; a deeper
+    /// node's views reachable by a straight move (none where the straight moves cannot be made).
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
         let o = &self.options;
-        let field = match crate::planner::reach::plan_field(scene, pose, o.budget, o.clearance) {
-            Ok(f) => f,
-            Err(e) if node == 0 => return Err(e.into()),
-            Err(_) => return Ok(Vec::new()),
+        if node == 0 {
+            let field = crate::planner::reach::plan_field(scene, pose, o.budget, o.clearance)?;
+            let views = crate::planner::sample_reachable_candidates_checked(scene, pose, o.budget, o.samples, o.seed, &field)?;
+            return Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect());
+        }
+        let moves = match &scene.map {
+            None => None,
+            Some(map) => match crate::scene::geodesic::StraightMoves::around(map, o.clearance, &pose.position, o.budget) {
+                Ok(m) => Some(m),
+                Err(_) => return Ok(Vec::new()),
+            },
         };
-        let views = if node == 0 {
-            crate::planner::sample_reachable_candidates_checked(scene, pose, o.budget, o.samples, o.seed, &field)?
-        } else {
-            crate::planner::sample_reachable_candidates(scene, pose, o.budget, o.samples, node_seed(o.seed, node), &field)
-        };
-        Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect())
+        let seed = node_seed(o.seed, node);
+        let views = crate::planner::reach::sample_straight_candidates(
+            scene,
+            pose,
+            o.budget,
+            o.clearance,
+            o.samples,
+            seed,
+            moves.as_deref(),
+        );
+        Ok(views.into_iter().map(|v| Reachable::straight(pose, v, scene.dims)).collect())
     }
 
     /// The nodes' draws side by side (each node's views depend on its own seed only, so they are

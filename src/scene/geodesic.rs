@@ -23,6 +23,10 @@ use super::{OccupancyMap, Scene, Vec3};
 use crate::error::PermapError;
 
 mod grid_cells;
+mod segment;
+mod straight;
+
+pub use straight::StraightMoves;
 
 /// Which input of a reach request is wrong.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -431,86 +435,23 @@ impl GridField {
     }
 
     /// Whether every cell the closed segment from `a` to `b` touches is passable; cells outside
-    /// the window are not. Every cell the segment touches lies in the box between its ends' cells,
-    /// so where that box (one cell wider) is all passable the segment is, without the traversal.
+    /// the window are not ([`segment::box_is_clear`] first, then the traversal).
     fn segment_is_clear(&self, a: &Vec3, b: &Vec3) -> bool {
-        let map = &self.map;
-        let lo = self.window.lo.map(|x| x as i64);
-        let mut box_lo = [0i64; 3];
-        let mut box_hi = [0i64; 3];
-        for x in 0..map.dims {
-            let ca = ((a[x] - map.origin[x]) / map.resolution).floor() as i64;
-            let cb = ((b[x] - map.origin[x]) / map.resolution).floor() as i64;
-            box_lo[x] = ca.min(cb).saturating_sub(1).saturating_sub(lo[x]);
-            box_hi[x] = ca.max(cb).saturating_add(1).saturating_sub(lo[x]);
-        }
         let blocked = self.blocked.get_or_init(|| BlockedRows::of(&self.passable, self.window.size));
-        blocked.range_is_clear(box_lo, box_hi) || self.segment_traversal_is_clear(a, b)
+        segment::box_is_clear(&segment::Lattice::of(&self.map), blocked, &self.window, a, b)
+            || self.segment_traversal_is_clear(a, b)
     }
 
-    /// [`GridField::segment_is_clear`] by a traversal of the cells the segment touches (where it
-    /// crosses a cell's edge or corner exactly, every cell there).
+    /// [`GridField::segment_is_clear`] by a traversal of the cells the segment touches.
     fn segment_traversal_is_clear(&self, a: &Vec3, b: &Vec3) -> bool {
-        let map = &self.map;
-        let dims = map.dims;
-        let res = map.resolution;
         let lo = self.window.lo.map(|x| x as i64);
-        let ok = |c: [i64; 3]| self.index_of([c[0] - lo[0], c[1] - lo[1], c[2] - lo[2]]).is_some_and(|i| self.passable[i]);
-        let mut cell = [0i64; 3];
-        let mut end = [0i64; 3];
-        let mut step = [0i64; 3];
-        let mut t_max = [f64::INFINITY; 3];
-        let mut t_delta = [f64::INFINITY; 3];
-        for a_ in 0..dims {
-            let pa = (a[a_] - map.origin[a_]) / res;
-            let pb = (b[a_] - map.origin[a_]) / res;
-            cell[a_] = pa.floor() as i64;
-            end[a_] = pb.floor() as i64;
-            let d = pb - pa;
-            if d > 0.0 {
-                step[a_] = 1;
-                t_max[a_] = ((cell[a_] + 1) as f64 - pa) / d;
-                t_delta[a_] = 1.0 / d;
-            } else if d < 0.0 {
-                step[a_] = -1;
-                t_max[a_] = (pa - cell[a_] as f64) / -d;
-                t_delta[a_] = -1.0 / d;
-            }
-        }
-        if !ok(cell) || !ok(end) {
-            return false;
-        }
-        let limit = (0..dims).map(|x| (end[x] - cell[x]).abs()).sum::<i64>() + 3;
-        for _ in 0..limit {
-            let t = t_max.iter().take(dims).copied().fold(f64::INFINITY, f64::min);
-            if t > 1.0 + 1e-12 || cell == end {
-                return true;
-            }
-            let mut tied = [0usize; 3];
-            let mut n_tied = 0;
-            for x in (0..dims).filter(|&x| t_max[x] <= t + 1e-9) {
-                tied[n_tied] = x;
-                n_tied += 1;
-            }
-            let tied = &tied[..n_tied];
-            // Every cell reached by stepping a non-empty subset of the tied axes.
-            for mask in 1u32..(1 << tied.len()) {
-                let mut c = cell;
-                for (bit, &x) in tied.iter().enumerate() {
-                    if mask & (1 << bit) != 0 {
-                        c[x] += step[x];
-                    }
-                }
-                if !ok(c) {
-                    return false;
-                }
-            }
-            for &x in tied {
-                cell[x] += step[x];
-                t_max[x] += t_delta[x];
-            }
-        }
-        true
+        segment::traversal_is_clear(
+            &segment::Lattice::of(&self.map),
+            a,
+            b,
+            |c| self.index_of([c[0] - lo[0], c[1] - lo[1], c[2] - lo[2]]).is_some_and(|i| self.passable[i]),
+            |_| 0,
+        )
     }
 }
 

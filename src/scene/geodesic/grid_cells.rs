@@ -206,3 +206,38 @@ impl BlockedRows {
         true
     }
 }
+
+/// Per cell of a window (x fastest), the Chebyshev distance in cells to the nearest cell that is
+/// not passable, cells outside the window counting as not passable (so 0 on those that are not,
+/// 1 on the window's edge), at most 255: every cell within `D − 1` cells of a cell at `D` is
+/// passable. Two raster passes over the 8 (2D) or 26 (3D) neighbours, exact for this metric.
+pub(super) fn room_cells(passable: &[bool], size: [usize; 3]) -> Vec<u8> {
+    let [nx, ny, nz] = size.map(|n| n as i64);
+    let mut room: Vec<u8> = passable.iter().map(|&p| if p { u8::MAX } else { 0 }).collect();
+    let index = |i: i64, j: i64, k: i64| ((k * ny + j) * nx + i) as usize;
+    let layers = if nz > 1 { 1 } else { 0 };
+    let before: Vec<[i64; 3]> = (-layers..=layers)
+        .flat_map(|dk| (-1..=1).flat_map(move |dj| (-1..=1).map(move |di| [di, dj, dk])))
+        .filter(|o| (o[2], o[1], o[0]) < (0, 0, 0))
+        .collect();
+    let mut pass = |order: &mut dyn Iterator<Item = (i64, i64, i64)>, sign: i64| {
+        for (i, j, k) in order {
+            let c = index(i, j, k);
+            if room[c] == 0 {
+                continue;
+            }
+            let mut best = room[c];
+            for o in &before {
+                let (ni, nj, nk) = (i + sign * o[0], j + sign * o[1], k + sign * o[2]);
+                let n = if ni < 0 || nj < 0 || nk < 0 || ni >= nx || nj >= ny || nk >= nz { 0 } else { room[index(ni, nj, nk)] };
+                best = best.min(n.saturating_add(1));
+            }
+            room[c] = best;
+        }
+    };
+    let forward = (0..nz).flat_map(|k| (0..ny).flat_map(move |j| (0..nx).map(move |i| (i, j, k))));
+    pass(&mut forward.into_iter(), 1);
+    let backward = (0..nz).rev().flat_map(|k| (0..ny).rev().flat_map(move |j| (0..nx).rev().map(move |i| (i, j, k))));
+    pass(&mut backward.into_iter(), -1);
+    room
+}
