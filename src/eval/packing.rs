@@ -41,7 +41,9 @@ pub struct PackedMap {
     /// distance in cells to the nearest blocking cell (or to the outside, where it blocks), at
     /// most 255. A ray in a cell at distance `D` passes only free cells for its next `D − 1`
     /// cells of travel along every axis, which the traversal skips.
-    pub clearance: Vec<u32>,
+    /// The words are shared with the cache of recent maps: the requests of a planner (a node of
+    /// the horizon planner's tree each) pack the same map without copying them.
+    pub clearance: std::sync::Arc<[u32]>,
 }
 
 /// The clearance field of `map` (see [`PackedMap`]), from a small cache of recent maps: a
@@ -143,7 +145,7 @@ impl PackedMap {
             reach_extra: ((scene.dims as f64).sqrt() / 2.0) as f32,
             blocks: matches!(map.cells, crate::scene::CellStore::Blocks(_)) as u32,
         };
-        Ok(PackedMap { params, targets, clearance: clearance.to_vec() })
+        Ok(PackedMap { params, targets, clearance })
     }
 }
 

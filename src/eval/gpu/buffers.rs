@@ -137,7 +137,7 @@ impl GpuContext {
         // The clearance field, unless the texture holds it.
         let (params, targets, cells) = match &scene.map {
             Some(m) => {
-                let cells = if self.map_texture.in_use { &[][..] } else { bytemuck::cast_slice(&m.clearance) };
+                let cells = if self.map_texture.in_use { &[][..] } else { bytemuck::cast_slice(&m.clearance[..]) };
                 (m.params, bytemuck::cast_slice(&m.targets), cells)
             }
             None => (MapParams::default(), &[][..], &[][..]),
@@ -160,7 +160,7 @@ impl GpuContext {
     /// growing the texture only when needed.
     fn upload_map_texture(&mut self, scene: &PackedScene) -> Result<()> {
         use crate::eval::layout::MAP_TEXTURE_WIDTH;
-        let words = scene.map.as_ref().map_or(&[][..], |m| m.clearance.as_slice());
+        let words = scene.map.as_ref().map_or(&[][..], |m| &m.clearance[..]);
         let rows = (words.len() as u64).div_ceil(MAP_TEXTURE_WIDTH as u64);
         let fits = rows <= self.device.limits().max_texture_dimension_2d as u64;
         self.map_texture.in_use = !words.is_empty() && fits && !self.map_in_buffer;

@@ -29,8 +29,8 @@ pub(super) fn box_is_clear(map: &Lattice, blocked: &BlockedRows, window: &Window
     let mut box_lo = [0i64; 3];
     let mut box_hi = [0i64; 3];
     for x in 0..map.dims {
-        let ca = ((a[x] - map.origin[x]) / map.resolution).floor() as i64;
-        let cb = ((b[x] - map.origin[x]) / map.resolution).floor() as i64;
+        let ca = floor((a[x] - map.origin[x]) / map.resolution);
+        let cb = floor((b[x] - map.origin[x]) / map.resolution);
         box_lo[x] = ca.min(cb).saturating_sub(1).saturating_sub(lo[x]);
         box_hi[x] = ca.max(cb).saturating_add(1).saturating_sub(lo[x]);
     }
@@ -58,12 +58,12 @@ pub(super) fn traversal_is_clear(
     for x in 0..dims {
         pa[x] = (a[x] - map.origin[x]) / res;
         let pb = (b[x] - map.origin[x]) / res;
-        end[x] = pb.floor() as i64;
+        end[x] = floor(pb);
         d[x] = pb - pa[x];
     }
     let mut cell = [0i64; 3];
     for x in 0..dims {
-        cell[x] = pa[x].floor() as i64;
+        cell[x] = floor(pa[x]);
     }
     if !ok(cell) || !ok(end) {
         return false;
@@ -76,7 +76,7 @@ pub(super) fn traversal_is_clear(
         let mut t_delta = [f64::INFINITY; 3];
         for x in 0..dims {
             let p = pa[x] + t0 * d[x];
-            cell[x] = p.floor() as i64;
+            cell[x] = floor(p);
             if d[x] > 0.0 {
                 step[x] = 1;
                 t_max[x] = t0 + ((cell[x] + 1) as f64 - p) / d[x];
@@ -137,4 +137,12 @@ pub(super) fn traversal_is_clear(
         }
         return true;
     }
+}
+
+/// `x.floor() as i64` (saturating, NaN to 0) without a call to libm's `floor`, which the baseline
+/// x86-64 target makes for every `f64::floor`.
+#[inline(always)]
+pub(super) fn floor(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t.saturating_sub(1) } else { t }
 }

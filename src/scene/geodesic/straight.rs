@@ -6,7 +6,7 @@
 
 use std::sync::{Arc, Mutex, Weak};
 
-use super::grid_cells::{BlockedRows, Window, passable_cells, room_cells, stencil_radius};
+use super::grid_cells::{Window, passable_cells, room_cells, stencil_radius};
 use super::segment::{self, Lattice};
 use super::{ReachError, ReachInput, reach_error};
 use crate::scene::{Cell, OccupancyMap, Vec3};
@@ -15,7 +15,8 @@ use crate::scene::{Cell, OccupancyMap, Vec3};
 /// next request (a planner asks at every node of its tree); larger ones a window per start.
 const WHOLE_MAP_CELLS: usize = 1 << 22;
 
-/// The passable cells of a map (or of a window of it) with a clearance, and their prefix counts.
+/// The passable cells of a map (or of a window of it) with a clearance, and how far each is from
+/// one that is not.
 #[derive(Debug)]
 pub struct StraightMoves {
     lattice: Lattice,
@@ -24,7 +25,6 @@ pub struct StraightMoves {
     /// Per cell of the window (x fastest): free, and passable (free with the clearance's cells).
     free: Vec<bool>,
     passable: Vec<bool>,
-    blocked: BlockedRows,
     /// [`room_cells`] of `passable`: how far a segment may skip ahead without looking.
     room: Vec<u8>,
 }
@@ -68,9 +68,8 @@ impl StraightMoves {
             }
         }
         let passable = if clearance > 0.0 && !free.is_empty() { passable_cells(map, clearance, &window) } else { free.clone() };
-        let blocked = BlockedRows::of(&passable, window.size);
         let room = room_cells(&passable, window.size);
-        StraightMoves { lattice: Lattice::of(map), window, clearance, free, passable, blocked, room }
+        StraightMoves { lattice: Lattice::of(map), window, clearance, free, passable, room }
     }
 
     /// The clearance the moves keep (m).
@@ -80,12 +79,10 @@ impl StraightMoves {
 
     /// Whether the closed segment from `start` to `p` touches only passable cells, the start's
     /// own cell needing only to be free (so that a robot close to a wall can leave it), as the
-    /// geodesic field's paths test it: the box of cells between the ends first, then the cells
-    /// the segment touches. Cells outside the map (or the window) are never passable.
+    /// geodesic field's paths test it, by a traversal of the cells the segment touches that jumps
+    /// across the room around each cell (where a segment is clear it takes a few steps). Cells
+    /// outside the map (or the window) are never passable.
     pub fn segment_is_clear(&self, start: &Vec3, p: &Vec3) -> bool {
-        if segment::box_is_clear(&self.lattice, &self.blocked, &self.window, start, p) {
-            return true;
-        }
         let lo = self.window.lo.map(|x| x as i64);
         let size = self.window.size.map(|x| x as i64);
         let index = |c: [i64; 3]| {
@@ -94,7 +91,7 @@ impl StraightMoves {
         };
         let l = &self.lattice;
         let start_cell: [i64; 3] =
-            std::array::from_fn(|a| if a < l.dims { ((start[a] - l.origin[a]) / l.resolution).floor() as i64 } else { 0 });
+            std::array::from_fn(|a| if a < l.dims { segment::floor((start[a] - l.origin[a]) / l.resolution) } else { 0 });
         segment::traversal_is_clear(
             l,
             start,
