@@ -90,7 +90,9 @@ pub fn sample_straight_candidates(
     }
     draw_chunks(n, seed, 0..n.div_ceil(SAMPLING_CHUNK), |rng| {
         let v = draw(scene, pose, budget, rng);
-        let ok = is_feasible_with(scene, &v.position, clearance) && moves.is_none_or(|m| m.segment_is_clear(&start, &v.position));
+        // The segment first: it rejects the draws behind a wall in a few steps, where the
+        // feasibility test reads every occluder and the clearance's cells.
+        let ok = moves.is_none_or(|m| m.segment_is_clear(&start, &v.position)) && is_feasible_with(scene, &v.position, clearance);
         ok.then_some(v)
     })
 }

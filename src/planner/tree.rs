@@ -216,7 +216,9 @@ fn check_memory(scene: &Scene, source: &dyn ViewSource, options: &HorizonOptions
         + 40 * (scene.previous_poses.len() + options.horizon) as u128
         + 40 * (scene.occluders.len() + scene.lights.len()) as u128;
     let nodes = most_nodes(options);
-    let bytes = nodes * (NODE_BYTES + scene_bytes + CHILD_BYTES * source.most_views() as u128);
+    // The deeper nodes' straight moves: one table of the map's cells (kept for the next plan).
+    let straight = scene.map.as_deref().map_or(0, crate::scene::geodesic::StraightMoves::most_bytes);
+    let bytes = nodes * (NODE_BYTES + scene_bytes + CHILD_BYTES * source.most_views() as u128) + straight;
     let what = match options.search {
         Search::Greedy => format!("a greedy search of horizon {}", options.horizon),
         Search::Mcts => format!(

@@ -57,6 +57,14 @@ impl StraightMoves {
         Ok(Arc::new(StraightMoves::of(map, clearance, Window::around(map, c, half))))
     }
 
+    /// The bytes the straight moves of `map` take, for a memory estimate: three a cell (free,
+    /// passable, room) of the whole map, counted up to [`WHOLE_MAP_CELLS`] cells (a larger map's
+    /// tables cover the budget's window around each pose instead: with a 2 m budget at 5 cm about
+    /// 0.7 million cells in 3D, a few tables at a time within that count).
+    pub fn most_bytes(map: &OccupancyMap) -> u128 {
+        3 * map.size.iter().product::<usize>().min(WHOLE_MAP_CELLS) as u128
+    }
+
     fn of(map: &OccupancyMap, clearance: f64, window: Window) -> StraightMoves {
         let [nx, ny, nz] = window.size;
         let mut free = vec![false; nx * ny * nz];
