@@ -1,11 +1,13 @@
 //! The horizon planner's rows of `permap bench` (workload `tree`): a horizon-3 MCTS plan with the
 //! default settings from a pose of the office example, and beside it, in the same run and on the
 //! same path, the flat utility (`Evaluator::best`) of as many views drawn around the same pose in
-//! one request, so that the tree's cost per evaluated view reads against the flat one.
+//! one request, so that the tree's cost per evaluated view reads against the flat one. The log
+//! line also gives the flat cost of the tree's own views (every view its nodes drew, in one
+//! request in the root's scene), which tells the kernel's cost on those views from the tree's.
 
 use std::path::Path;
 
-use permap::planner::tree::{DiscViews, HorizonOptions, Search, plan_horizon};
+use permap::planner::tree::{DiscViews, HorizonOptions, Reachable, Search, ViewSource, plan_horizon};
 use permap::planner::{PlanOptions, sample_candidates};
 use permap::scene::Viewpoint;
 use permap::{Evaluator, Result, Scene, Task};
@@ -24,6 +26,9 @@ pub struct TreeTiming {
     /// The views of the flat request (as many, drawn around the same pose), and its seconds.
     pub flat_views: usize,
     pub flat_seconds: f64,
+    /// The views the tree's nodes drew, evaluated flat in one request, and its seconds.
+    pub own_views: usize,
+    pub own_seconds: f64,
     pub targets: usize,
     pub iterations: usize,
 }
@@ -33,14 +38,17 @@ impl TreeTiming {
     pub fn describe(&self, path: &str) -> String {
         let per_tree = self.tree_seconds / self.views as f64;
         let per_flat = self.flat_seconds / self.flat_views as f64;
+        let per_own = self.own_seconds / self.own_views.max(1) as f64;
         format!(
-            "          {path}: horizon-3 MCTS ({} iterations) evaluated {} views in {:.3} s: {:.3} µs a view against {:.3} µs flat ({:.2}×)",
+            "          {path}: horizon-3 MCTS ({} iterations) evaluated {} views in {:.3} s: {:.3} µs a view against {:.3} µs flat ({:.2}×); the tree's own {} views flat: {:.3} µs a view",
             self.iterations,
             self.views,
             self.tree_seconds,
             per_tree * 1e6,
             per_flat * 1e6,
-            per_tree / per_flat
+            per_tree / per_flat,
+            self.own_views,
+            per_own * 1e6
         )
     }
 }
@@ -63,12 +71,51 @@ pub fn time_tree(scene_path: &Path, repeats: usize, ev: &mut Evaluator) -> Resul
         std::hint::black_box(ev.best(&scene, &cands, Task::Metric)?);
         Ok(())
     })?;
+    let recording = Recording { inner: &source, seen: std::sync::Mutex::new(Vec::new()) };
+    plan_horizon(ev, &scene, &pose, &recording, &options, Task::Metric)?;
+    let own = recording.seen.into_inner().unwrap_or_else(|e| e.into_inner());
+    let own_seconds = median_seconds(repeats, || {
+        std::hint::black_box(ev.best(&scene, &own, Task::Metric)?);
+        Ok(())
+    })?;
     Ok(TreeTiming {
         views,
         tree_seconds,
         flat_views: cands.len(),
         flat_seconds,
+        own_views: own.len(),
+        own_seconds,
         targets: scene.targets.len(),
         iterations: options.iterations,
     })
+}
+
+/// A view source that keeps every view it hands out.
+struct Recording<'a> {
+    inner: &'a DiscViews,
+    seen: std::sync::Mutex<Vec<Viewpoint>>,
+}
+
+impl Recording<'_> {
+    fn keep(&self, views: &[Reachable]) {
+        self.seen.lock().unwrap_or_else(|e| e.into_inner()).extend(views.iter().map(|r| r.view));
+    }
+}
+
+impl ViewSource for Recording<'_> {
+    fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
+        let views = self.inner.views(scene, pose, node)?;
+        self.keep(&views);
+        Ok(views)
+    }
+
+    fn views_many(&self, requests: &[(&Scene, &Viewpoint, u64)]) -> Result<Vec<Vec<Reachable>>> {
+        let all = self.inner.views_many(requests)?;
+        all.iter().for_each(|v| self.keep(v));
+        Ok(all)
+    }
+
+    fn most_views(&self) -> usize {
+        self.inner.most_views()
+    }
 }
