@@ -5,7 +5,7 @@
 //! the robot moves in a straight line wherever the planner samples, as in the paper.
 
 use crate::planner::{self, Reachable};
-use crate::scene::geodesic::{ReachField, StraightMoves, path_length};
+use crate::scene::geodesic::{ReachField, path_length};
 use crate::scene::{Scene, Vec3, Viewpoint};
 use crate::seeds::mix_seed;
 use crate::sim::building::FloorPlan;
@@ -15,11 +15,9 @@ use crate::sim::world::World;
 /// `config.candidates` candidate moves from `pose` (beyond the sensor's `min_range` of every target
 /// estimate, [`planner::sample_candidates`]'s rules): in a floor plan drawn among the places
 /// reachable within the budget along the map's paths, each with a path the robot can take
-/// ([`FloorMoves`]; at a node of the horizon planner below its root, among the places a straight
-/// move within the budget reaches, as the planner's own deeper nodes draw them, MODEL.md "The
-/// horizon planner"); in a circle world the straight moves the paper's robot makes. Drawn in
-/// rounds of 4× the count, the first feasible ones kept. `node` is the horizon planner's node (0:
-/// the robot's pose), whose draws have seeds of their own.
+/// ([`FloorMoves`]); in a circle world the straight moves the paper's robot makes. Drawn in rounds
+/// of 4× the count, the first feasible ones kept. `node` is the horizon planner's node (0: the
+/// robot's pose), whose draws have seeds of their own.
 pub(crate) fn candidate_moves(
     config: &ExperimentConfig,
     world: &World,
@@ -29,7 +27,7 @@ pub(crate) fn candidate_moves(
     step: usize,
     node: u64,
 ) -> Vec<Reachable> {
-    let floor = world.plan.as_ref().map(|_| FloorMoves::from(world, scene, pose, config.budget, node != 0));
+    let floor = world.plan.as_ref().map(|_| FloorMoves::from(world, scene, pose, config.budget));
     let mut out = Vec::with_capacity(config.candidates);
     for round in 0..8u64 {
         let seed = if node == 0 {
@@ -63,49 +61,27 @@ const CANDIDATES: u64 = 0x4341_4e44;
 pub(crate) struct FloorMoves<'a> {
     world: &'a World,
     plan: &'a FloorPlan,
-    start: Vec3,
-    budget: f64,
-    clearance: f64,
-    reach: Reach,
-}
-
-/// Along the geodesic field (every reachable place, bent paths too), or by straight moves only.
-enum Reach {
-    Field(ReachField),
-    Straight(std::sync::Arc<StraightMoves>),
+    field: ReachField,
 }
 
 impl<'a> FloorMoves<'a> {
     /// The moves from `pose` within `budget` metres in `world`'s floor plan (`scene` is the
-    /// planner's scene of it, which holds the map), along its geodesic field or, `straight`, by
-    /// straight moves only ([`StraightMoves`]); `None` in a circle world or where the map refuses
-    /// the pose (a pose is always free in practice: every view is).
+    /// planner's scene of it, which holds the map), or `None` in a circle world or where the map
+    /// refuses the pose (a pose is always free in practice: every view is).
     ///
-    /// The moves keep the robot's clearance plus half a cell from every blocking cell, so that
+    /// The field keeps the robot's clearance plus half a cell from every blocking cell, so that
     /// the points of a passable cell (not only its centre) are about that far from the walls.
-    pub(crate) fn from(world: &'a World, scene: &Scene, pose: &Viewpoint, budget: f64, straight: bool) -> Option<FloorMoves<'a>> {
+    pub(crate) fn from(world: &'a World, scene: &Scene, pose: &Viewpoint, budget: f64) -> Option<FloorMoves<'a>> {
         let plan = world.plan.as_deref()?;
         let clearance = plan.config.robot_clearance + 0.5 * plan.config.resolution;
-        let mut start = pose.position;
-        start.z = 0.0;
-        let reach = if straight {
-            Reach::Straight(StraightMoves::around(scene.map.as_ref()?, clearance, &start, budget).ok()?)
-        } else {
-            Reach::Field(ReachField::compute(scene, &pose.position, clearance, budget).ok()?)
-        };
-        Some(FloorMoves { world, plan, start, budget, clearance, reach })
+        let field = ReachField::compute(scene, &pose.position, clearance, budget).ok()?;
+        Some(FloorMoves { world, plan, field })
     }
 
     /// `n` candidates reachable within the budget, drawn with `seed`
-    /// ([`planner::sample_reachable_candidates`], or straight:
-    /// [`planner::reach::sample_straight_candidates`]).
+    /// ([`planner::sample_reachable_candidates`]).
     pub(crate) fn sample(&self, scene: &Scene, pose: &Viewpoint, n: usize, seed: u64) -> Vec<Viewpoint> {
-        match &self.reach {
-            Reach::Field(field) => planner::sample_reachable_candidates(scene, pose, self.budget, n, seed, field),
-            Reach::Straight(moves) => {
-                planner::reach::sample_straight_candidates(scene, pose, self.budget, self.clearance, n, seed, Some(moves))
-            }
-        }
+        planner::sample_reachable_candidates(scene, pose, self.field.budget(), n, seed, &self.field)
     }
 
     /// The path the robot takes to `to` (the pose first, `to` last), or `None` when `to` is not
@@ -114,13 +90,7 @@ impl<'a> FloorMoves<'a> {
         if !self.world.is_free(to) {
             return None;
         }
-        let path = match &self.reach {
-            Reach::Field(field) => field.path_to(to)?,
-            Reach::Straight(moves) => {
-                let to = Vec3::new(to.x, to.y, 0.0);
-                moves.segment_is_clear(&self.start, &to).then(|| vec![self.start, to])?
-            }
-        };
+        let path = self.field.path_to(to)?;
         path.windows(2).all(|w| self.plan.segment_is_clear(&w[0], &w[1])).then_some(path)
     }
 }
