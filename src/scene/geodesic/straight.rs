@@ -21,7 +21,6 @@ const WHOLE_MAP_CELLS: usize = 1 << 22;
 pub struct StraightMoves {
     lattice: Lattice,
     window: Window,
-    clearance: f64,
     /// Per cell of the window (x fastest): free, and passable (free with the clearance's cells).
     free: Vec<bool>,
     passable: Vec<bool>,
@@ -77,12 +76,7 @@ impl StraightMoves {
         }
         let passable = if clearance > 0.0 && !free.is_empty() { passable_cells(map, clearance, &window) } else { free.clone() };
         let room = room_cells(&passable, window.size);
-        StraightMoves { lattice: Lattice::of(map), window, clearance, free, passable, room }
-    }
-
-    /// The clearance the moves keep (m).
-    pub fn clearance(&self) -> f64 {
-        self.clearance
+        StraightMoves { lattice: Lattice::of(map), window, free, passable, room }
     }
 
     /// Whether the closed segment from `start` to `p` touches only passable cells, the start's
