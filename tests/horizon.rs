@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use permap::error::PermapError;
 use permap::model::gain;
 use permap::planner::belief::after_view;
-use permap::planner::tree::{DiscViews, HorizonOptions, Reachable, Rollout, Search, ViewSource, plan_horizon};
+use permap::planner::tree::{DeeperViews, DiscViews, HorizonOptions, Reachable, Rollout, Search, ViewSource, plan_horizon};
 use permap::planner::{self, PlanOptions};
 use permap::scene::geodesic::{ReachField, path_length};
 use permap::scene::{Scene, Viewpoint};
@@ -33,7 +33,7 @@ fn pose(i: usize) -> Viewpoint {
 }
 
 fn disc(samples: usize, seed: u64) -> DiscViews {
-    DiscViews { options: PlanOptions { samples, budget: 2.0, seed, clearance: 0.0 } }
+    DiscViews { options: PlanOptions { samples, budget: 2.0, seed, clearance: 0.0 }, deeper: DeeperViews::Geodesic }
 }
 
 fn options(search: Search, horizon: usize, iterations: usize) -> HorizonOptions {
@@ -67,9 +67,9 @@ fn horizon_one_is_the_paper_planner() {
 fn the_greedy_sequence_follows_the_expected_beliefs() {
     let scene = office();
     let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
-    for task in [Task::Metric, Task::Semantic] {
+    for (task, deeper) in [Task::Metric, Task::Semantic].into_iter().flat_map(|t| DeeperViews::ALL.map(|d| (t, d))) {
         let o = options(Search::Greedy, 3, 1);
-        let p = plan_horizon(&mut ev, &scene, &pose(0), &disc(100, 3), &o, task).unwrap();
+        let p = plan_horizon(&mut ev, &scene, &pose(0), &DiscViews { deeper, ..disc(100, 3) }, &o, task).unwrap();
         assert_eq!(p.steps.len(), 3);
         let first = planner::plan_from_pose(&mut ev, &scene, &pose(0), &disc(100, 3).options, task).unwrap();
         assert_eq!(p.steps[0].reach.view, first.view);
@@ -86,6 +86,11 @@ fn the_greedy_sequence_follows_the_expected_beliefs() {
             assert!(path.windows(2).all(|w| field.segment_is_clear(&w[0], &w[1])), "{task:?} step {d}: {path:?}");
             assert!((step.reach.length - path_length(path)).abs() < 1e-12);
             assert!(step.reach.length <= field.distance(&step.reach.view.position).unwrap() + 1e-9);
+            if deeper == DeeperViews::Straight && d > 0 {
+                // Below the root a straight move: the segment, its length the straight distance.
+                assert_eq!(path.len(), 2, "{task:?} step {d}");
+                assert!((step.reach.length - (at.position - step.reach.view.position).norm()).abs() < 1e-12);
+            }
             let reward = step.gains.iter().sum::<f64>() - o.travel_cost * step.reach.length;
             assert!((step.reward - reward).abs() < 1e-12);
             value += o.discount.powi(d as i32) * reward;
@@ -110,18 +115,22 @@ fn the_greedy_sequence_follows_the_expected_beliefs() {
 #[test]
 fn mcts_is_seeded_and_independent_of_the_thread_count() {
     let scene = office();
-    for rollout in [Rollout::Greedy, Rollout::Random] {
+    for (rollout, deeper) in [
+        (Rollout::Greedy, DeeperViews::Geodesic),
+        (Rollout::Random, DeeperViews::Geodesic),
+        (Rollout::Greedy, DeeperViews::Straight),
+    ] {
         let o = HorizonOptions { rollout, ..options(Search::Mcts, 3, 60) };
         let run = |threads: usize, seed: u64| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
                 let mut ev = Evaluator::new(BackendChoice::Cpu).unwrap();
-                plan_horizon(&mut ev, &scene, &pose(0), &disc(64, seed), &o, Task::Metric).unwrap()
+                plan_horizon(&mut ev, &scene, &pose(0), &DiscViews { deeper, ..disc(64, seed) }, &o, Task::Metric).unwrap()
             })
         };
         let one = run(1, 7);
         let two = run(2, 7);
-        assert_eq!(one.steps, two.steps, "{rollout:?}");
+        assert_eq!(one.steps, two.steps, "{rollout:?} {deeper:?}");
         assert_eq!(
             (one.value, one.views_evaluated, one.requests, one.nodes),
             (two.value, two.views_evaluated, two.requests, two.nodes)
@@ -277,6 +286,12 @@ fn plan_horizon_on_the_command_line() {
     let c = ok(&["--horizon", "3", "--planner", "mcts", "--iterations", "50"], &three);
     assert_eq!(c["sequence"].as_array().unwrap().len(), 3);
     assert_eq!(c["search"]["horizon"], 3);
+    assert_eq!(c["search"]["deeper_views"], "geodesic");
+    let straight = dir.path().join("straight.json");
+    let d = ok(&["--horizon", "3", "--planner", "mcts", "--iterations", "50", "--deeper-views", "straight"], &straight);
+    assert_eq!(d["search"]["deeper_views"], "straight");
+    // The root's candidates are the same either way; only the views below it differ.
+    assert_eq!(d["candidates"], c["candidates"]);
     assert!(c["views_evaluated"].as_u64().unwrap() >= 600);
     for (extra, name) in [
         (&["--horizon", "0"][..], "--horizon 0"),

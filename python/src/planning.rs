@@ -111,7 +111,7 @@ pub fn plan<'py>(
     let field = reach_field(&inner, &view, radius, clearance)?;
     let json = library(py, || {
         if search.horizon > 1 {
-            let source = tree::DiscViews { options };
+            let source = tree::DiscViews { options, deeper: tree::DeeperViews::Geodesic };
             let plan = planner::plan_horizon(&mut ev.lock(), &inner, &view, &source, &search, task)?;
             return Ok(plan.to_json(inner.dims, task).to_string());
         }

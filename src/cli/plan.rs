@@ -54,6 +54,11 @@ pub struct PlanArgs {
     pub backend: BackendChoice,
     #[command(flatten)]
     pub horizon: crate::cli::plan_horizon::HorizonArgs,
+    /// Where the views below the tree's root come from (--horizon above 1): geodesic (the
+    /// geodesic field of every node's pose) or straight (the views a straight collision-free
+    /// move reaches: no field per node, several times faster; views around a corner only at the root).
+    #[arg(long, value_enum, default_value_t = permap::planner::tree::DeeperViews::Geodesic)]
+    pub deeper_views: permap::planner::tree::DeeperViews,
 }
 
 /// The JSON of a plan (the format `permap plan --out` writes).
@@ -200,9 +205,11 @@ fn run_horizon(
     }
     let mut ev = evaluator(args.backend)?;
     let options = PlanOptions { samples: args.samples, budget: args.budget, seed: args.seed, clearance: args.clearance };
-    let plan = crate::cli::plan_horizon::run(&mut ev, scene, pose, &options, horizon, args.task)?;
+    let plan = crate::cli::plan_horizon::run(&mut ev, scene, pose, &options, horizon, args.deeper_views, args.task)?;
     if let Some(path) = &args.out {
-        let text = serde_json::to_string_pretty(&plan.to_json(scene.dims, args.task))? + "\n";
+        let mut json = plan.to_json(scene.dims, args.task);
+        json["search"]["deeper_views"] = args.deeper_views.name().into();
+        let text = serde_json::to_string_pretty(&json)? + "\n";
         let mut file = output::Staged::create(path)?;
         file.write(text.as_bytes())?;
         output::commit_all(vec![file])?;

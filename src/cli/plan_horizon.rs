@@ -3,7 +3,7 @@
 
 use anyhow::{Result, bail};
 use clap::Args;
-use permap::planner::tree::{self, DiscViews, HorizonOptions, Rollout, Search};
+use permap::planner::tree::{self, DeeperViews, DiscViews, HorizonOptions, Rollout, Search};
 use permap::planner::{HorizonPlan, PlanOptions};
 use permap::scene::{Scene, Viewpoint};
 use permap::{Evaluator, Task};
@@ -63,9 +63,10 @@ pub fn run(
     pose: &Viewpoint,
     plan: &PlanOptions,
     options: &HorizonOptions,
+    deeper: DeeperViews,
     task: Task,
 ) -> Result<HorizonPlan> {
-    let source = DiscViews { options: *plan };
+    let source = DiscViews { options: *plan, deeper };
     let start = std::time::Instant::now();
     let p = tree::plan_horizon(ev, scene, pose, &source, options, task)?;
     let elapsed = start.elapsed().as_secs_f64();

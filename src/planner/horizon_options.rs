@@ -48,6 +48,38 @@ pub enum Rollout {
     Random,
 }
 
+/// Where the views of a node below the root come from (the root's are always drawn over the
+/// geodesic field of the pose: MODEL.md "The horizon planner").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum DeeperViews {
+    /// Over the geodesic field of the node's own pose (every reachable view, its path bent around
+    /// walls where it must be): the tree whose plans docs/experiments.md measures.
+    #[default]
+    Geodesic,
+    /// Among the views a straight collision-free move within the budget reaches (no field per
+    /// node: several times cheaper; views around a corner are offered at the root only).
+    Straight,
+}
+
+impl DeeperViews {
+    pub const ALL: [DeeperViews; 2] = [DeeperViews::Geodesic, DeeperViews::Straight];
+    /// The name the command line, the JSON outputs and [`FromStr`] use: `geodesic` or `straight`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DeeperViews::Geodesic => "geodesic",
+            DeeperViews::Straight => "straight",
+        }
+    }
+}
+
+impl FromStr for DeeperViews {
+    type Err = PermapError;
+    fn from_str(s: &str) -> Result<DeeperViews> {
+        crate::vocab::parse_named(&DeeperViews::ALL, DeeperViews::name, s, "deeper_views")
+    }
+}
+
 impl Search {
     pub const ALL: [Search; 2] = [Search::Greedy, Search::Mcts];
     /// The name the command line, the JSON outputs and [`FromStr`] use: `greedy` or `mcts`.

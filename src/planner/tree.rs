@@ -17,31 +17,41 @@ use crate::scene::{Scene, Vec3, Viewpoint};
 use crate::vocab::Task;
 
 pub use crate::planner::horizon_options::{
-    DEFAULT_DISCOUNT, DEFAULT_EXPLORATION, DEFAULT_HORIZON, DEFAULT_ITERATIONS, DEFAULT_TRAVEL_COST, HorizonOptions, MAX_HORIZON,
-    Rollout, Search,
+    DEFAULT_DISCOUNT, DEFAULT_EXPLORATION, DEFAULT_HORIZON, DEFAULT_ITERATIONS, DEFAULT_TRAVEL_COST, DeeperViews, HorizonOptions,
+    MAX_HORIZON, Rollout, Search,
 };
 pub use crate::planner::search_tree::{Reachable, ViewSource};
 
 /// The plan's candidates with the plan options. The root's are exactly the horizon-1 plan's
 /// ([`crate::planner::reach`]: with a map the views reachable within the budget along the geodesic
 /// field of the pose, each with its path; otherwise the paper's disc). A node below the root draws
-/// from the seed mixed with its number among the views a straight collision-free move within the
-/// budget reaches ([`crate::planner::reach::sample_straight_candidates`]: its path is the segment,
-/// its length the straight distance), which needs no field per node (MODEL.md "The horizon
-/// planner": the cost, and that views around a corner are offered at the root only).
+/// from the seed mixed with its number, as `deeper` says: over the geodesic field of its own pose
+/// ([`DeeperViews::Geodesic`], the default), or among the views a straight collision-free move
+/// within the budget reaches ([`DeeperViews::Straight`],
+/// [`crate::planner::reach::sample_straight_candidates`]: its path is the segment, its length the
+/// straight distance), which needs no field per node (MODEL.md "The horizon planner").
 #[derive(Clone, Copy, Debug)]
 pub struct DiscViews {
     pub options: PlanOptions,
+    pub deeper: DeeperViews,
 }
 
 impl ViewSource for DiscViews {
     /// The root's views reachable within the budget, checked as the horizon-1 plan's; a deeper
-    /// node's views reachable by a straight move (none where the straight moves cannot be made).
+    /// node's as `deeper` says (none where the node cannot move).
     fn views(&self, scene: &Scene, pose: &Viewpoint, node: u64) -> Result<Vec<Reachable>> {
         let o = &self.options;
         if node == 0 {
             let field = crate::planner::reach::plan_field(scene, pose, o.budget, o.clearance)?;
             let views = crate::planner::sample_reachable_candidates_checked(scene, pose, o.budget, o.samples, o.seed, &field)?;
+            return Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect());
+        }
+        if self.deeper == DeeperViews::Geodesic {
+            let Ok(field) = crate::planner::reach::plan_field(scene, pose, o.budget, o.clearance) else {
+                return Ok(Vec::new());
+            };
+            let views =
+                crate::planner::sample_reachable_candidates(scene, pose, o.budget, o.samples, node_seed(o.seed, node), &field);
             return Ok(views.into_iter().map(|v| Reachable::along(&field, pose, v)).collect());
         }
         let moves = match &scene.map {

@@ -40,6 +40,9 @@ pub enum Workload {
     /// The flat utility and argmax of as many views around the same pose, in one request (runs
     /// with `tree`).
     TreeFlat,
+    /// The same plan with the views below the root drawn by straight moves (`permap plan
+    /// --deeper-views straight`; runs with `tree`).
+    TreeStraight,
 }
 
 impl Workload {

@@ -150,14 +150,17 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     if [Workload::Maps3dRead, Workload::Maps3dPsi, Workload::Maps3dUtility].iter().any(|w| config.workloads.contains(w)) {
         super::maps3d::maps3d_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
     }
-    if config.workloads.contains(&Workload::Tree) || config.workloads.contains(&Workload::TreeFlat) {
+    if [Workload::Tree, Workload::TreeFlat, Workload::TreeStraight].iter().any(|w| config.workloads.contains(w)) {
+        use permap::planner::tree::DeeperViews;
         let scene = std::path::Path::new(super::tree::TREE_SCENE);
         for (path, ev) in evaluators.iter_mut() {
-            let t = super::tree::time_tree(scene, config.repeats, ev)?;
-            push(&mut rows, &mut log, *path, Workload::Tree, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
-            let flat_evals = t.flat_views as f64 * t.targets as f64;
-            push(&mut rows, &mut log, *path, Workload::TreeFlat, t.flat_views, t.flat_seconds, flat_evals, None);
-            log(&t.describe(path.name()));
+            for (workload, deeper) in [(Workload::Tree, DeeperViews::Geodesic), (Workload::TreeStraight, DeeperViews::Straight)] {
+                let t = super::tree::time_tree(scene, config.repeats, ev, deeper)?;
+                push(&mut rows, &mut log, *path, workload, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
+                let flat_evals = t.flat_views as f64 * t.targets as f64;
+                push(&mut rows, &mut log, *path, Workload::TreeFlat, t.flat_views, t.flat_seconds, flat_evals, None);
+                log(&t.describe(path.name()));
+            }
         }
     }
 

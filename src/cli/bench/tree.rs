@@ -1,5 +1,6 @@
 //! The horizon planner's rows of `permap bench` (workload `tree`): a horizon-3 MCTS plan with the
-//! default settings from a pose of the office example, and beside it, in the same run and on the
+//! default settings from a pose of the office example (`tree`; `tree-straight` with the views
+//! below the root drawn by straight moves), and beside each, in the same run and on the
 //! same path, the flat utility (`Evaluator::best`) of as many views drawn around the same pose in
 //! one request, so that the tree's cost per evaluated view reads against the flat one. The log
 //! line also gives the flat cost of the tree's own views (every view its nodes drew, in one
@@ -7,7 +8,7 @@
 
 use std::path::Path;
 
-use permap::planner::tree::{DiscViews, HorizonOptions, Reachable, Search, ViewSource, plan_horizon};
+use permap::planner::tree::{DeeperViews, DiscViews, HorizonOptions, Reachable, Search, ViewSource, plan_horizon};
 use permap::planner::{PlanOptions, sample_candidates};
 use permap::scene::Viewpoint;
 use permap::{Evaluator, Result, Scene, Task};
@@ -31,6 +32,7 @@ pub struct TreeTiming {
     pub own_seconds: f64,
     pub targets: usize,
     pub iterations: usize,
+    pub deeper: DeeperViews,
 }
 
 impl TreeTiming {
@@ -40,8 +42,9 @@ impl TreeTiming {
         let per_flat = self.flat_seconds / self.flat_views as f64;
         let per_own = self.own_seconds / self.own_views.max(1) as f64;
         format!(
-            "          {path}: horizon-3 MCTS ({} iterations) evaluated {} views in {:.3} s: {:.3} µs a view against {:.3} µs flat ({:.2}×); the tree's own {} views flat: {:.3} µs a view",
+            "          {path}: horizon-3 MCTS ({} iterations, {} views below the root) evaluated {} views in {:.3} s: {:.3} µs a view against {:.3} µs flat ({:.2}×); the tree's own {} views flat: {:.3} µs a view",
             self.iterations,
+            self.deeper.name(),
             self.views,
             self.tree_seconds,
             per_tree * 1e6,
@@ -53,11 +56,11 @@ impl TreeTiming {
     }
 }
 
-/// Times the tree and the flat utility on `ev`'s path.
-pub fn time_tree(scene_path: &Path, repeats: usize, ev: &mut Evaluator) -> Result<TreeTiming> {
+/// Times the tree whose views below the root are `deeper`'s and the flat utility on `ev`'s path.
+pub fn time_tree(scene_path: &Path, repeats: usize, ev: &mut Evaluator, deeper: DeeperViews) -> Result<TreeTiming> {
     let scene = Scene::load(scene_path)?;
     let pose = Viewpoint::planar(TREE_POSE.0, TREE_POSE.1, TREE_POSE.2);
-    let source = DiscViews { options: PlanOptions { seed: 3, ..PlanOptions::default() } };
+    let source = DiscViews { options: PlanOptions { seed: 3, ..PlanOptions::default() }, deeper };
     let options = HorizonOptions { horizon: 3, search: Search::Mcts, seed: 3, ..HorizonOptions::default() };
     let mut views = 0;
     let tree_seconds = median_seconds(repeats, || {
@@ -87,6 +90,7 @@ pub fn time_tree(scene_path: &Path, repeats: usize, ev: &mut Evaluator) -> Resul
         own_seconds,
         targets: scene.targets.len(),
         iterations: options.iterations,
+        deeper,
     })
 }
 
