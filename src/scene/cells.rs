@@ -227,22 +227,31 @@ impl BlockCells {
         let end: [usize; 3] = std::array::from_fn(|a| self.size[a] + self.offset[a]);
         let cut: [bool; 3] = std::array::from_fn(|a| end[a] % BLOCK != 0);
         let mut freed = Vec::new();
-        for b in 0..self.table.len() {
+        let [nx, ny, nz] = self.blocks;
+        // The edge blocks in table order: whole rows in the last layer (z) or the last row (y)
+        // where those are cut, else the last block of each row where x is.
+        let edge_blocks = (0..nz).flat_map(move |bk| {
+            (0..ny).flat_map(move |bj| {
+                let whole = cut[2] && bk + 1 == nz || cut[1] && bj + 1 == ny;
+                let first = if whole { 0 } else if cut[0] { nx - 1 } else { nx };
+                (first..nx).map(move |bi| ([bi, bj, bk], (bk * ny + bj) * nx + bi))
+            })
+        });
+        for (bc, b) in edge_blocks {
             let e = self.table[b];
             if e & UNIFORM != 0 {
-                continue;
-            }
-            let bc = [b % self.blocks[0], (b / self.blocks[0]) % self.blocks[1], b / (self.blocks[0] * self.blocks[1])];
-            let edge = (0..3).any(|a| cut[a] && bc[a] + 1 == self.blocks[a]);
-            if !edge {
                 continue;
             }
             let cells = &self.pool[e as usize * BLOCK_CELLS..][..BLOCK_CELLS];
             // The stored cells (`stored_cells`): the margin before the map included, up to its end.
             let n: [usize; 3] = std::array::from_fn(|a| (end[a] - bc[a] * BLOCK).min(BLOCK));
             let first = cells[0];
-            let uniform =
-                (0..n[2]).all(|k| (0..n[1]).all(|j| cells[(k * BLOCK + j) * BLOCK..][..n[0]].iter().all(|&c| c == first)));
+            // Row by row, 8 cells at once: the row's first `n[0]` bytes against `first`'s.
+            let bytes: &[u8] = cell_bytes(cells);
+            let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
+            let want = u64::from_le_bytes([first as u8; 8]) & mask;
+            let row = |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
+            let uniform = (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want));
             if uniform {
                 self.table[b] = UNIFORM | first as u32;
                 freed.push(e as usize);

@@ -10,6 +10,8 @@ use std::path::Path;
 use crate::error::{PermapError, Result};
 use crate::memory;
 
+mod bt_blocks;
+mod bt_scan;
 pub mod octomap;
 pub mod octomap_encode;
 pub mod octree_leaves;

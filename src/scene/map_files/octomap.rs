@@ -7,10 +7,12 @@
 
 use std::path::Path;
 
-use super::octree_leaves::{LeafBlocks, LeafSink, fill_cube};
+use super::bt_blocks::decode_blocks;
+use super::bt_scan::scan_bt;
+use super::octree_leaves::{LeafBlocks, LeafSink};
 use super::{cell_count, check_memory, read_file};
 use crate::error::{PermapError, Result};
-use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
+use crate::scene::cells::{BLOCK, BlockCells};
 use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
 
 /// The depth of an OctoMap tree: its leaves at depth 16 are single keys.
@@ -71,11 +73,24 @@ pub fn octomap_from_bytes(bytes: &[u8], file: &Path, occupied_thresh: Option<f64
         }
         (_, t) => t.unwrap_or(0.5),
     };
-    let stream = Stream { bytes, file, header: &header, thresh };
-    // One walk: the leaves into blocks, and the box of the known ones.
-    let mut leaves = LeafBlocks::new(file);
-    stream.walk(&mut leaves)?;
-    let Some((lo, hi)) = leaves.known_box() else {
+    let (cells, lo, hi) = match header.format {
+        Format::Binary => bt_blocks(bytes, &header, file)?,
+        Format::Full => ot_blocks(&Stream { bytes, file, header: &header, thresh })?,
+    };
+    let size: [usize; 3] = std::array::from_fn(|a| (hi[a] - lo[a]) as usize);
+    let res = header.resolution;
+    let origin = Vec3::new(
+        (lo[0] as i64 - KEY_CENTRE) as f64 * res,
+        (lo[1] as i64 - KEY_CENTRE) as f64 * res,
+        (lo[2] as i64 - KEY_CENTRE) as f64 * res,
+    );
+    OccupancyMap::from_blocks(size, origin, res, cells).map_err(|e| PermapError::map(file, "(file)", e.to_string()))
+}
+
+/// The box of the known leaves of a tree (keys, `hi` exclusive) as a map's size, checked, and the
+/// memory of its blocks' table and `pool_bytes` of cells, checked before they are allocated.
+fn checked_box(file: &Path, known: Option<([u32; 3], [u32; 3])>, pool_bytes: usize) -> Result<([u32; 3], [u32; 3])> {
+    let Some((lo, hi)) = known else {
         return Err(PermapError::map(file, "data", "holds no known leaf; a map needs at least one free or occupied cell"));
     };
     let sizes: Vec<u64> = (0..3).map(|a| (hi[a] - lo[a]) as u64).collect();
@@ -84,15 +99,26 @@ pub fn octomap_from_bytes(bytes: &[u8], file: &Path, occupied_thresh: Option<f64
     // The block grid is aligned to the key space: leaves of a block or more fill whole blocks.
     let offset = lo.map(|k| k as usize % BLOCK);
     let table = BlockCells::blocks_for(size, offset) * 4;
-    check_memory(table + leaves.pool_bytes() as u128, file, "data", &format!("a {size:?} map in blocks of {BLOCK}^3 cells"))?;
-    let cells = leaves.into_blocks(lo, hi);
-    let res = header.resolution;
-    let origin = Vec3::new(
-        (lo[0] as i64 - KEY_CENTRE) as f64 * res,
-        (lo[1] as i64 - KEY_CENTRE) as f64 * res,
-        (lo[2] as i64 - KEY_CENTRE) as f64 * res,
-    );
-    OccupancyMap::from_blocks(size, origin, res, cells).map_err(|e| PermapError::map(file, "(file)", e.to_string()))
+    check_memory(table + pool_bytes as u128, file, "data", &format!("a {size:?} map in blocks of {BLOCK}^3 cells"))?;
+    Ok((lo, hi))
+}
+
+/// A `.bt` tree's blocks and the box of its known cells: the stream checked and split into its
+/// blocks in a first pass, the blocks decoded in parallel in a second.
+fn bt_blocks(bytes: &[u8], header: &Header, file: &Path) -> Result<(BlockCells, [u32; 3], [u32; 3])> {
+    let parts = scan_bt(bytes, header.data_at, header.size, file)?;
+    let decoded = decode_blocks(bytes, &parts, file)?;
+    let (lo, hi) = checked_box(file, decoded.known_box(&parts), decoded.pool_bytes())?;
+    Ok((decoded.into_blocks(&parts, lo, hi), lo, hi))
+}
+
+/// An `.ot` tree's blocks and the box of its known cells, in one walk of its nodes.
+fn ot_blocks(stream: &Stream<'_>) -> Result<(BlockCells, [u32; 3], [u32; 3])> {
+    let mut leaves = LeafBlocks::new(stream.file);
+    stream.walk(&mut leaves)?;
+    let known = leaves.known_box();
+    let (lo, hi) = checked_box(stream.file, known, leaves.pool_bytes())?;
+    Ok((leaves.into_blocks(lo, hi), lo, hi))
 }
 
 /// Reads the text header up to and including the `data` line.
@@ -179,22 +205,15 @@ struct Cursor {
 }
 
 impl Stream<'_> {
-    /// Puts every known leaf into `sink`, in pre-order (a `.bt` node that spans one block has its
-    /// subtree written straight into the sink's block); checks the node count against the header
-    /// and that nothing follows the stream.
+    /// Puts every known leaf of an `.ot` stream into `sink`, in pre-order; checks the node count
+    /// against the header and that nothing follows the stream.
     fn walk(&self, sink: &mut impl LeafSink) -> Result<()> {
         let size = self.header.size;
         let mut cur = Cursor { at: self.header.data_at, nodes: 0 };
         if size == 0 && cur.at == self.bytes.len() {
             return Ok(());
         }
-        match self.header.format {
-            Format::Binary => {
-                cur.nodes = 1;
-                self.bt_node(&mut cur, [0; 3], 0, sink)?;
-            }
-            Format::Full => self.ot_node(&mut cur, [0; 3], 0, sink)?,
-        }
+        self.ot_node(&mut cur, [0; 3], 0, sink)?;
         if cur.nodes != size {
             return Err(PermapError::map(self.file, "size", format!("says {size} nodes; the node stream holds {}", cur.nodes)));
         }
@@ -217,69 +236,6 @@ impl Stream<'_> {
     #[inline(always)]
     fn child_key(key: [u32; 3], i: usize, half: u32) -> [u32; 3] {
         std::array::from_fn(|a| key[a] + ((i >> a) & 1) as u32 * half)
-    }
-
-    /// The child codes of the `.bt` inner node at `depth` whose two bytes come next, as one word
-    /// (child `i`'s code in bits `2i, 2i + 1`: 1 free, 2 occupied, 3 inner, 0 unknown); counts
-    /// its children.
-    #[inline(always)]
-    fn bt_codes(&self, cur: &mut Cursor, depth: u32) -> Result<u32> {
-        let Some(&[b0, b1]) = self.bytes.get(cur.at..cur.at + 2) else {
-            return Err(self.truncated(cur));
-        };
-        cur.at += 2;
-        let codes = u16::from_le_bytes([b0, b1]) as u32;
-        cur.nodes += ((codes | codes >> 1) & 0x5555).count_ones() as u64;
-        if depth + 1 >= TREE_DEPTH && codes & (codes >> 1) & 0x5555 != 0 {
-            return Err(self.too_deep());
-        }
-        Ok(codes)
-    }
-
-    /// A `.bt` inner node at `depth` above the nodes that span one block: its leaves into `sink`,
-    /// then its inner children.
-    fn bt_node(&self, cur: &mut Cursor, key: [u32; 3], depth: u32, sink: &mut impl LeafSink) -> Result<()> {
-        if 1 << (TREE_DEPTH - depth) == BLOCK {
-            return self.bt_block(cur, sink.block(key)?);
-        }
-        let codes = self.bt_codes(cur, depth)?;
-        let half = 1u32 << (TREE_DEPTH - depth - 1);
-        for i in 0..8 {
-            match (codes >> (2 * i)) & 3 {
-                0 => {}
-                1 => sink.leaf(Self::child_key(key, i, half), half, Cell::Free)?,
-                2 => sink.leaf(Self::child_key(key, i, half), half, Cell::Occupied)?,
-                _ => self.bt_node(cur, Self::child_key(key, i, half), depth + 1, sink)?,
-            }
-        }
-        Ok(())
-    }
-
-    /// A `.bt` node that spans one block, into the block's cells: children of 4, 2 and 1 cells.
-    fn bt_block(&self, cur: &mut Cursor, block: &mut [Cell; BLOCK_CELLS]) -> Result<()> {
-        let codes = self.bt_codes(cur, TREE_DEPTH - 3)?;
-        for i in 0..8 {
-            let l = Self::child_key([0; 3], i, 4).map(|x| x as usize);
-            match (codes >> (2 * i)) & 3 {
-                0 => {}
-                3 => {
-                    let codes = self.bt_codes(cur, TREE_DEPTH - 2)?;
-                    for j in 0..8 {
-                        let m: [usize; 3] = std::array::from_fn(|a| l[a] + ((j >> a) & 1) * 2);
-                        match (codes >> (2 * j)) & 3 {
-                            0 => {}
-                            3 => {
-                                let codes = self.bt_codes(cur, TREE_DEPTH - 1)?;
-                                bt_cells(block, m, codes);
-                            }
-                            c => fill_cube(block, m, 2, CELL_OF_CODE[c as usize]),
-                        }
-                    }
-                }
-                c => fill_cube(block, l, 4, CELL_OF_CODE[c as usize]),
-            }
-        }
-        Ok(())
     }
 
     /// An `.ot` node at `depth`: its log-odds, its child mask, then its children.
@@ -313,22 +269,5 @@ impl Stream<'_> {
             }
         }
         Ok(())
-    }
-}
-
-/// The cell a `.bt` child code stands for (an inner node's code never reaches it).
-const CELL_OF_CODE: [Cell; 4] = [Cell::Unknown, Cell::Free, Cell::Occupied, Cell::Unknown];
-
-/// The eight one-cell children (`codes`, none inner) of the node at `m` (in-block) into `block`:
-/// two rows of two cells in each of two planes.
-#[inline(always)]
-fn bt_cells(block: &mut [Cell; BLOCK_CELLS], m: [usize; 3], codes: u32) {
-    for z in 0..2 {
-        for y in 0..2 {
-            let row = ((m[2] + z) * BLOCK + m[1] + y) * BLOCK + m[0];
-            let c = codes >> (8 * z + 4 * y);
-            block[row] = CELL_OF_CODE[(c & 3) as usize];
-            block[row + 1] = CELL_OF_CODE[((c >> 2) & 3) as usize];
-        }
     }
 }

@@ -3,7 +3,8 @@
 //! block grid follows the key grid) is kept as a run of whole blocks; the smaller leaves of one
 //! block come one after another (the block is one subtree of the tree), so they are written
 //! straight into one block of cells at the end of the map's pool, which is dropped again when it
-//! holds one state. The blocks are placed in the map's block table once the box is known.
+//! holds one state. The blocks are placed in the map's block table once the box is known. (The
+//! `.ot` reader's walk; a `.bt` stream's blocks are decoded row by row, in `bt_blocks`.)
 
 use std::path::Path;
 
@@ -16,10 +17,6 @@ use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
 pub trait LeafSink {
     /// The leaf of `span` keys per axis from `key` (a multiple of `span`) holds `state`.
     fn leaf(&mut self, key: [u32; 3], span: u32, state: Cell) -> Result<()>;
-
-    /// The cells of the block from `key` (a multiple of [`BLOCK`]) for the walk to write the
-    /// leaves of the subtree that spans it into; unknown where nothing was written yet.
-    fn block(&mut self, key: [u32; 3]) -> Result<&mut [Cell; BLOCK_CELLS]>;
 }
 
 /// A leaf of whole blocks: its first block (key / [`BLOCK`]), its blocks per axis and its state.
@@ -177,7 +174,11 @@ impl LeafSink for LeafBlocks<'_> {
         fill_cube(self.block(first)?, l, span as usize, state);
         Ok(())
     }
+}
 
+impl LeafBlocks<'_> {
+    /// The cells of the block from `key` (a multiple of [`BLOCK`]) for the leaves of the subtree
+    /// that spans it; unknown where nothing was written yet.
     #[inline]
     fn block(&mut self, key: [u32; 3]) -> Result<&mut [Cell; BLOCK_CELLS]> {
         if self.current != Some(key) {
@@ -196,7 +197,7 @@ impl LeafSink for LeafBlocks<'_> {
 /// (clipped to the block). The small cubes of a tree's last levels are written row by row with
 /// fixed-size copies (a call to `memset` per row of two cells would cost more than the row).
 #[inline]
-pub fn fill_cube(block: &mut [Cell; BLOCK_CELLS], l: [usize; 3], span: usize, state: Cell) {
+fn fill_cube(block: &mut [Cell; BLOCK_CELLS], l: [usize; 3], span: usize, state: Cell) {
     match span {
         1 => block[(l[2] * BLOCK + l[1]) * BLOCK + l[0]] = state,
         2 => fill_rows::<2>(block, l, state),
