@@ -194,7 +194,7 @@ fn decode_task(bytes: &[u8], nodes: &[BlockNode], places: &mut [MaybeUninit<Cell
     for ((node, place), kind) in nodes.iter().zip(places.chunks_exact_mut(BLOCK_CELLS)).zip(kinds) {
         let states = decode_block(bytes, node.at, &mut cells);
         let key = node.block.map(|b| b as u32 * BLOCK as u32);
-        *kind = if states.count_ones() == 1 { states.trailing_zeros() as u8 } else { KEPT };
+        *kind = if states & (states - 1) == 0 { states.trailing_zeros() as u8 } else { KEPT };
         if *kind != Cell::Unknown as u8 {
             known = known.union(KeyBox { lo: key, hi: key.map(|k| k + BLOCK as u32) });
         }
@@ -256,24 +256,35 @@ impl DecodedBlocks {
         self.kinds.iter().filter(|&&k| k == KEPT).count() * BLOCK_CELLS
     }
 
-    /// The map's blocks for the box `lo..hi` of [`DecodedBlocks::known_box`]; the pool keeps the
-    /// kept blocks in stream order.
+    /// The map's blocks for the box `lo..hi` of [`DecodedBlocks::known_box`]. A kept block at the
+    /// box's far edges whose stored cells (those inside the box) hold one state becomes uniform;
+    /// the places of the blocks that left the pool are taken by the pool's last kept blocks.
     pub fn into_blocks(self, parts: &BtParts, lo: [u32; 3], hi: [u32; 3]) -> BlockCells {
-        let DecodedBlocks { mut pool, kinds, .. } = self;
+        let DecodedBlocks { mut pool, mut kinds, .. } = self;
         let size: [usize; 3] = std::array::from_fn(|a| (hi[a] - lo[a]) as usize);
         let offset = lo.map(|k| k as usize % BLOCK);
         let base = lo.map(|k| k as usize / BLOCK);
-        let kept = kinds.iter().filter(|&&k| k == KEPT).count();
-        let mut places = Vec::with_capacity(kept);
-        let mut next = 0;
-        for (place, &kind) in kinds.iter().enumerate() {
-            if kind == KEPT {
-                if next != place {
-                    pool.copy_within(place * BLOCK_CELLS..(place + 1) * BLOCK_CELLS, next * BLOCK_CELLS);
+        // The blocks are visited in pool order, so that their cells are read front to back.
+        let cut = hi.map(|k| k as usize % BLOCK != 0);
+        if cut.contains(&true) {
+            for (place, (node, kind)) in parts.blocks.iter().zip(kinds.iter_mut()).enumerate() {
+                let key = node.block.map(|b| b as usize * BLOCK);
+                if *kind == KEPT && (0..3).any(|a| cut[a] && key[a] + BLOCK > hi[a] as usize) {
+                    let n: [usize; 3] = std::array::from_fn(|a| (hi[a] as usize - key[a]).min(BLOCK));
+                    if let Some(state) = one_state(&pool[place * BLOCK_CELLS..][..BLOCK_CELLS], n) {
+                        *kind = state as u8;
+                    }
                 }
-                places.push(next);
-                next += 1;
             }
+        }
+        let kept = kinds.iter().filter(|&&k| k == KEPT).count();
+        // Each place below `kept` that no kept block holds takes the next kept block beyond it.
+        let mut places: Vec<usize> = (0..kinds.len()).collect();
+        let mut movers = (kept..kinds.len()).filter(|&p| kinds[p] == KEPT);
+        for hole in (0..kept).filter(|&p| kinds[p] != KEPT) {
+            let from = movers.next().expect("as many kept blocks beyond the kept count as places free below it");
+            pool.copy_within(from * BLOCK_CELLS..(from + 1) * BLOCK_CELLS, hole * BLOCK_CELLS);
+            places[from] = hole;
         }
         pool.truncate(kept * BLOCK_CELLS);
         let mut cells = BlockCells::with_pool(size, offset, pool);
@@ -281,22 +292,30 @@ impl DecodedBlocks {
             let b_lo: [usize; 3] = std::array::from_fn(|a| leaf.block[a] as usize - base[a]);
             cells.fill_blocks(b_lo, b_lo.map(|b| b + leaf.span as usize), leaf.state);
         }
-        let mut places = places.into_iter();
-        for (node, &kind) in parts.blocks.iter().zip(&kinds) {
+        for ((node, &kind), &place) in parts.blocks.iter().zip(&kinds).zip(&places) {
             // A block with no known cell may lie outside the box; the others lie inside it.
             if kind == Cell::Unknown as u8 {
                 continue;
             }
             let bc: [usize; 3] = std::array::from_fn(|a| node.block[a] as usize - base[a]);
             if kind == KEPT {
-                cells.set_pooled(bc, places.next().expect("a place per kept block"));
+                cells.set_pooled(bc, place);
             } else {
                 cells.fill_blocks(bc, bc.map(|b| b + 1), STATES[kind as usize]);
             }
         }
-        cells.settle_edges();
         cells
     }
+}
+
+/// The one state of the first `n` cells along each axis of a block's `cells`, if they hold one.
+fn one_state(cells: &[Cell], n: [usize; 3]) -> Option<Cell> {
+    let bytes: &[u8] = bytemuck::cast_slice(cells);
+    let first = bytes[0];
+    let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
+    let want = u64::from_le_bytes([first; 8]) & mask;
+    let row = |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
+    (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want)).then(|| STATES[first as usize])
 }
 
 const STATES: [Cell; 3] = [Cell::Free, Cell::Occupied, Cell::Unknown];

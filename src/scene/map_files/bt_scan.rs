@@ -32,6 +32,31 @@ pub fn children_coded(codes: u32, code: u32) -> u32 {
     }
 }
 
+/// Per byte of codes (four children), how many are known or inner (`COUNTS[b] & 15`) and how many
+/// are inner (`COUNTS[b] >> 4`): two loads count a node's children (the baseline x86-64 target has
+/// no population count instruction).
+const COUNTS: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut i = 0;
+        while i < 4 {
+            let code = (b >> (2 * i)) & 3;
+            t[b] += (code != 0) as u8 + 16 * (code == 3) as u8;
+            i += 1;
+        }
+        b += 1;
+    }
+    t
+};
+
+/// The children of `codes` that are nodes (known or inner), and those that are inner.
+#[inline(always)]
+fn child_counts(codes: u32) -> (u32, u32) {
+    let (lo, hi) = (COUNTS[(codes & 0xff) as usize] as u32, COUNTS[(codes >> 8) as usize] as u32);
+    ((lo & 15) + (hi & 15), (lo >> 4) + (hi >> 4))
+}
+
 /// A node that spans one block: where its two bytes are and its block (its first key / [`BLOCK`]).
 #[derive(Clone, Copy, Debug)]
 pub struct BlockNode {
@@ -106,7 +131,7 @@ impl Scanner<'_> {
         };
         self.at += 2;
         let codes = u16::from_le_bytes([b0, b1]) as u32;
-        self.nodes += ((codes | codes >> 1) & 0x5555).count_ones() as u64;
+        self.nodes += child_counts(codes).0 as u64;
         if depth + 1 >= TREE_DEPTH && children_coded(codes, 3) != 0 {
             return Err(self.too_deep());
         }
@@ -156,9 +181,9 @@ impl Scanner<'_> {
         Self::reserve(&mut self.parts.blocks, self.file)?;
         self.parts.blocks.push(BlockNode { at: self.at, block: key.map(|k| (k / BLOCK as u32) as u16) });
         let codes = self.codes(BLOCK_DEPTH)?;
-        for _ in 0..children_coded(codes, 3).count_ones() {
+        for _ in 0..child_counts(codes).1 {
             let codes = self.codes(BLOCK_DEPTH + 1)?;
-            let inner = children_coded(codes, 3).count_ones() as usize;
+            let inner = child_counts(codes).1 as usize;
             // The nodes of 2^3 keys, one after another: their leaves counted and their depth
             // checked at once (one by one where the stream ends among them, for the count).
             let Some(words) = self.bytes.get(self.at..self.at + 2 * inner) else {
@@ -171,7 +196,7 @@ impl Scanner<'_> {
             for w in words.chunks_exact(2) {
                 let codes = u16::from_le_bytes([w[0], w[1]]) as u32;
                 deep |= children_coded(codes, 3);
-                leaves += ((codes | codes >> 1) & 0x5555).count_ones();
+                leaves += child_counts(codes).0;
             }
             self.at += 2 * inner;
             self.nodes += leaves as u64;
