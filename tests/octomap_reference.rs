@@ -34,8 +34,7 @@ enum Reference {
 fn reference_decode(bytes: &[u8]) -> Reference {
     let Some(data) = bytes.windows(5).position(|w| w == b"data\n").map(|i| i + 5) else { return Reference::Refused };
     let header = String::from_utf8_lossy(&bytes[..data]);
-    let Some(size) = header.lines().find_map(|l| l.strip_prefix("size ")).and_then(|v| v.trim().parse::<u64>().ok())
-    else {
+    let Some(size) = header.lines().find_map(|l| l.strip_prefix("size ")).and_then(|v| v.trim().parse::<u64>().ok()) else {
         return Reference::Refused;
     };
     let mut leaves = Vec::new();
@@ -75,7 +74,14 @@ fn reference_decode(bytes: &[u8]) -> Reference {
 
 /// The inner node at `key` and `depth` whose two bytes come next: its leaves (key, span, state)
 /// into `leaves`, in pre-order; `None` when the stream ends early or nests deeper than 16.
-fn walk(bytes: &[u8], at: &mut usize, nodes: &mut u64, key: [u32; 3], depth: u32, leaves: &mut Vec<([u32; 3], u32, Cell)>) -> Option<()> {
+fn walk(
+    bytes: &[u8],
+    at: &mut usize,
+    nodes: &mut u64,
+    key: [u32; 3],
+    depth: u32,
+    leaves: &mut Vec<([u32; 3], u32, Cell)>,
+) -> Option<()> {
     let codes = u16::from_le_bytes(bytes.get(*at..*at + 2)?.try_into().unwrap());
     *at += 2;
     let half = 1u32 << (16 - depth - 1);

@@ -233,7 +233,13 @@ impl BlockCells {
         let edge_blocks = (0..nz).flat_map(move |bk| {
             (0..ny).flat_map(move |bj| {
                 let whole = cut[2] && bk + 1 == nz || cut[1] && bj + 1 == ny;
-                let first = if whole { 0 } else if cut[0] { nx - 1 } else { nx };
+                let first = if whole {
+                    0
+                } else if cut[0] {
+                    nx - 1
+                } else {
+                    nx
+                };
                 (first..nx).map(move |bi| ([bi, bj, bk], (bk * ny + bj) * nx + bi))
             })
         });
@@ -250,7 +256,8 @@ impl BlockCells {
             let bytes: &[u8] = cell_bytes(cells);
             let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
             let want = u64::from_le_bytes([first as u8; 8]) & mask;
-            let row = |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
+            let row =
+                |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
             let uniform = (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want));
             if uniform {
                 self.table[b] = UNIFORM | first as u32;

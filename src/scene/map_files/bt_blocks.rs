@@ -233,7 +233,8 @@ impl DecodedBlocks {
             }
         }
         let mut fine = coarse;
-        let open: Vec<(usize, bool)> = (0..3).flat_map(|a| [(a, false), (a, true)]).filter(|&(a, last)| !reached[last as usize][a]).collect();
+        let open: Vec<(usize, bool)> =
+            (0..3).flat_map(|a| [(a, false), (a, true)]).filter(|&(a, last)| !reached[last as usize][a]).collect();
         for &(a, last) in &open {
             if last { fine.hi[a] = coarse.lo[a] } else { fine.lo[a] = coarse.hi[a] }
         }
