@@ -13,33 +13,68 @@ use crate::eval::packing::PackedMap;
 /// the outside blocks, else 1: no jumps there), from the dense field or the blocked one.
 #[inline(always)]
 fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
-    cell_room(map, c).0
+    FieldReader::new(map).room(c).0
 }
 
-/// Twin of `cell_room`: [`cell_clearance`], and whether the cell lies in a block of the blocked
-/// field without a blocking cell (which a ray may cross whole).
-#[inline(always)]
-fn cell_room(map: &PackedMap, c: [i32; 3]) -> (i32, bool) {
-    let s = map.params.size;
-    let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
-    if !inside {
-        return (if map.params.outside_blocks != 0 { 0 } else { 1 }, false);
-    }
-    let c = c.map(|x| x as u32);
-    let i = if map.params.blocks != 0 {
-        let (bx, by) = ((s[0] + 7) >> 3, (s[1] + 7) >> 3);
-        let entry = map.clearance[(((c[2] >> 3) * by + (c[1] >> 3)) * bx + (c[0] >> 3)) as usize];
-        if entry & UNIFORM_CLEARANCE != 0 {
-            let clear = (entry & 0xff) as i32;
-            return (clear, clear > 0);
+/// Twin of `cell_room`, as a traversal reads it: the clearance of a cell and whether the cell lies
+/// in a block of the blocked field without a blocking cell (which a ray may cross whole), keeping
+/// where the block last read lies in the field (a ray visits several cells of a block in a row).
+struct FieldReader<'a> {
+    words: &'a [u32],
+    size: [u32; 3],
+    blocks: bool,
+    /// The clearance outside the map.
+    outside: i32,
+    /// Blocks along x and y.
+    grid: [u32; 2],
+    /// The block last read (`i32::MIN`: none yet), and its word of the table.
+    block: [i32; 3],
+    entry: u32,
+}
+
+impl<'a> FieldReader<'a> {
+    #[inline(always)]
+    fn new(map: &'a PackedMap) -> FieldReader<'a> {
+        let s = map.params.size;
+        FieldReader {
+            words: &map.clearance,
+            size: s,
+            blocks: map.params.blocks != 0,
+            outside: if map.params.outside_blocks != 0 { 0 } else { 1 },
+            grid: [(s[0] + 7) >> 3, (s[1] + 7) >> 3],
+            block: [i32::MIN; 3],
+            entry: 0,
         }
-        let table = (bx * by * ((s[2] + 7) >> 3)) as usize;
-        let local = (((c[2] & 7) << 6) | ((c[1] & 7) << 3) | (c[0] & 7)) as usize;
-        (table + entry as usize * 128) * 4 + local
-    } else {
-        ((c[2] * s[1] + c[1]) * s[0] + c[0]) as usize
-    };
-    (((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
+    }
+
+    #[inline(always)]
+    fn room(&mut self, c: [i32; 3]) -> (i32, bool) {
+        let s = self.size;
+        let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
+        if !inside {
+            return (self.outside, false);
+        }
+        let u = c.map(|x| x as u32);
+        let i = if self.blocks {
+            let block = c.map(|x| x >> 3);
+            if block != self.block {
+                let [bx, by] = self.grid;
+                self.block = block;
+                self.entry = self.words[(((u[2] >> 3) * by + (u[1] >> 3)) * bx + (u[0] >> 3)) as usize];
+            }
+            let entry = self.entry;
+            if entry & UNIFORM_CLEARANCE != 0 {
+                let clear = (entry & 0xff) as i32;
+                return (clear, clear > 0);
+            }
+            let table = (self.grid[0] * self.grid[1] * ((s[2] + 7) >> 3)) as usize;
+            let local = (((u[2] & 7) << 6) | ((u[1] & 7) << 3) | (u[0] & 7)) as usize;
+            (table + entry as usize * 128) * 4 + local
+        } else {
+            ((u[2] * s[1] + u[1]) * s[0] + u[0]) as usize
+        };
+        (((self.words[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
+    }
 }
 
 /// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
@@ -99,10 +134,11 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
     // none (a block without blocking cells lies inside the map).
     let mut crossed = [-1i32; 3];
+    let mut field = FieldReader::new(map);
     loop {
         // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
         // travel on, which lands within D - 1 of this cell whatever the rounding.
-        let (clear, free_block) = cell_room(map, cell);
+        let (clear, free_block) = field.room(cell);
         let block = cell.map(|x| x >> 3);
         if clear < 4 && free_block && block != crossed {
             // A block without a blocking cell: land half a cell of travel before the ray leaves
@@ -144,20 +180,20 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
         if (0..axes).all(|a| cell[a] == end[a]) {
             return false;
         }
-        // The axis crossed first (ties: x, then y, then z, as the reference).
-        let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
-            0
-        } else if t_max[1] <= t_max[2] {
-            1
-        } else {
-            2
-        };
-        t_cell = t_max[a];
+        // The axis crossed first (ties: x, then y, then z, as the reference), chosen without a
+        // branch and the state updated without indexing by it (which keeps it in registers).
+        let x_first = t_max[0] <= t_max[1] && t_max[0] <= t_max[2];
+        let y_first = !x_first && t_max[1] <= t_max[2];
+        let first = [x_first, y_first, !x_first && !y_first];
+        t_cell = t_max[0].min(t_max[1]).min(t_max[2]);
         if t_cell >= 1.0 {
             return false;
         }
-        cell[a] += step[a];
-        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+        for a in 0..axes {
+            cell[a] += step[a] * first[a] as i32;
+            let next = next_crossing(cell[a], step[a], p[a], inv[a]);
+            t_max[a] = if first[a] { next } else { t_max[a] };
+        }
     }
 }
 
