@@ -82,6 +82,21 @@ fn cell_room(c: vec3<i32>) -> vec2<i32> {
     return vec2<i32>(i32((map_word(i >> 2u) >> (8u * (i & 3u))) & 0xffu), 0);
 }
 
+// Whether block b (block coordinates) lies in the blocked field and holds no blocking cell.
+fn free_block(b: vec3<i32>) -> bool {
+    let nb = (map_params.size + vec3<u32>(7u)) >> vec3<u32>(3u);
+    if (any(b < vec3<i32>(0)) || any(b >= vec3<i32>(nb))) {
+        return false;
+    }
+    let u = vec3<u32>(b);
+    let entry = map_word((u.z * nb.y + u.y) * nb.x + u.x);
+    return (entry & 0x80000000u) != 0u && (entry & 0xffu) != 0u;
+}
+
+// A block without a blocking cell whose clearance is below this is crossed with the run of such
+// blocks the ray enters after it (a larger clearance jumps farther than a block).
+const CROSS_BELOW: i32 = 10;
+
 // The ray parameter at which the boundary after `cell` along one axis is crossed.
 fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
     return select(NO_CROSSING, (f32(cell + select(0, 1, step > 0)) - p) * inv, step != 0);
@@ -166,35 +181,48 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
     // none (a block without blocking cells lies inside the map).
     var crossed = vec3<i32>(-1);
+    // The ray parameter of the last landing: a landing that rounds back into a block of the run
+    // before it (whose crossing would land there again) steps on from there.
+    var t_landed = -1.0;
     loop {
         // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
         // travel on, which lands within D - 1 of this cell whatever the rounding.
         let room = cell_room(cell);
         let clear = room.x;
         let block = cell >> vec3<u32>(3u);
-        if (clear < 4 && room.y != 0 && any(block != crossed)) {
-            // A block without a blocking cell: land half a cell of travel before the ray leaves
-            // it (in its last cell, unless the ray barely enters it or, far from the origin, f32
+        if (clear < CROSS_BELOW && room.y != 0 && any(block != crossed)) {
+            // A run of blocks without a blocking cell (this one and those the ray enters next
+            // while they have none): land half a cell of travel before the ray leaves the last
+            // (in its last cell, unless the ray barely enters it or, far from the origin, f32
             // rounds a near-parallel ray's landing across the exit face: MAPS.md), and look at
             // that cell as any other.
-            let face = (block + select(vec3<i32>(0), vec3<i32>(1), step > vec3<i32>(0))) << vec3<u32>(3u);
-            let t_face = (vec3<f32>(face) - p) * inv;
+            var run = block;
             var t_exit = NO_CROSSING;
-            if (step.x != 0) {
-                t_exit = min(t_exit, t_face.x);
-            }
-            if (step.y != 0) {
-                t_exit = min(t_exit, t_face.y);
-            }
-            if (step.z != 0) {
-                t_exit = min(t_exit, t_face.z);
-            }
-            if (t_exit >= 1.0) {
-                return false;
+            loop {
+                let face = (run + select(vec3<i32>(0), vec3<i32>(1), step > vec3<i32>(0))) << vec3<u32>(3u);
+                let t_face = select(vec3<f32>(NO_CROSSING), (vec3<f32>(face) - p) * inv, step != vec3<i32>(0));
+                t_exit = min(t_face.x, min(t_face.y, t_face.z));
+                if (t_exit >= 1.0) {
+                    return false;
+                }
+                // The block entered next (ties: x, then y, then z, as for cells).
+                var next = run;
+                if (t_face.x <= t_face.y && t_face.x <= t_face.z) {
+                    next.x = next.x + step.x;
+                } else if (t_face.y <= t_face.z) {
+                    next.y = next.y + step.y;
+                } else {
+                    next.z = next.z + step.z;
+                }
+                if (!free_block(next)) {
+                    break;
+                }
+                run = next;
             }
             let t_land = t_exit - 0.5 / d_max;
-            if (t_land > t_cell) {
-                crossed = block;
+            if (t_land > t_cell && t_land > t_landed) {
+                crossed = run;
+                t_landed = t_land;
                 t_cell = t_land;
                 let landed = ray_cell_at(p, d, step, inv, t_land);
                 cell = landed.cell;

@@ -75,6 +75,18 @@ impl<'a> FieldReader<'a> {
         };
         (((self.words[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
     }
+
+    /// Twin of `free_block`: whether block `b` (block coordinates) lies in the blocked field and
+    /// holds no blocking cell.
+    #[inline(always)]
+    fn free_block(&self, b: [i32; 3]) -> bool {
+        let grid = [self.grid[0], self.grid[1], (self.size[2] + 7) >> 3];
+        if !(0..3).all(|a| b[a] >= 0 && (b[a] as u32) < grid[a]) {
+            return false;
+        }
+        let entry = self.words[((b[2] as u32 * grid[1] + b[1] as u32) * grid[0] + b[0] as u32) as usize];
+        entry & UNIFORM_CLEARANCE != 0 && entry & 0xff != 0
+    }
 }
 
 /// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
@@ -84,6 +96,10 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
 }
 
 const BIG: f32 = 3.0e38;
+
+/// A block without a blocking cell whose clearance is below this is crossed with the run of such
+/// blocks the ray enters after it (a larger clearance jumps farther than a block).
+const CROSS_BELOW: i32 = 10;
 
 /// Twin of `ray_cell_at`: puts the traversal at the ray parameter `t`, `cell` the cell of
 /// `p + t·d` and `t_max` the ray parameters at which the ray leaves it along each axis.
@@ -134,30 +150,48 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
     // none (a block without blocking cells lies inside the map).
     let mut crossed = [-1i32; 3];
+    // The ray parameter of the last landing: a landing that rounds back into a block of the run
+    // before it (whose crossing would land there again) steps on from there.
+    let mut t_landed = -1.0f32;
     let mut field = FieldReader::new(map);
     loop {
         // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
         // travel on, which lands within D - 1 of this cell whatever the rounding.
         let (clear, free_block) = field.room(cell);
         let block = cell.map(|x| x >> 3);
-        if clear < 4 && free_block && block != crossed {
-            // A block without a blocking cell: land half a cell of travel before the ray leaves
-            // it (in its last cell, unless the ray barely enters it or, far from the origin, f32
+        if clear < CROSS_BELOW && free_block && block != crossed {
+            // A run of blocks without a blocking cell (this one and those the ray enters next
+            // while they have none): land half a cell of travel before the ray leaves the last
+            // (in its last cell, unless the ray barely enters it or, far from the origin, f32
             // rounds a near-parallel ray's landing across the exit face: MAPS.md), and look at
             // that cell as any other.
-            let mut t_exit = BIG;
-            for a in 0..axes {
-                if step[a] != 0 {
-                    let face = (block[a] + (step[a] > 0) as i32) << 3;
-                    t_exit = t_exit.min((face as f32 - p[a]) * inv[a]);
+            let mut run = block;
+            let t_exit = loop {
+                let mut t_face = [BIG; 3];
+                for a in 0..axes {
+                    if step[a] != 0 {
+                        let face = (run[a] + (step[a] > 0) as i32) << 3;
+                        t_face[a] = (face as f32 - p[a]) * inv[a];
+                    }
                 }
-            }
-            if t_exit >= 1.0 {
-                return false;
-            }
+                let t_exit = t_face[0].min(t_face[1]).min(t_face[2]);
+                if t_exit >= 1.0 {
+                    return false;
+                }
+                // The block entered next (ties: x, then y, then z, as for cells).
+                let x_first = t_face[0] <= t_face[1] && t_face[0] <= t_face[2];
+                let y_first = !x_first && t_face[1] <= t_face[2];
+                let first = [x_first, y_first, !x_first && !y_first];
+                let next = std::array::from_fn(|a| run[a] + step[a] * first[a] as i32);
+                if !field.free_block(next) {
+                    break t_exit;
+                }
+                run = next;
+            };
             let t_land = t_exit - 0.5 / d_max;
-            if t_land > t_cell {
-                crossed = block;
+            if t_land > t_cell && t_land > t_landed {
+                crossed = run;
+                t_landed = t_land;
                 t_cell = t_land;
                 ray_cell_at(axes, &p, &d, &step, &inv, t_land, &mut cell, &mut t_max);
                 continue;
