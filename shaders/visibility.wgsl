@@ -97,6 +97,12 @@ fn free_block(b: vec3<i32>) -> bool {
 // blocks the ray enters after it (a larger clearance jumps farther than a block).
 const CROSS_BELOW: i32 = 10;
 
+// The smallest clearance a ray jumps from (a jump from 2 would be under a cell of travel).
+const JUMP_FROM: i32 = 3;
+
+// Cells of f32 rounding kept between a clearance jump's landing and the room the field proves.
+const JUMP_MARGIN: f32 = 0.05;
+
 // The ray parameter at which the boundary after `cell` along one axis is crossed.
 fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
     return select(NO_CROSSING, (f32(cell + select(0, 1, step > 0)) - p) * inv, step != 0);
@@ -185,8 +191,9 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     // before it (whose crossing would land there again) steps on from there.
     var t_landed = -1.0;
     loop {
-        // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
-        // travel on, which lands within D - 1 of this cell whatever the rounding.
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
+        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
+        // which lands within D - 1 of this cell.
         let room = cell_room(cell);
         let clear = room.x;
         let block = cell >> vec3<u32>(3u);
@@ -230,8 +237,8 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
                 continue;
             }
         }
-        if (clear >= 4) {
-            let t_jump = t_cell + f32(clear - 2) / d_max;
+        if (clear >= JUMP_FROM) {
+            let t_jump = t_cell + (f32(clear) - 1.0 - JUMP_MARGIN) / d_max;
             if (t_jump >= 1.0) {
                 return false;
             }

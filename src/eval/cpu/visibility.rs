@@ -101,6 +101,12 @@ const BIG: f32 = 3.0e38;
 /// blocks the ray enters after it (a larger clearance jumps farther than a block).
 const CROSS_BELOW: i32 = 10;
 
+/// The smallest clearance a ray jumps from (a jump from 2 would be under a cell of travel).
+const JUMP_FROM: i32 = 3;
+
+/// Cells of `f32` rounding kept between a clearance jump's landing and the room the field proves.
+const JUMP_MARGIN: f32 = 0.05;
+
 /// Twin of `ray_cell_at`: puts the traversal at the ray parameter `t`, `cell` the cell of
 /// `p + t·d` and `t_max` the ray parameters at which the ray leaves it along each axis.
 #[inline(always)]
@@ -155,8 +161,9 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     let mut t_landed = -1.0f32;
     let mut field = FieldReader::new(map);
     loop {
-        // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
-        // travel on, which lands within D - 1 of this cell whatever the rounding.
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
+        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
+        // which lands within D - 1 of this cell.
         let (clear, free_block) = field.room(cell);
         let block = cell.map(|x| x >> 3);
         if clear < CROSS_BELOW && free_block && block != crossed {
@@ -197,8 +204,8 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
                 continue;
             }
         }
-        if clear >= 4 {
-            let t_jump = t_cell + (clear - 2) as f32 / d_max;
+        if clear >= JUMP_FROM {
+            let t_jump = t_cell + (clear as f32 - 1.0 - JUMP_MARGIN) / d_max;
             if t_jump >= 1.0 {
                 return false;
             }
