@@ -13,33 +13,80 @@ use crate::eval::packing::PackedMap;
 /// the outside blocks, else 1: no jumps there), from the dense field or the blocked one.
 #[inline(always)]
 fn cell_clearance(map: &PackedMap, c: [i32; 3]) -> i32 {
-    cell_room(map, c).0
+    FieldReader::new(map).room(c).0
 }
 
-/// Twin of `cell_room`: [`cell_clearance`], and whether the cell lies in a block of the blocked
-/// field without a blocking cell (which a ray may cross whole).
-#[inline(always)]
-fn cell_room(map: &PackedMap, c: [i32; 3]) -> (i32, bool) {
-    let s = map.params.size;
-    let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
-    if !inside {
-        return (if map.params.outside_blocks != 0 { 0 } else { 1 }, false);
-    }
-    let c = c.map(|x| x as u32);
-    let i = if map.params.blocks != 0 {
-        let (bx, by) = ((s[0] + 7) >> 3, (s[1] + 7) >> 3);
-        let entry = map.clearance[(((c[2] >> 3) * by + (c[1] >> 3)) * bx + (c[0] >> 3)) as usize];
-        if entry & UNIFORM_CLEARANCE != 0 {
-            let clear = (entry & 0xff) as i32;
-            return (clear, clear > 0);
+/// Twin of `cell_room`, as a traversal reads it: the clearance of a cell and whether the cell lies
+/// in a block of the blocked field without a blocking cell (which a ray may cross whole), keeping
+/// where the block last read lies in the field (a ray visits several cells of a block in a row).
+struct FieldReader<'a> {
+    words: &'a [u32],
+    size: [u32; 3],
+    blocks: bool,
+    /// The clearance outside the map.
+    outside: i32,
+    /// Blocks along x and y.
+    grid: [u32; 2],
+    /// The block last read (`i32::MIN`: none yet), and its word of the table.
+    block: [i32; 3],
+    entry: u32,
+}
+
+impl<'a> FieldReader<'a> {
+    #[inline(always)]
+    fn new(map: &'a PackedMap) -> FieldReader<'a> {
+        let s = map.params.size;
+        FieldReader {
+            words: &map.clearance,
+            size: s,
+            blocks: map.params.blocks != 0,
+            outside: if map.params.outside_blocks != 0 { 0 } else { 1 },
+            grid: [(s[0] + 7) >> 3, (s[1] + 7) >> 3],
+            block: [i32::MIN; 3],
+            entry: 0,
         }
-        let table = (bx * by * ((s[2] + 7) >> 3)) as usize;
-        let local = (((c[2] & 7) << 6) | ((c[1] & 7) << 3) | (c[0] & 7)) as usize;
-        (table + entry as usize * 128) * 4 + local
-    } else {
-        ((c[2] * s[1] + c[1]) * s[0] + c[0]) as usize
-    };
-    (((map.clearance[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
+    }
+
+    #[inline(always)]
+    fn room(&mut self, c: [i32; 3]) -> (i32, bool) {
+        let s = self.size;
+        let inside = (0..3).all(|a| c[a] >= 0 && (c[a] as u32) < s[a]);
+        if !inside {
+            return (self.outside, false);
+        }
+        let u = c.map(|x| x as u32);
+        let i = if self.blocks {
+            let block = c.map(|x| x >> 3);
+            if block != self.block {
+                let [bx, by] = self.grid;
+                self.block = block;
+                self.entry = self.words[(((u[2] >> 3) * by + (u[1] >> 3)) * bx + (u[0] >> 3)) as usize];
+            }
+            let entry = self.entry;
+            if entry & UNIFORM_CLEARANCE != 0 {
+                let clear = (entry & 0xff) as i32;
+                return (clear, clear > 0);
+            }
+            let table = (self.grid[0] * self.grid[1] * ((s[2] + 7) >> 3)) as usize;
+            let local = (((u[2] & 7) << 6) | ((u[1] & 7) << 3) | (u[0] & 7)) as usize;
+            (table + entry as usize * 128) * 4 + local
+        } else {
+            ((u[2] * s[1] + u[1]) * s[0] + u[0]) as usize
+        };
+        (((self.words[i >> 2] >> (8 * (i & 3))) & 0xff) as i32, false)
+    }
+
+    /// Twin of `free_block`: whether block `b` (block coordinates) lies in the blocked field and
+    /// holds no blocking cell.
+    #[inline(always)]
+    fn free_block(&self, b: [i32; 3]) -> bool {
+        let grid = [self.grid[0], self.grid[1], (self.size[2] + 7) >> 3];
+        if !(0..3).all(|a| b[a] >= 0 && (b[a] as u32) < grid[a]) {
+            return false;
+        }
+        let entry = self.words[((b[2] as u32 * grid[1] + b[1] as u32) * grid[0] + b[0] as u32) as usize];
+        entry & UNIFORM_CLEARANCE != 0 && entry & 0xff != 0
+    }
 }
 
 /// The next boundary crossed along one axis, as a ray parameter (`BIG` for an axis it never crosses).
@@ -49,6 +96,16 @@ fn next_crossing(cell: i32, step: i32, p: f32, inv: f32) -> f32 {
 }
 
 const BIG: f32 = 3.0e38;
+
+/// A block without a blocking cell whose clearance is below this is crossed with the run of such
+/// blocks the ray enters after it (a larger clearance jumps farther than a block).
+const CROSS_BELOW: i32 = 10;
+
+/// The smallest clearance a ray jumps from (a jump from 2 would be under a cell of travel).
+const JUMP_FROM: i32 = 3;
+
+/// Cells of `f32` rounding kept between a clearance jump's landing and the room the field proves.
+const JUMP_MARGIN: f32 = 0.05;
 
 /// Twin of `ray_cell_at`: puts the traversal at the ray parameter `t`, `cell` the cell of
 /// `p + t·d` and `t_max` the ray parameters at which the ray leaves it along each axis.
@@ -99,36 +156,56 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     // The block last crossed whole (a landing that rounds back into it steps on from there); -1:
     // none (a block without blocking cells lies inside the map).
     let mut crossed = [-1i32; 3];
+    // The ray parameter of the last landing: a landing that rounds back into a block of the run
+    // before it (whose crossing would land there again) steps on from there.
+    let mut t_landed = -1.0f32;
+    let mut field = FieldReader::new(map);
     loop {
-        // In a cell of clearance D every cell within D - 1 (max-norm) is free: jump D - 2 cells of
-        // travel on, which lands within D - 1 of this cell whatever the rounding.
-        let (clear, free_block) = cell_room(map, cell);
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
+        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
+        // which lands within D - 1 of this cell.
+        let (clear, free_block) = field.room(cell);
         let block = cell.map(|x| x >> 3);
-        if clear < 4 && free_block && block != crossed {
-            // A block without a blocking cell: land half a cell of travel before the ray leaves
-            // it (in its last cell, unless the ray barely enters it or, far from the origin, f32
+        if clear < CROSS_BELOW && free_block && block != crossed {
+            // A run of blocks without a blocking cell (this one and those the ray enters next
+            // while they have none): land half a cell of travel before the ray leaves the last
+            // (in its last cell, unless the ray barely enters it or, far from the origin, f32
             // rounds a near-parallel ray's landing across the exit face: MAPS.md), and look at
             // that cell as any other.
-            let mut t_exit = BIG;
-            for a in 0..axes {
-                if step[a] != 0 {
-                    let face = (block[a] + (step[a] > 0) as i32) << 3;
-                    t_exit = t_exit.min((face as f32 - p[a]) * inv[a]);
+            let mut run = block;
+            let t_exit = loop {
+                let mut t_face = [BIG; 3];
+                for a in 0..axes {
+                    if step[a] != 0 {
+                        let face = (run[a] + (step[a] > 0) as i32) << 3;
+                        t_face[a] = (face as f32 - p[a]) * inv[a];
+                    }
                 }
-            }
-            if t_exit >= 1.0 {
-                return false;
-            }
+                let t_exit = t_face[0].min(t_face[1]).min(t_face[2]);
+                if t_exit >= 1.0 {
+                    return false;
+                }
+                // The block entered next (ties: x, then y, then z, as for cells).
+                let x_first = t_face[0] <= t_face[1] && t_face[0] <= t_face[2];
+                let y_first = !x_first && t_face[1] <= t_face[2];
+                let first = [x_first, y_first, !x_first && !y_first];
+                let next = std::array::from_fn(|a| run[a] + step[a] * first[a] as i32);
+                if !field.free_block(next) {
+                    break t_exit;
+                }
+                run = next;
+            };
             let t_land = t_exit - 0.5 / d_max;
-            if t_land > t_cell {
-                crossed = block;
+            if t_land > t_cell && t_land > t_landed {
+                crossed = run;
+                t_landed = t_land;
                 t_cell = t_land;
                 ray_cell_at(axes, &p, &d, &step, &inv, t_land, &mut cell, &mut t_max);
                 continue;
             }
         }
-        if clear >= 4 {
-            let t_jump = t_cell + (clear - 2) as f32 / d_max;
+        if clear >= JUMP_FROM {
+            let t_jump = t_cell + (clear as f32 - 1.0 - JUMP_MARGIN) / d_max;
             if t_jump >= 1.0 {
                 return false;
             }
@@ -144,20 +221,20 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
         if (0..axes).all(|a| cell[a] == end[a]) {
             return false;
         }
-        // The axis crossed first (ties: x, then y, then z, as the reference).
-        let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
-            0
-        } else if t_max[1] <= t_max[2] {
-            1
-        } else {
-            2
-        };
-        t_cell = t_max[a];
+        // The axis crossed first (ties: x, then y, then z, as the reference), chosen without a
+        // branch and the state updated without indexing by it (which keeps it in registers).
+        let x_first = t_max[0] <= t_max[1] && t_max[0] <= t_max[2];
+        let y_first = !x_first && t_max[1] <= t_max[2];
+        let first = [x_first, y_first, !x_first && !y_first];
+        t_cell = t_max[0].min(t_max[1]).min(t_max[2]);
         if t_cell >= 1.0 {
             return false;
         }
-        cell[a] += step[a];
-        t_max[a] = next_crossing(cell[a], step[a], p[a], inv[a]);
+        for a in 0..axes {
+            cell[a] += step[a] * first[a] as i32;
+            let next = next_crossing(cell[a], step[a], p[a], inv[a]);
+            t_max[a] = if first[a] { next } else { t_max[a] };
+        }
     }
 }
 
