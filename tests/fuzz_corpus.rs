@@ -3,20 +3,11 @@
 //! error, never a panic, and an accepted scene round-trips through its JSON; the map readers'
 //! inputs are checked as their fuzz targets check them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-fn inputs(target: &str) -> Vec<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
-    let mut files: Vec<PathBuf> = ["corpus", "regressions"]
-        .iter()
-        .filter_map(|kind| std::fs::read_dir(root.join(kind).join(target)).ok())
-        .flatten()
-        .map(|e| e.expect("a readable entry").path())
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
-    files
-}
+mod common;
+
+use common::fuzz_inputs as inputs;
 
 /// Runs `check` on the bytes of every input of `target`, naming the inputs that panicked.
 fn run_all_bytes(target: &str, check: impl Fn(&[u8]) + std::panic::RefUnwindSafe) {

@@ -4,8 +4,10 @@
 //! on every kept fuzz input and on random streams. The reader's blocks are the same
 //! whatever the thread count.
 
+mod common;
+
 use std::hash::{Hash, Hasher};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use permap::scene::map_files::octomap::{Format, octomap_from_bytes};
 use permap::scene::{Cell, OccupancyMap};
@@ -135,19 +137,6 @@ fn the_benchmark_world_reads_as_the_reference_decodes_it() {
     check_agrees(&bytes, "the benchmark world");
 }
 
-fn corpus(target: &str) -> Vec<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
-    let mut files: Vec<PathBuf> = ["corpus", "regressions"]
-        .iter()
-        .filter_map(|kind| std::fs::read_dir(root.join(kind).join(target)).ok())
-        .flatten()
-        .map(|e| e.expect("a readable entry").path())
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
-    files
-}
-
 /// A `.bt` file as the `octomap_bt` fuzz target makes it from its input.
 fn fuzz_bt(data: &[u8]) -> Option<Vec<u8>> {
     let (size, stream) = data.split_first_chunk::<2>()?;
@@ -159,7 +148,7 @@ fn fuzz_bt(data: &[u8]) -> Option<Vec<u8>> {
 
 #[test]
 fn every_kept_fuzz_input_reads_as_the_reference_decodes_it() {
-    let files = corpus("octomap_bt");
+    let files = common::fuzz_inputs("octomap_bt");
     assert!(!files.is_empty(), "fuzz/corpus/octomap_bt holds the fuzzer's corpus");
     let mut maps = 0;
     for f in &files {

@@ -5,7 +5,7 @@ pub mod cli;
 pub mod gpu;
 pub mod measurements;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs the built `permap` binary with `args` and extra environment variables.
@@ -43,4 +43,18 @@ pub fn random_scene_json(dims: usize, seed: u64) -> serde_json::Value {
         (0..rng.random_range(0..4)).map(|_| serde_json::json!({"position": point(&mut rng)})).collect();
     serde_json::json!({"dims": dims, "bounds": {"min": vec![-6.0; dims], "max": vec![6.0; dims]}, "targets": targets,
            "occluders": occluders, "lights": lights, "previous_poses": poses})
+}
+
+/// The kept fuzz inputs of `target` (`fuzz/corpus/` and `fuzz/regressions/`), sorted.
+pub fn fuzz_inputs(target: &str) -> Vec<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
+    let mut files: Vec<PathBuf> = ["corpus", "regressions"]
+        .iter()
+        .filter_map(|kind| std::fs::read_dir(root.join(kind).join(target)).ok())
+        .flatten()
+        .map(|e| e.expect("a readable entry").path())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    files
 }
