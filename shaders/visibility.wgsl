@@ -191,9 +191,6 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
     // before it (whose crossing would land there again) steps on from there.
     var t_landed = -1.0;
     loop {
-        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
-        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
-        // which lands within D - 1 of this cell.
         let room = cell_room(cell);
         let clear = room.x;
         let block = cell >> vec3<u32>(3u);
@@ -237,6 +234,9 @@ fn ray_blocked(p: vec3<f32>, s: vec3<f32>, t: MapTarget, t_start: f32) -> bool {
                 continue;
             }
         }
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
+        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
+        // which lands within D - 1 of this cell.
         if (clear >= JUMP_FROM) {
             let t_jump = t_cell + (f32(clear) - 1.0 - JUMP_MARGIN) / d_max;
             if (t_jump >= 1.0) {

@@ -73,13 +73,6 @@ impl DeeperViews {
     }
 }
 
-impl FromStr for DeeperViews {
-    type Err = PermapError;
-    fn from_str(s: &str) -> Result<DeeperViews> {
-        crate::vocab::parse_named(&DeeperViews::ALL, DeeperViews::name, s, "deeper_views")
-    }
-}
-
 impl Search {
     pub const ALL: [Search; 2] = [Search::Greedy, Search::Mcts];
     /// The name the command line, the JSON outputs and [`FromStr`] use: `greedy` or `mcts`.

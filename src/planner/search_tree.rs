@@ -52,6 +52,11 @@ pub trait ViewSource {
     }
     /// The most views one call returns (for the search's memory estimate).
     fn most_views(&self) -> usize;
+    /// The bytes the source keeps for the whole search in `scene`, beyond its views (for the
+    /// memory estimate; none by default).
+    fn shared_bytes(&self, _scene: &Scene) -> u128 {
+        0
+    }
 }
 
 /// One child of a node: a reachable view, its utility in the node's scene (from the evaluator),

@@ -86,6 +86,14 @@ impl ViewSource for DiscViews {
     fn most_views(&self) -> usize {
         self.options.samples
     }
+
+    /// With straight moves below the root, their table of the map's cells (kept for the next plan).
+    fn shared_bytes(&self, scene: &Scene) -> u128 {
+        match (&scene.map, self.deeper) {
+            (Some(map), DeeperViews::Straight) => crate::scene::geodesic::StraightMoves::most_bytes(map),
+            _ => 0,
+        }
+    }
 }
 
 /// A seed of its own for `node` (splitmix64 of the seed and the number).
@@ -226,9 +234,7 @@ fn check_memory(scene: &Scene, source: &dyn ViewSource, options: &HorizonOptions
         + 40 * (scene.previous_poses.len() + options.horizon) as u128
         + 40 * (scene.occluders.len() + scene.lights.len()) as u128;
     let nodes = most_nodes(options);
-    // The deeper nodes' straight moves: one table of the map's cells (kept for the next plan).
-    let straight = scene.map.as_deref().map_or(0, crate::scene::geodesic::StraightMoves::most_bytes);
-    let bytes = nodes * (NODE_BYTES + scene_bytes + CHILD_BYTES * source.most_views() as u128) + straight;
+    let bytes = nodes * (NODE_BYTES + scene_bytes + CHILD_BYTES * source.most_views() as u128) + source.shared_bytes(scene);
     let what = match options.search {
         Search::Greedy => format!("a greedy search of horizon {}", options.horizon),
         Search::Mcts => format!(

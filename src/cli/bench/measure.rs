@@ -41,8 +41,10 @@ pub enum Workload {
     /// with `tree`).
     TreeFlat,
     /// The same plan with the views below the root drawn by straight moves (`permap plan
-    /// --deeper-views straight`; runs with `tree`).
+    /// --deeper-views straight`); not in the default set.
     TreeStraight,
+    /// The flat utility and argmax of as many views as `tree-straight` evaluated (runs with it).
+    TreeStraightFlat,
 }
 
 impl Workload {

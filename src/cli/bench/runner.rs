@@ -150,17 +150,22 @@ pub fn run(config: &BenchConfig, mut log: impl FnMut(&str)) -> Result<Report> {
     if [Workload::Maps3dRead, Workload::Maps3dPsi, Workload::Maps3dUtility].iter().any(|w| config.workloads.contains(w)) {
         super::maps3d::maps3d_rows(config, &mut evaluators, &mut rows, &mut log, &push)?;
     }
-    if [Workload::Tree, Workload::TreeFlat, Workload::TreeStraight].iter().any(|w| config.workloads.contains(w)) {
-        use permap::planner::tree::DeeperViews;
+    // Each tree with the flat request of as many views beside it (its own row for each).
+    let trees = [
+        (Workload::Tree, Workload::TreeFlat, permap::planner::tree::DeeperViews::Geodesic),
+        (Workload::TreeStraight, Workload::TreeStraightFlat, permap::planner::tree::DeeperViews::Straight),
+    ];
+    for (tree, flat, deeper) in trees {
+        if !config.workloads.contains(&tree) && !config.workloads.contains(&flat) {
+            continue;
+        }
         let scene = std::path::Path::new(super::tree::TREE_SCENE);
         for (path, ev) in evaluators.iter_mut() {
-            for (workload, deeper) in [(Workload::Tree, DeeperViews::Geodesic), (Workload::TreeStraight, DeeperViews::Straight)] {
-                let t = super::tree::time_tree(scene, config.repeats, ev, deeper)?;
-                push(&mut rows, &mut log, *path, workload, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
-                let flat_evals = t.flat_views as f64 * t.targets as f64;
-                push(&mut rows, &mut log, *path, Workload::TreeFlat, t.flat_views, t.flat_seconds, flat_evals, None);
-                log(&t.describe(path.name()));
-            }
+            let t = super::tree::time_tree(scene, config.repeats, ev, deeper)?;
+            push(&mut rows, &mut log, *path, tree, t.views, t.tree_seconds, t.views as f64 * t.targets as f64, None);
+            let flat_evals = t.flat_views as f64 * t.targets as f64;
+            push(&mut rows, &mut log, *path, flat, t.flat_views, t.flat_seconds, flat_evals, None);
+            log(&t.describe(path.name()));
         }
     }
 

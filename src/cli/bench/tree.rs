@@ -122,4 +122,8 @@ impl ViewSource for Recording<'_> {
     fn most_views(&self) -> usize {
         self.inner.most_views()
     }
+
+    fn shared_bytes(&self, scene: &Scene) -> u128 {
+        self.inner.shared_bytes(scene)
+    }
 }

@@ -161,9 +161,6 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
     let mut t_landed = -1.0f32;
     let mut field = FieldReader::new(map);
     loop {
-        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
-        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
-        // which lands within D - 1 of this cell.
         let (clear, free_block) = field.room(cell);
         let block = cell.map(|x| x >> 3);
         if clear < CROSS_BELOW && free_block && block != crossed {
@@ -204,6 +201,9 @@ fn ray_blocked<const D3: bool>(map: &PackedMap, p: [f32; 3], s: [f32; 3], t: &Ma
                 continue;
             }
         }
+        // In a cell of clearance D every cell within D - 1 (max-norm) is free, and the point at
+        // t_cell lies in this cell: jump D - 1 cells of travel on, less JUMP_MARGIN for rounding,
+        // which lands within D - 1 of this cell.
         if clear >= JUMP_FROM {
             let t_jump = t_cell + (clear as f32 - 1.0 - JUMP_MARGIN) / d_max;
             if t_jump >= 1.0 {

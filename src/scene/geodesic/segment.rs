@@ -135,7 +135,8 @@ pub(super) fn traversal_is_clear(
                 t_max[x] += t_delta[x];
             }
         }
-        return true;
+        // More steps than the segment has cells (not reached): not shown clear.
+        return false;
     }
 }
 

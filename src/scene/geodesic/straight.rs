@@ -56,12 +56,13 @@ impl StraightMoves {
         Ok(Arc::new(StraightMoves::of(map, clearance, Window::around(map, c, half))))
     }
 
-    /// The bytes the straight moves of `map` take, for a memory estimate: three a cell (free,
-    /// passable, room) of the whole map, counted up to [`WHOLE_MAP_CELLS`] cells (a larger map's
+    /// The bytes the straight moves of `map` take at their peak, for a memory estimate: eight a
+    /// cell (the three kept, free, passable and room, and while the table is built a copy of the
+    /// free cells and a four-byte prefix count) of the whole map, counted up to [`WHOLE_MAP_CELLS`] cells (a larger map's
     /// tables cover the budget's window around each pose instead: with a 2 m budget at 5 cm about
     /// 0.7 million cells in 3D, a few tables at a time within that count).
     pub fn most_bytes(map: &OccupancyMap) -> u128 {
-        3 * map.size.iter().product::<usize>().min(WHOLE_MAP_CELLS) as u128
+        8 * map.size.iter().product::<usize>().min(WHOLE_MAP_CELLS) as u128
     }
 
     fn of(map: &OccupancyMap, clearance: f64, window: Window) -> StraightMoves {
@@ -118,6 +119,10 @@ fn whole_map(map: &Arc<OccupancyMap>, clearance: f64) -> Arc<StraightMoves> {
     }
     let moves = Arc::new(StraightMoves::of(map, clearance, Window { lo: [0; 3], size: map.size }));
     let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+    // Nodes drawn side by side may have built the same table meanwhile: keep the first one.
+    if let Some(e) = recent.iter().find(|e| same(e)) {
+        return e.2.clone();
+    }
     recent.retain(|e| e.0.strong_count() > 0);
     if recent.len() >= KEEP {
         recent.remove(0);

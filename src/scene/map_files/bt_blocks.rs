@@ -288,6 +288,10 @@ impl DecodedBlocks {
             places[from] = hole;
         }
         pool.truncate(kept * BLOCK_CELLS);
+        // The pool was sized for every block node; the map keeps only what it holds.
+        if pool.capacity() > 2 * pool.len() {
+            pool.shrink_to_fit();
+        }
         let mut cells = BlockCells::with_pool(size, offset, pool);
         for leaf in &parts.leaves {
             let b_lo: [usize; 3] = std::array::from_fn(|a| leaf.block[a] as usize - base[a]);
