@@ -6,7 +6,7 @@
 
 use rand::Rng;
 
-use super::sampling::{SAMPLING_CHUNK, directed, draw, draw_chunks, is_feasible_with, sample_chunks};
+use super::sampling::{SAMPLING_CHUNK, directed, draw_chunks, is_feasible_with, sample_chunks, sample_chunks_where};
 use crate::scene::geodesic::{ReachError, ReachField, StraightMoves};
 use crate::scene::{Scene, Vec3, Viewpoint};
 
@@ -83,16 +83,13 @@ pub fn sample_straight_candidates(
     seed: u64,
     moves: Option<&StraightMoves>,
 ) -> Vec<Viewpoint> {
-    let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
     let mut start = pose.position;
     if scene.dims == 2 {
         start.z = 0.0;
     }
-    draw_chunks(n, seed, 0..n.div_ceil(SAMPLING_CHUNK), |rng| {
-        let v = draw(scene, pose, budget, rng);
-        // The segment first: it rejects the draws behind a wall in a few steps, where the
-        // feasibility test reads every occluder and the clearance's cells.
-        let ok = moves.is_none_or(|m| m.segment_is_clear(&start, &v.position)) && is_feasible_with(scene, &v.position, clearance);
-        ok.then_some(v)
+    // The segment first: it rejects the draws behind a wall in a few steps, where the
+    // feasibility test reads every occluder and the clearance's cells.
+    sample_chunks_where(scene, pose, budget, n, seed, 0..n.div_ceil(SAMPLING_CHUNK), |p| {
+        moves.is_none_or(|m| m.segment_is_clear(&start, p)) && is_feasible_with(scene, p, clearance)
     })
 }

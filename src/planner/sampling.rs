@@ -91,10 +91,24 @@ pub(super) fn sample_chunks(
     seed: u64,
     chunks: std::ops::Range<usize>,
 ) -> Vec<Viewpoint> {
+    sample_chunks_where(scene, pose, budget, n, seed, chunks, |p| is_feasible_with(scene, p, clearance))
+}
+
+/// The sampling chunks `chunks` of `n` views drawn around `pose` within `budget` as
+/// [`sample_candidates`] draws them, each kept where `keep` accepts its position.
+pub(super) fn sample_chunks_where(
+    scene: &Scene,
+    pose: &Viewpoint,
+    budget: f64,
+    n: usize,
+    seed: u64,
+    chunks: std::ops::Range<usize>,
+    keep: impl Fn(&Vec3) -> bool + Sync,
+) -> Vec<Viewpoint> {
     let budget = if budget.is_finite() { budget.max(0.0) } else { 0.0 };
     draw_chunks(n, seed, chunks, |rng| {
         let v = draw(scene, pose, budget, rng);
-        is_feasible_with(scene, &v.position, clearance).then_some(v)
+        keep(&v.position).then_some(v)
     })
 }
 

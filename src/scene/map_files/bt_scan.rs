@@ -9,13 +9,11 @@
 
 use std::path::Path;
 
-use super::check_memory;
+use super::{TREE_DEPTH, check_memory, stream_too_deep, stream_truncated};
 use crate::error::{PermapError, Result};
 use crate::scene::Cell;
 use crate::scene::cells::BLOCK;
 
-/// The depth of an OctoMap tree: its leaves at depth 16 are single keys.
-const TREE_DEPTH: u32 = 16;
 /// The depth of the nodes that span one block.
 const BLOCK_DEPTH: u32 = TREE_DEPTH - BLOCK.trailing_zeros();
 
@@ -116,11 +114,11 @@ struct Scanner<'a> {
 
 impl Scanner<'_> {
     fn truncated(&self) -> PermapError {
-        PermapError::map(self.file, "data", format!("node stream ends after {} of {} nodes", self.nodes, self.size))
+        stream_truncated(self.file, self.nodes, self.size)
     }
 
     fn too_deep(&self) -> PermapError {
-        PermapError::map(self.file, "data", format!("a node nests deeper than {TREE_DEPTH}, the depth of an OctoMap tree"))
+        stream_too_deep(self.file)
     }
 
     /// The codes of the inner node at `depth` whose two bytes come next; counts its children.

@@ -81,3 +81,16 @@ pub(crate) fn read_yaml_text(path: &Path) -> Result<String> {
     let bytes = read_bounded(path, "(file)", Some(MAX_YAML_BYTES))?;
     String::from_utf8(bytes).map_err(|e| PermapError::map(path, "(file)", format!("is not UTF-8 text: {e}")))
 }
+
+/// The depth of an OctoMap tree: a leaf at depth `d` spans `2^(16 − d)` keys along each axis.
+pub const TREE_DEPTH: u32 = 16;
+
+/// The error of an OctoMap node stream that ends after `nodes` of the `size` its header gives.
+fn stream_truncated(file: &Path, nodes: u64, size: u64) -> PermapError {
+    PermapError::map(file, "data", format!("node stream ends after {nodes} of {size} nodes"))
+}
+
+/// The error of an OctoMap node stream with a node below [`TREE_DEPTH`].
+fn stream_too_deep(file: &Path) -> PermapError {
+    PermapError::map(file, "data", format!("a node nests deeper than {TREE_DEPTH}, the depth of an OctoMap tree"))
+}

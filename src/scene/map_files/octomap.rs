@@ -15,8 +15,7 @@ use crate::error::{PermapError, Result};
 use crate::scene::cells::{BLOCK, BlockCells};
 use crate::scene::{Cell, MapSource, OccupancyMap, Vec3};
 
-/// The depth of an OctoMap tree: its leaves at depth 16 are single keys.
-pub const TREE_DEPTH: u32 = 16;
+pub use super::TREE_DEPTH;
 /// The key at the centre of the key space (key `k` starts at `(k − KEY_CENTRE)·res`).
 pub const KEY_CENTRE: i64 = 32768;
 
@@ -225,11 +224,11 @@ impl Stream<'_> {
     }
 
     fn truncated(&self, cur: &Cursor) -> PermapError {
-        PermapError::map(self.file, "data", format!("node stream ends after {} of {} nodes", cur.nodes, self.header.size))
+        super::stream_truncated(self.file, cur.nodes, self.header.size)
     }
 
     fn too_deep(&self) -> PermapError {
-        PermapError::map(self.file, "data", format!("a node nests deeper than {TREE_DEPTH}, the depth of an OctoMap tree"))
+        super::stream_too_deep(self.file)
     }
 
     /// The key of child `i` of the node at `key` whose children span `half` keys.
