@@ -251,16 +251,8 @@ impl BlockCells {
             let cells = &self.pool[e as usize * BLOCK_CELLS..][..BLOCK_CELLS];
             // The stored cells (`stored_cells`): the margin before the map included, up to its end.
             let n: [usize; 3] = std::array::from_fn(|a| (end[a] - bc[a] * BLOCK).min(BLOCK));
-            let first = cells[0];
-            // Row by row, 8 cells at once: the row's first `n[0]` bytes against `first`'s.
-            let bytes: &[u8] = cell_bytes(cells);
-            let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
-            let want = u64::from_le_bytes([first as u8; 8]) & mask;
-            let row =
-                |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
-            let uniform = (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want));
-            if uniform {
-                self.table[b] = UNIFORM | first as u32;
+            if let Some(state) = block_state(cells, n) {
+                self.table[b] = UNIFORM | state as u32;
                 freed.push(e as usize);
             }
         }
@@ -402,6 +394,17 @@ impl Hash for CellStore {
             CellStore::Blocks(b) => (b.size, b.offset, &b.table, cell_bytes(&b.pool)).hash(h),
         }
     }
+}
+
+/// The one state of the first `n` cells along each axis of a block's `cells`, if they hold one
+/// (row by row, 8 cells at once: a row's first `n[0]` bytes against the first cell's).
+pub(crate) fn block_state(cells: &[Cell], n: [usize; 3]) -> Option<Cell> {
+    let bytes = cell_bytes(cells);
+    let first = bytes[0];
+    let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
+    let want = u64::from_le_bytes([first; 8]) & mask;
+    let row = |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
+    (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want)).then(|| STATES[first as usize])
 }
 
 /// The cells as their bytes (`Cell` is one byte).

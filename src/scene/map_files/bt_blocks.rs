@@ -18,7 +18,7 @@ use super::bt_scan::{BlockNode, BtParts, children_coded};
 use super::check_memory;
 use crate::error::Result;
 use crate::scene::Cell;
-use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells};
+use crate::scene::cells::{BLOCK, BLOCK_CELLS, BlockCells, block_state};
 
 /// The cell a leaf's code stands for; an inner node's code (3) stands for unknown here, and the
 /// rows written for it are overwritten by its children's.
@@ -272,7 +272,7 @@ impl DecodedBlocks {
                 let key = node.block.map(|b| b as usize * BLOCK);
                 if *kind == KEPT && (0..3).any(|a| cut[a] && key[a] + BLOCK > hi[a] as usize) {
                     let n: [usize; 3] = std::array::from_fn(|a| (hi[a] as usize - key[a]).min(BLOCK));
-                    if let Some(state) = one_state(&pool[place * BLOCK_CELLS..][..BLOCK_CELLS], n) {
+                    if let Some(state) = block_state(&pool[place * BLOCK_CELLS..][..BLOCK_CELLS], n) {
                         *kind = state as u8;
                     }
                 }
@@ -311,16 +311,6 @@ impl DecodedBlocks {
         }
         cells
     }
-}
-
-/// The one state of the first `n` cells along each axis of a block's `cells`, if they hold one.
-fn one_state(cells: &[Cell], n: [usize; 3]) -> Option<Cell> {
-    let bytes: &[u8] = bytemuck::cast_slice(cells);
-    let first = bytes[0];
-    let mask = if n[0] == BLOCK { u64::MAX } else { (1u64 << (8 * n[0])) - 1 };
-    let want = u64::from_le_bytes([first; 8]) & mask;
-    let row = |k: usize, j: usize| u64::from_le_bytes(bytes[(k * BLOCK + j) * BLOCK..][..BLOCK].try_into().expect("a row"));
-    (0..n[2]).all(|k| (0..n[1]).all(|j| row(k, j) & mask == want)).then(|| STATES[first as usize])
 }
 
 const STATES: [Cell; 3] = [Cell::Free, Cell::Occupied, Cell::Unknown];
